@@ -1,0 +1,10 @@
+//! The AMP model crate: what a scene is, how it arrives (the public API, WOMD files), and
+//! (in later modules) the network that predicts it.
+//!
+//! - [`scene`]: validated domain types for one prediction request, converted from the
+//!   `amp.v1` protos with errors that name the offending field and the limit it broke.
+//! - [`womd`]: Waymo Open Motion Dataset I/O: TFRecord framing, `Scenario` to [`scene::Scene`],
+//!   and challenge submissions.
+
+pub mod scene;
+pub mod womd;

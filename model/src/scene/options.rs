@@ -1,0 +1,106 @@
+//! What a caller asks of one prediction, beyond the scene itself.
+
+use amp_proto::amp::v1 as pb;
+
+use super::SceneError;
+
+/// Trajectories per focal agent after non-maximum suppression (the WOMD challenge's six).
+pub const MAX_TRAJECTORIES: usize = 6;
+/// Future tokens of 0.5 s: 8 s in all.
+pub const MAX_HORIZON_TOKENS: usize = 16;
+
+/// Which modes each streamed step carries.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum StepModes {
+    /// The `num_trajectories` best modes by their current score.
+    #[default]
+    Top,
+    /// All modes.
+    All,
+}
+
+/// Validated request options.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PredictOptions {
+    /// 1 to [`MAX_TRAJECTORIES`].
+    pub num_trajectories: usize,
+    /// 1 to [`MAX_HORIZON_TOKENS`].
+    pub horizon_tokens: usize,
+    /// What the streamed steps carry.
+    pub step_modes: StepModes,
+}
+
+impl Default for PredictOptions {
+    fn default() -> Self {
+        Self {
+            num_trajectories: MAX_TRAJECTORIES,
+            horizon_tokens: MAX_HORIZON_TOKENS,
+            step_modes: StepModes::Top,
+        }
+    }
+}
+
+impl PredictOptions {
+    /// Validates the options of a request; absent options and absent fields take the defaults.
+    pub fn from_proto(options: Option<&pb::PredictOptions>) -> Result<Self, SceneError> {
+        let Some(options) = options else {
+            return Ok(Self::default());
+        };
+        let defaults = Self::default();
+        let step_modes = match pb::StepModes::try_from(options.step_modes) {
+            Ok(pb::StepModes::Unspecified | pb::StepModes::Top) => StepModes::Top,
+            Ok(pb::StepModes::All) => StepModes::All,
+            Err(_) => {
+                return Err(SceneError::new(
+                    "options.step_modes",
+                    format!("unknown step modes value {}", options.step_modes),
+                ));
+            }
+        };
+        Ok(Self {
+            num_trajectories: in_range(
+                options.num_trajectories,
+                defaults.num_trajectories,
+                MAX_TRAJECTORIES,
+                "options.num_trajectories",
+            )?,
+            horizon_tokens: in_range(
+                options.horizon_tokens,
+                defaults.horizon_tokens,
+                MAX_HORIZON_TOKENS,
+                "options.horizon_tokens",
+            )?,
+            step_modes,
+        })
+    }
+
+    /// The options as the API carries them.
+    pub fn to_proto(&self) -> pb::PredictOptions {
+        pb::PredictOptions {
+            num_trajectories: u32::try_from(self.num_trajectories).ok(),
+            horizon_tokens: u32::try_from(self.horizon_tokens).ok(),
+            step_modes: match self.step_modes {
+                StepModes::Top => pb::StepModes::Top,
+                StepModes::All => pb::StepModes::All,
+            } as i32,
+        }
+    }
+}
+
+fn in_range(
+    value: Option<u32>,
+    default: usize,
+    max: usize,
+    field: &str,
+) -> Result<usize, SceneError> {
+    let Some(value) = value else {
+        return Ok(default);
+    };
+    match usize::try_from(value) {
+        Ok(v) if (1..=max).contains(&v) => Ok(v),
+        _ => Err(SceneError::new(
+            field,
+            format!("must be in 1..={max}, got {value}"),
+        )),
+    }
+}

@@ -1,0 +1,16 @@
+//! Waymo Open Motion Dataset I/O: the format the whole field trains and scores on.
+//!
+//! - [`tfrecord`]: the record framing of WOMD files, CRC-checked both ways.
+//! - [`scenario`]: decoding `Scenario` protos and turning one into a [`crate::scene::Scene`].
+//! - [`summary`]: the per-scenario counts that `amp-model inspect` prints.
+//! - [`submission`]: `MotionChallengeSubmission` files, the format predictions are scored in.
+
+mod error;
+pub mod scenario;
+pub mod submission;
+pub mod summary;
+pub mod tfrecord;
+
+pub use amp_proto::waymo::open_dataset as pb;
+pub use error::WomdError;
+pub use scenario::{decode_scenario, read_scenarios, scenario_to_scene};

@@ -1,0 +1,165 @@
+//! WOMD `MotionChallengeSubmission` files: one serialized proto, not a TFRecord.
+//!
+//! The challenge scores 16 positions per trajectory at 2 Hz, for the scenario steps 15, 20, ...,
+//! 90: 0.5 s to 8 s after the current step. [`sample_trajectory`] cuts a 10 Hz prediction down
+//! to exactly those.
+
+use std::path::Path;
+
+use prost::Message;
+
+use super::{WomdError, pb};
+
+/// Positions per submitted trajectory.
+pub const SUBMISSION_POINTS: usize = 16;
+/// 10 Hz steps between two submitted positions.
+pub const SUBMISSION_STRIDE: usize = 5;
+
+/// Decodes and checks a submission; `file` names the source in errors.
+pub fn decode_submission(
+    bytes: &[u8],
+    file: &str,
+) -> Result<pb::MotionChallengeSubmission, WomdError> {
+    let submission =
+        pb::MotionChallengeSubmission::decode(bytes).map_err(|source| WomdError::Decode {
+            file: file.to_owned(),
+            offset: 0,
+            message: "waymo.open_dataset.MotionChallengeSubmission",
+            source,
+        })?;
+    check(&submission, file)?;
+    Ok(submission)
+}
+
+/// Reads and checks a submission file.
+pub fn read_submission(path: &Path) -> Result<pb::MotionChallengeSubmission, WomdError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| WomdError::io(&name, e))?;
+    decode_submission(&bytes, &name)
+}
+
+/// Checks and writes a submission file, replacing any file at `path`.
+pub fn write_submission(
+    path: &Path,
+    submission: &pb::MotionChallengeSubmission,
+) -> Result<(), WomdError> {
+    let name = path.display().to_string();
+    check(submission, &name)?;
+    std::fs::write(path, submission.encode_to_vec()).map_err(|e| WomdError::io(&name, e))
+}
+
+/// The submitted trajectory of a 10 Hz prediction whose first state is 0.1 s after now.
+/// Returns `None` unless the prediction covers the full 8 s (80 states).
+pub fn sample_trajectory(states: &[[f32; 2]]) -> Option<pb::Trajectory> {
+    let picked: Vec<[f32; 2]> = (1..=SUBMISSION_POINTS)
+        .map(|k| states.get(k * SUBMISSION_STRIDE - 1).copied())
+        .collect::<Option<_>>()?;
+    Some(pb::Trajectory {
+        center_x: picked.iter().map(|p| p[0]).collect(),
+        center_y: picked.iter().map(|p| p[1]).collect(),
+    })
+}
+
+/// Every single-object trajectory must hold exactly 16 finite positions.
+fn check(submission: &pb::MotionChallengeSubmission, file: &str) -> Result<(), WomdError> {
+    use pb::challenge_scenario_predictions::PredictionSet;
+    for (s, scenario) in submission.scenario_predictions.iter().enumerate() {
+        let Some(PredictionSet::SinglePredictions(set)) = &scenario.prediction_set else {
+            continue;
+        };
+        for (p, prediction) in set.predictions.iter().enumerate() {
+            for (t, scored) in prediction.trajectories.iter().enumerate() {
+                let field = format!(
+                    "scenario_predictions[{s}].single_predictions.predictions[{p}].trajectories[{t}]"
+                );
+                let fail = |field: String, problem: String| WomdError::Submission {
+                    file: file.to_owned(),
+                    field,
+                    problem,
+                };
+                let trajectory = scored
+                    .trajectory
+                    .as_ref()
+                    .ok_or_else(|| fail(format!("{field}.trajectory"), "is required".to_owned()))?;
+                for (name, values) in [
+                    ("center_x", &trajectory.center_x),
+                    ("center_y", &trajectory.center_y),
+                ] {
+                    if values.len() != SUBMISSION_POINTS {
+                        return Err(fail(
+                            format!("{field}.trajectory.{name}"),
+                            format!(
+                                "expected {SUBMISSION_POINTS} positions at 2 Hz, got {}",
+                                values.len()
+                            ),
+                        ));
+                    }
+                    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                        return Err(fail(
+                            format!("{field}.trajectory.{name}[{i}]"),
+                            format!("must be finite, got {}", values[i]),
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sampling_takes_every_fifth_state_from_half_a_second() {
+        let states: Vec<[f32; 2]> = (1..=80).map(|i| [i as f32, -(i as f32)]).collect();
+        let t = sample_trajectory(&states).unwrap();
+        assert_eq!(t.center_x.len(), SUBMISSION_POINTS);
+        assert_eq!(t.center_x[0], 5.0);
+        assert_eq!(t.center_x[15], 80.0);
+        assert_eq!(t.center_y[1], -10.0);
+        assert!(sample_trajectory(&states[..79]).is_none());
+    }
+
+    #[test]
+    fn short_or_non_finite_trajectories_are_rejected_with_their_path() {
+        let scored = |x: Vec<f32>| pb::ScoredTrajectory {
+            trajectory: Some(pb::Trajectory {
+                center_y: vec![0.0; x.len()],
+                center_x: x,
+            }),
+            confidence: Some(1.0),
+        };
+        let submission = |x: Vec<f32>| pb::MotionChallengeSubmission {
+            scenario_predictions: vec![pb::ChallengeScenarioPredictions {
+                scenario_id: Some("s".into()),
+                prediction_set: Some(
+                    pb::challenge_scenario_predictions::PredictionSet::SinglePredictions(
+                        pb::PredictionSet {
+                            predictions: vec![pb::SingleObjectPrediction {
+                                object_id: Some(1),
+                                trajectories: vec![scored(x)],
+                            }],
+                        },
+                    ),
+                ),
+            }],
+            ..Default::default()
+        };
+        let ok = submission(vec![1.0; 16]).encode_to_vec();
+        assert!(decode_submission(&ok, "f").is_ok());
+        let short = submission(vec![1.0; 15]).encode_to_vec();
+        let err = decode_submission(&short, "f").unwrap_err().to_string();
+        assert!(
+            err.contains("trajectories[0].trajectory.center_x: expected 16"),
+            "{err}"
+        );
+        let mut x = vec![1.0; 16];
+        x[3] = f32::NAN;
+        let err = decode_submission(&submission(x).encode_to_vec(), "f")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("center_x[3]: must be finite"), "{err}");
+    }
+}
