@@ -5,6 +5,11 @@
 //!   `amp.v1` protos with errors that name the offending field and the limit it broke.
 //! - [`womd`]: Waymo Open Motion Dataset I/O: TFRecord framing, `Scenario` to [`scene::Scene`],
 //!   and challenge submissions.
+//! - [`config`]: every hyper-parameter of the network, with the `tiny`, `small` and `paper`
+//!   presets.
+//! - [`tokens`]: a scene cut into the token tables the network reads, in plain Rust.
 
+pub mod config;
 pub mod scene;
+pub mod tokens;
 pub mod womd;

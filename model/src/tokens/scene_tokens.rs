@@ -1,0 +1,187 @@
+//! The token tables of one scene.
+//!
+//! Map tokens and context agents are chosen nearest the focal agents and listed nearest first.
+//! Ties (two chunks sharing their nearest point are common) are broken by the tokens' features,
+//! which are frame-free: the tables depend only on the scene's content, never on the order in
+//! which the caller listed agents or polylines, nor on the frame it used.
+
+use std::cmp::Ordering;
+
+use super::{
+    features::{agent_token, map_token},
+    geometry::Pose,
+};
+use crate::{
+    config::AmpConfig,
+    scene::{Agent, CURRENT_STEP, HISTORY_STEPS, Map, PolylineChunking, Scene, chunk_polyline},
+};
+
+/// One polyline chunk.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapToken {
+    /// Its frame: first point, x along the first segment.
+    pub pose: Pose,
+    /// `map_points x MAP_FEATURES`, zero-padded.
+    pub features: Vec<f32>,
+    /// Real points (the rest is padding).
+    pub points: usize,
+    /// Distance to the nearest focal agent, metres.
+    pub distance: f64,
+}
+
+/// One observed interval of an agent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AgentToken {
+    /// Its frame: the interval's last valid state.
+    pub pose: Pose,
+    /// `steps_per_token x AGENT_FEATURES`.
+    pub features: Vec<f32>,
+    /// Which states are valid.
+    pub mask: Vec<bool>,
+    /// Index of the agent in the scene.
+    pub agent: usize,
+    /// Index of the interval among the observed tokens (0 = oldest).
+    pub step: usize,
+}
+
+/// Everything the network needs of one scene, before any learned weight touches it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneTokens {
+    /// Map tokens, nearest the focal agents first, at most `max_map_tokens`.
+    pub map: Vec<MapToken>,
+    /// Observed tokens of the kept non-focal agents (nearest first, oldest token first).
+    pub context_agents: Vec<AgentToken>,
+    /// Per focal agent (request order), its observed tokens; `None` where an interval has no
+    /// valid state. The last one is always present (focal agents are valid now).
+    pub focal_history: Vec<Vec<Option<AgentToken>>>,
+}
+
+impl SceneTokens {
+    /// Tokenizes a scene whose map has been resolved to `map`.
+    pub fn new(scene: &Scene, map: &Map, config: &AmpConfig) -> Self {
+        let focal: Vec<Pose> = scene.focal_agents().map(current_pose).collect();
+        Self {
+            map: map_tokens(map, &focal, config),
+            context_agents: context_agents(scene, &focal, config),
+            focal_history: scene
+                .focal
+                .iter()
+                .map(|&i| observed_tokens(&scene.agents[i], i, config))
+                .collect(),
+        }
+    }
+}
+
+fn current_pose(agent: &Agent) -> Pose {
+    let s = agent.current();
+    Pose::new(s.x, s.y, f64::from(s.heading))
+}
+
+/// Distance from a point to the nearest focal agent.
+fn focal_distance(focal: &[Pose], x: f64, y: f64) -> f64 {
+    focal
+        .iter()
+        .map(|f| (f.x - x).hypot(f.y - y))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Nearest first; equal distances ordered by the (frame-free) features, compared at a
+/// resolution of 1/1024 so that rounding noise from the frame change cannot decide.
+fn by_distance_then_features(a: (f64, &[f32]), b: (f64, &[f32])) -> Ordering {
+    let quantized = |v: &f32| (f64::from(*v) * 1024.0).round() as i64;
+    a.0.total_cmp(&b.0)
+        .then_with(|| a.1.iter().map(quantized).cmp(b.1.iter().map(quantized)))
+}
+
+fn map_tokens(map: &Map, focal: &[Pose], config: &AmpConfig) -> Vec<MapToken> {
+    // Caller polylines may be of any length and spacing: only cut them, never split at gaps.
+    let chunking = PolylineChunking {
+        max_points: config.map_points,
+        max_gap: f64::INFINITY,
+    };
+    let mut tokens: Vec<MapToken> = map
+        .polylines
+        .iter()
+        .flat_map(|polyline| {
+            chunk_polyline(&polyline.points, &chunking)
+                .into_iter()
+                .filter_map(move |chunk| {
+                    let (pose, features, points) =
+                        map_token(&chunk, polyline.kind, config.map_points)?;
+                    let distance = chunk
+                        .iter()
+                        .map(|p| focal_distance(focal, p[0], p[1]))
+                        .fold(f64::INFINITY, f64::min);
+                    Some(MapToken {
+                        pose,
+                        features,
+                        points,
+                        distance,
+                    })
+                })
+        })
+        .collect();
+    let order = |a: &MapToken, b: &MapToken| {
+        by_distance_then_features((a.distance, &a.features), (b.distance, &b.features))
+    };
+    if tokens.len() > config.max_map_tokens {
+        tokens.select_nth_unstable_by(config.max_map_tokens - 1, order);
+        tokens.truncate(config.max_map_tokens);
+    }
+    tokens.sort_by(order);
+    tokens
+}
+
+fn context_agents(scene: &Scene, focal: &[Pose], config: &AmpConfig) -> Vec<AgentToken> {
+    let mut ranked: Vec<(f64, Vec<AgentToken>)> = scene
+        .agents
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !scene.focal.contains(i))
+        .filter_map(|(i, agent)| {
+            let tokens: Vec<AgentToken> = observed_tokens(agent, i, config)
+                .into_iter()
+                .flatten()
+                .collect();
+            let latest = tokens.last()?.pose;
+            Some((focal_distance(focal, latest.x, latest.y), tokens))
+        })
+        .collect();
+    // Rank by the current (latest) token; its features break distance ties.
+    let key = |entry: &(f64, Vec<AgentToken>)| -> (f64, Vec<f32>) {
+        let features = entry
+            .1
+            .last()
+            .map(|t| t.features.clone())
+            .unwrap_or_default();
+        (entry.0, features)
+    };
+    ranked.sort_by(|a, b| {
+        let (ka, kb) = (key(a), key(b));
+        by_distance_then_features((ka.0, &ka.1), (kb.0, &kb.1))
+    });
+    ranked.truncate(config.max_context_agents);
+    ranked.into_iter().flat_map(|(_, tokens)| tokens).collect()
+}
+
+/// The observed tokens of an agent: the last `history_tokens x steps_per_token` states cut
+/// into intervals, oldest first.
+fn observed_tokens(agent: &Agent, index: usize, config: &AmpConfig) -> Vec<Option<AgentToken>> {
+    let first = HISTORY_STEPS - config.history_tokens * config.steps_per_token;
+    (0..config.history_tokens)
+        .map(|step| {
+            let start = first + step * config.steps_per_token;
+            let states = &agent.history[start..start + config.steps_per_token];
+            debug_assert!(start + config.steps_per_token - 1 <= CURRENT_STEP);
+            let (pose, features, mask) =
+                agent_token(states, agent.kind, agent.length, agent.width)?;
+            Some(AgentToken {
+                pose,
+                features,
+                mask,
+                agent: index,
+                step,
+            })
+        })
+        .collect()
+}
