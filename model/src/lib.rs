@@ -7,11 +7,13 @@
 //!   and challenge submissions.
 //! - [`config`]: every hyper-parameter of the network, with the `tiny`, `small` and `paper`
 //!   presets.
+//! - [`network`]: the AMP network's modules in burn.
 //! - [`tokens`]: a scene cut into the token tables the network reads, in plain Rust.
 //! - [`trajectory`]: the fuse of short- and long-term predictions and the NMS that picks the
 //!   returned trajectories.
 
 pub mod config;
+pub mod network;
 pub mod scene;
 pub mod tokens;
 pub mod trajectory;

@@ -11,7 +11,7 @@ use amp_model::{
     tokens::{AgentToken, MapToken, Pose, SceneTokens},
     womd::{read_scenarios, scenario_to_scene},
 };
-use common::data;
+use common::{data, transformed};
 
 fn real_scenes() -> Vec<Scene> {
     [
@@ -29,27 +29,6 @@ fn inline_map(scene: &Scene) -> &Map {
         SceneMap::Inline(map) => map,
         SceneMap::Stored(_) => panic!("inline map expected"),
     }
-}
-
-/// The scene moved by `motion`: every position, heading and velocity.
-fn transformed(scene: &Scene, motion: Pose) -> Scene {
-    let mut out = scene.clone();
-    let (s, c) = motion.heading.sin_cos();
-    for agent in &mut out.agents {
-        for state in agent.history.iter_mut().filter(|s| s.valid) {
-            [state.x, state.y] = motion.to_world(state.x, state.y);
-            state.heading += motion.heading as f32;
-            let (vx, vy) = (f64::from(state.vx), f64::from(state.vy));
-            state.vx = (c * vx - s * vy) as f32;
-            state.vy = (s * vx + c * vy) as f32;
-        }
-    }
-    if let SceneMap::Inline(map) = &mut out.map {
-        for p in map.polylines.iter_mut().flat_map(|p| p.points.iter_mut()) {
-            *p = motion.to_world(p[0], p[1]);
-        }
-    }
-    out
 }
 
 fn close(a: &[f32], b: &[f32], tolerance: f32) -> bool {
