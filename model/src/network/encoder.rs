@@ -12,7 +12,7 @@ use super::{
     attention::{Neighbors, RelativeAttention, RelativeAttentionConfig},
     context_batch::ContextBatch,
     mlp::{Mlp, MlpConfig},
-    pointnet::{PointNet, PointNetConfig},
+    pointnet::{PointIndex, PointNet, PointNetConfig},
     pose_encoding::PoseEncoding,
 };
 use crate::{
@@ -95,6 +95,11 @@ impl ContextEncoder {
             dense_fuse: MlpConfig::new(h + future, h, h).init(device),
             hidden: h,
         }
+    }
+
+    /// Encodes agent tokens with the PointNet that every agent, focal or not, shares.
+    pub fn agent_tokens(&self, points: Tensor<2>, index: &PointIndex) -> Tensor<2> {
+        self.agent_tokens.forward(points, index)
     }
 
     /// Encodes the context of a batch of scenes.

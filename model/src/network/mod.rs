@@ -10,6 +10,18 @@ pub mod decoder;
 pub mod detokenizer;
 pub mod encoder;
 pub mod mlp;
+pub mod model;
 pub mod neighbors;
+pub mod observed;
 pub mod pointnet;
 pub mod pose_encoding;
+pub mod queries;
+pub mod teacher;
+
+use burn::{prelude::*, tensor::Int};
+
+/// A 1-D Int tensor of row indices.
+pub(crate) fn int_tensor(values: &[usize], device: &Device) -> Tensor<1, Int> {
+    let data: Vec<i64> = values.iter().map(|&v| v as i64).collect();
+    Tensor::from_data(TensorData::new(data, [values.len()]), device)
+}

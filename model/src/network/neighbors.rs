@@ -37,11 +37,18 @@ impl HostNeighbors {
     /// Appends one row: the `k` nearest of `candidates` (table rows with their poses) to `query`.
     pub fn push_nearest(&mut self, query: &Pose, candidates: &[(usize, Pose)]) {
         let poses: Vec<Pose> = candidates.iter().map(|c| c.1).collect();
-        let chosen = nearest(query, &poses, self.k);
+        let chosen: Vec<(usize, Pose)> = nearest(query, &poses, self.k)
+            .into_iter()
+            .map(|c| candidates[c])
+            .collect();
+        self.push_listed(query, &chosen);
+    }
+
+    /// Appends one row holding exactly `keys` (at most `k` of them), padded.
+    pub fn push_listed(&mut self, query: &Pose, keys: &[(usize, Pose)]) {
         for slot in 0..self.k {
-            match chosen.get(slot) {
-                Some(&c) => {
-                    let (row, pose) = candidates[c];
+            match keys.get(slot) {
+                Some(&(row, pose)) => {
                     self.index.push(row);
                     self.mask.push(true);
                     self.relative_query.extend(query.relative(&pose));

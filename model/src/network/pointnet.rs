@@ -5,9 +5,12 @@
 //! padding neither costs work nor leaks into BatchNorm statistics, and a token's features are
 //! the same however much padding its batch carries.
 
-use burn::{prelude::*, tensor::Int};
+use burn::prelude::*;
 
-use super::mlp::{Mlp, MlpConfig};
+use super::{
+    int_tensor,
+    mlp::{Mlp, MlpConfig},
+};
 
 /// Shape of a [`PointNet`].
 #[derive(Config, Debug)]
@@ -97,10 +100,4 @@ impl PointNet {
         let pooled = pooled.clone().mask_fill(pooled.is_finite().bool_not(), 0.0);
         self.output.forward(pooled)
     }
-}
-
-/// A 1-D Int tensor of indices.
-pub(crate) fn int_tensor(values: &[usize], device: &Device) -> Tensor<1, Int> {
-    let data: Vec<i64> = values.iter().map(|&v| v as i64).collect();
-    Tensor::from_data(TensorData::new(data, [values.len()]), device)
 }

@@ -8,12 +8,14 @@
 use std::cmp::Ordering;
 
 use super::{
-    features::{agent_token, map_token},
+    features::{agent_token, future_states, map_token},
     geometry::Pose,
 };
 use crate::{
     config::AmpConfig,
-    scene::{Agent, CURRENT_STEP, HISTORY_STEPS, Map, PolylineChunking, Scene, chunk_polyline},
+    scene::{
+        Agent, AgentType, CURRENT_STEP, HISTORY_STEPS, Map, PolylineChunking, Scene, chunk_polyline,
+    },
 };
 
 /// One polyline chunk.
@@ -44,6 +46,35 @@ pub struct AgentToken {
     pub step: usize,
 }
 
+/// What the decoder needs to know of a focal agent to build its future tokens.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FocalAgent {
+    /// Its pose at the current step.
+    pub current: Pose,
+    /// Its type.
+    pub kind: AgentType,
+    /// Box length, metres.
+    pub length: f32,
+    /// Box width, metres.
+    pub width: f32,
+}
+
+impl FocalAgent {
+    /// The token of `poses` (one interval at 10 Hz) following `previous`: the input of the next
+    /// decoder step, whether the poses are predicted or, in training, the ground truth.
+    pub fn future_token(
+        &self,
+        previous: Pose,
+        poses: &[Pose],
+    ) -> Option<(Pose, Vec<f32>, Vec<bool>)> {
+        let states = future_states(previous, poses, STEP_SECONDS);
+        agent_token(&states, self.kind, self.length, self.width)
+    }
+}
+
+/// Seconds between two states.
+pub const STEP_SECONDS: f64 = 0.1;
+
 /// Everything the network needs of one scene, before any learned weight touches it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneTokens {
@@ -54,6 +85,8 @@ pub struct SceneTokens {
     /// Per focal agent (request order), its observed tokens; `None` where an interval has no
     /// valid state. The last one is always present (focal agents are valid now).
     pub focal_history: Vec<Vec<Option<AgentToken>>>,
+    /// Per focal agent (request order), what its future tokens are built from.
+    pub focal: Vec<FocalAgent>,
 }
 
 impl SceneTokens {
@@ -67,6 +100,15 @@ impl SceneTokens {
                 .focal
                 .iter()
                 .map(|&i| observed_tokens(&scene.agents[i], i, config))
+                .collect(),
+            focal: scene
+                .focal_agents()
+                .map(|a| FocalAgent {
+                    current: current_pose(a),
+                    kind: a.kind,
+                    length: a.length,
+                    width: a.width,
+                })
                 .collect(),
         }
     }
