@@ -7,12 +7,14 @@
 //!   and challenge submissions.
 //! - [`config`]: every hyper-parameter of the network, with the `tiny`, `small` and `paper`
 //!   presets.
-//! - [`network`]: the AMP network's modules in burn.
+//! - [`network`]: the AMP network's modules in burn, and its teacher-forced forward.
+//! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
 //! - [`tokens`]: a scene cut into the token tables the network reads, in plain Rust.
 //! - [`trajectory`]: the fuse of short- and long-term predictions and the NMS that picks the
 //!   returned trajectories.
 
 pub mod config;
+pub mod engine;
 pub mod network;
 pub mod scene;
 pub mod tokens;

@@ -132,3 +132,163 @@ fn a_later_token_never_changes_an_earlier_output() {
         [tokens.focal.len() * config.future_tokens, config.modes]
     );
 }
+
+use amp_model::engine::{AgentTrajectories, Engine, SceneState};
+
+/// Runs scenes through the engine to the full horizon; returns states and final predictions.
+fn predict(
+    net: &AmpNetwork,
+    device: &Device,
+    tokens: &[&SceneTokens],
+) -> Vec<(SceneState, Vec<AgentTrajectories>)> {
+    let engine = Engine::new(net, device.clone());
+    let horizon = net.config().future_tokens;
+    let admitted: Vec<(&SceneTokens, usize)> = tokens.iter().map(|t| (*t, horizon)).collect();
+    let mut states: Vec<SceneState> = engine
+        .prefill(&admitted)
+        .unwrap()
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect();
+    while states.iter().any(|s| !s.is_finished()) {
+        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
+        engine.step(&mut refs).unwrap();
+    }
+    states
+        .into_iter()
+        .map(|s| {
+            let done = s.finish(6, net.config().nms_distance as f32);
+            (s, done)
+        })
+        .collect()
+}
+
+fn flatten(predictions: &[AgentTrajectories]) -> Vec<f32> {
+    predictions
+        .iter()
+        .flat_map(|a| a.trajectories.iter())
+        .flat_map(|t| {
+            std::iter::once(t.probability)
+                .chain(t.states.iter().flat_map(|p| [p.x as f32, p.y as f32]))
+        })
+        .collect()
+}
+
+#[test]
+fn the_engine_reproduces_teacher_forcing_on_ground_truth() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 12);
+    let scene = &real_scenes(2)[1];
+    let tokens = tokens_of(scene, &config);
+    let truth = futures(scene, &config);
+    let mode = 5;
+    let rows = tokens.focal.len() * config.future_tokens;
+    let teacher = net.teacher_forced(
+        &[TrainingScene {
+            tokens: &tokens,
+            futures: &truth,
+        }],
+        &vec![mode; rows],
+        &device,
+    );
+    let teacher_long = rows_of(&teacher);
+
+    let engine = Engine::new(&net, device.clone());
+    let (mut state, _) = engine
+        .prefill(&[(&tokens, config.future_tokens)])
+        .unwrap()
+        .remove(0);
+    for chunk in 1..config.future_tokens {
+        let steps = config.steps_per_token;
+        let given: Vec<Vec<Pose>> = (0..state.sequences())
+            .map(|q| truth[q / config.modes][(chunk - 1) * steps..chunk * steps].to_vec())
+            .collect();
+        engine.step_with(&mut [&mut state], &[given]).unwrap();
+    }
+    let mut worst = 0.0f64;
+    for (r, token) in teacher.tokens.iter().enumerate() {
+        let engine_long = state
+            .long_prediction(token.agent, mode, token.chunk)
+            .unwrap();
+        for (j, p) in engine_long.iter().enumerate() {
+            let v = &teacher_long[r][j * 4..j * 4 + 4];
+            let [x, y] = token.pose.to_world(f64::from(v[0]), f64::from(v[1]));
+            worst = worst.max((x - p.x).abs()).max((y - p.y).abs());
+        }
+    }
+    assert!(
+        worst < 1e-3,
+        "engine and teacher forcing differ by {worst} m"
+    );
+}
+
+#[test]
+fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 13);
+    let scenes = real_scenes(4);
+    let tokens: Vec<SceneTokens> = scenes.iter().map(|s| tokens_of(s, &config)).collect();
+    let alone = predict(&net, &device, &[&tokens[1]]);
+
+    // Scene 1 joins a batch where scene 0 is already two chunks ahead and scenes 2 and 3 are
+    // admitted with it; horizons differ.
+    let engine = Engine::new(&net, device.clone());
+    let (mut early, _) = engine.prefill(&[(&tokens[0], 16)]).unwrap().remove(0);
+    engine.step(&mut [&mut early]).unwrap();
+    engine.step(&mut [&mut early]).unwrap();
+    let mut states: Vec<SceneState> = engine
+        .prefill(&[(&tokens[2], 5), (&tokens[1], 16), (&tokens[3], 9)])
+        .unwrap()
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect();
+    states.insert(0, early);
+    while states.iter().any(|s| !s.is_finished()) {
+        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
+        engine.step(&mut refs).unwrap();
+    }
+    let batched = states[2].finish(6, config.nms_distance as f32);
+    let difference = max_difference(&flatten(&alone[0].1), &flatten(&batched));
+    assert!(
+        difference < 1e-4,
+        "batched predictions differ by {difference}"
+    );
+    assert_eq!(states[1].produced(), 5);
+    assert_eq!(states[3].produced(), 9);
+}
+
+#[test]
+fn observed_tokens_are_cached_once_per_agent_not_per_mode() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 14);
+    let scene = &real_scenes(1)[0];
+    let tokens = tokens_of(scene, &config);
+    let engine = Engine::new(&net, device.clone());
+    let (mut state, first) = engine.prefill(&[(&tokens, 4)]).unwrap().remove(0);
+    let agents = tokens.focal.len();
+    assert_eq!(first.agents.len(), agents);
+    assert_eq!(first.agents[0].len(), config.modes);
+    for _ in 0..3 {
+        engine.step(&mut [&mut state]).unwrap();
+    }
+    assert!(state.is_finished());
+    for layer in 0..config.decoder_layers {
+        assert_eq!(
+            state.observed_cache_rows(layer),
+            agents * config.history_tokens
+        );
+        assert_eq!(state.future_cache_rows(layer), agents * config.modes * 3);
+    }
+    let done = state.finish(6, config.nms_distance as f32);
+    for agent in &done {
+        assert_eq!(agent.trajectories.len(), 6);
+        assert!(
+            agent
+                .trajectories
+                .iter()
+                .all(|t| t.states.len() == 4 * config.steps_per_token)
+        );
+        let total: f32 = agent.trajectories.iter().map(|t| t.probability).sum();
+        assert!((total - 1.0).abs() < 1e-4);
+    }
+}
