@@ -17,7 +17,7 @@ use amp_model::{
     womd::{read_scenarios, scenario_to_scene},
 };
 use burn::prelude::*;
-use common::data;
+use common::{data, transformed};
 
 fn real_scenes(count: usize) -> Vec<Scene> {
     read_scenarios(&data("womd/real6/scenarios.tfrecord"))
@@ -291,4 +291,88 @@ fn observed_tokens_are_cached_once_per_agent_not_per_mode() {
         let total: f32 = agent.trajectories.iter().map(|t| t.probability).sum();
         assert!((total - 1.0).abs() < 1e-4);
     }
+}
+
+#[test]
+fn predictions_move_with_the_scene() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 15);
+    let scene = &real_scenes(1)[0];
+    let motion = Pose::new(812.0, -455.0, 2.6);
+    let moved = transformed(scene, motion);
+    let base = predict(&net, &device, &[&tokens_of(scene, &config)])
+        .remove(0)
+        .1;
+    let turned = predict(&net, &device, &[&tokens_of(&moved, &config)])
+        .remove(0)
+        .1;
+    let mut worst = 0.0f64;
+    for (a, b) in base.iter().zip(&turned) {
+        for (ta, tb) in a.trajectories.iter().zip(&b.trajectories) {
+            assert_eq!(ta.mode, tb.mode);
+            assert!((ta.probability - tb.probability).abs() < 1e-4);
+            for (pa, pb) in ta.states.iter().zip(&tb.states) {
+                let [x, y] = motion.to_world(pa.x, pa.y);
+                worst = worst.max((x - pb.x).abs()).max((y - pb.y).abs());
+            }
+        }
+    }
+    assert!(
+        worst < 1e-3,
+        "predictions off by {worst} m after a rigid motion"
+    );
+}
+
+/// A deterministic shuffle (a fixed-seed Fisher-Yates).
+fn shuffle<T>(items: &mut [T], seed: u64) {
+    let mut state = seed;
+    for i in (1..items.len()).rev() {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        items.swap(i, (state >> 33) as usize % (i + 1));
+    }
+}
+
+#[test]
+fn predictions_do_not_depend_on_input_order() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 16);
+    let scene = &real_scenes(3)[2];
+    let mut shuffled = scene.clone();
+    let focal_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
+    shuffle(&mut shuffled.agents, 7);
+    shuffled.focal = focal_ids
+        .iter()
+        .map(|id| shuffled.agents.iter().position(|a| a.id == *id).unwrap())
+        .collect();
+    if let SceneMap::Inline(map) = &mut shuffled.map {
+        shuffle(&mut map.polylines, 8);
+    }
+    let base = predict(&net, &device, &[&tokens_of(scene, &config)])
+        .remove(0)
+        .1;
+    let again = predict(&net, &device, &[&tokens_of(&shuffled, &config)])
+        .remove(0)
+        .1;
+    let difference = max_difference(&flatten(&base), &flatten(&again));
+    assert!(
+        difference < 1e-5,
+        "shuffling the input changed predictions by {difference}"
+    );
+}
+
+#[test]
+fn flex_and_ndarray_agree() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 17);
+    let scene = &real_scenes(1)[0];
+    let tokens = tokens_of(scene, &config);
+    #[allow(deprecated)]
+    let ndarray = Device::ndarray();
+    let net_nd = net.clone().to_device(&ndarray);
+    let flex = predict(&net, &device, &[&tokens]).remove(0).1;
+    let nd = predict(&net_nd, &ndarray, &[&tokens]).remove(0).1;
+    let difference = max_difference(&flatten(&flex), &flatten(&nd));
+    assert!(difference < 1e-4, "devices differ by {difference}");
 }
