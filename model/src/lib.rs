@@ -10,6 +10,7 @@
 //! - [`network`]: the AMP network's modules in burn, and its teacher-forced forward.
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
 //! - [`tokens`]: a scene cut into the token tables the network reads, in plain Rust.
+//! - [`weights`]: weights files that carry their config, format version and checksum.
 //! - [`trajectory`]: the fuse of short- and long-term predictions and the NMS that picks the
 //!   returned trajectories.
 
@@ -19,4 +20,5 @@ pub mod network;
 pub mod scene;
 pub mod tokens;
 pub mod trajectory;
+pub mod weights;
 pub mod womd;

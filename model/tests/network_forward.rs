@@ -376,3 +376,65 @@ fn flex_and_ndarray_agree() {
     let difference = max_difference(&flatten(&flex), &flatten(&nd));
     assert!(difference < 1e-4, "devices differ by {difference}");
 }
+
+#[test]
+fn saved_weights_reload_bit_identical_and_damage_is_refused() {
+    use amp_model::weights::{self, WeightsError};
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 18);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tiny.ampw");
+    weights::save(&net, &path).unwrap();
+    let loaded = weights::load(&path, &device).unwrap();
+    assert_eq!(loaded.config(), net.config());
+    assert_eq!(
+        loaded.detokenizer().anchors().unwrap(),
+        net.detokenizer().anchors().unwrap()
+    );
+    let scene = &real_scenes(1)[0];
+    let tokens = tokens_of(scene, &config);
+    let before = flatten(&predict(&net, &device, &[&tokens]).remove(0).1);
+    let after = flatten(&predict(&loaded, &device, &[&tokens]).remove(0).1);
+    assert!(before == after, "reloaded weights predict differently");
+
+    let bytes = std::fs::read(&path).unwrap();
+    let load = |b: &[u8]| {
+        weights::from_bytes(b, "w.ampw", &device)
+            .map(|_| ())
+            .unwrap_err()
+    };
+    for cut in [0, 3, 9, 40, bytes.len() / 2, bytes.len() - 1] {
+        let err = load(&bytes[..cut]);
+        assert!(
+            matches!(
+                err,
+                WeightsError::Corrupt { .. } | WeightsError::Foreign { .. }
+            ),
+            "cut at {cut}: {err}"
+        );
+    }
+    let mut flipped = bytes.clone();
+    let last = flipped.len() - 10;
+    flipped[last] ^= 0x40;
+    assert!(load(&flipped).to_string().contains("payload CRC32C"));
+    assert!(matches!(
+        load(b"\x0a\x0b not weights at all"),
+        WeightsError::Foreign { .. }
+    ));
+    let mut newer = bytes.clone();
+    newer[4] = 9;
+    assert_eq!(
+        load(&newer).to_string(),
+        "w.ampw: weights format version 9; this build reads version 1"
+    );
+
+    // A header that claims another shape than the payload holds.
+    let small = serde_json::to_vec(&AmpConfig::small()).unwrap();
+    let config_len = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
+    let mut mismatched = bytes[..8].to_vec();
+    mismatched.extend_from_slice(&(small.len() as u32).to_le_bytes());
+    mismatched.extend_from_slice(&small);
+    mismatched.extend_from_slice(&bytes[12 + config_len..]);
+    let err = load(&mismatched);
+    assert!(matches!(err, WeightsError::Mismatch { .. }), "{err}");
+}
