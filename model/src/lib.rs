@@ -8,7 +8,9 @@
 //! - [`config`]: every hyper-parameter of the network, with the `tiny`, `small` and `paper`
 //!   presets.
 //! - [`network`]: the AMP network's modules in burn, and its teacher-forced forward.
+//! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
+//! - [`synthetic`]: WOMD-like scenes of exact sizes, for benchmarks and load tests.
 //! - [`tokens`]: a scene cut into the token tables the network reads, in plain Rust.
 //! - [`weights`]: weights files that carry their config, format version and checksum.
 //! - [`trajectory`]: the fuse of short- and long-term predictions and the NMS that picks the
@@ -16,8 +18,10 @@
 
 pub mod config;
 pub mod engine;
+pub mod flops;
 pub mod network;
 pub mod scene;
+pub mod synthetic;
 pub mod tokens;
 pub mod trajectory;
 pub mod weights;

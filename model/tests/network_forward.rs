@@ -224,37 +224,64 @@ fn the_engine_reproduces_teacher_forcing_on_ground_truth() {
 
 #[test]
 fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
+    use amp_model::synthetic::{SceneSize, womd_like_scene};
     let config = AmpConfig::tiny();
     let (net, device) = network(&config, 13);
-    let scenes = real_scenes(4);
+    let mut scenes = real_scenes(6);
+    for (seed, focal) in [(1, 2), (2, 8)] {
+        scenes.push(womd_like_scene(
+            seed,
+            SceneSize {
+                focal,
+                others: 10 * focal,
+                polylines: 30 * focal,
+            },
+        ));
+    }
     let tokens: Vec<SceneTokens> = scenes.iter().map(|s| tokens_of(s, &config)).collect();
     let alone = predict(&net, &device, &[&tokens[1]]);
 
-    // Scene 1 joins a batch where scene 0 is already two chunks ahead and scenes 2 and 3 are
-    // admitted with it; horizons differ.
+    // Scene 1 joins 7 others of different sizes: two already some chunks ahead, the rest
+    // admitted with it, with different horizons.
     let engine = Engine::new(&net, device.clone());
-    let (mut early, _) = engine.prefill(&[(&tokens[0], 16)]).unwrap().remove(0);
-    engine.step(&mut [&mut early]).unwrap();
-    engine.step(&mut [&mut early]).unwrap();
-    let mut states: Vec<SceneState> = engine
-        .prefill(&[(&tokens[2], 5), (&tokens[1], 16), (&tokens[3], 9)])
+    let mut ahead: Vec<SceneState> = engine
+        .prefill(&[(&tokens[0], 16), (&tokens[6], 12)])
         .unwrap()
         .into_iter()
         .map(|(s, _)| s)
         .collect();
-    states.insert(0, early);
+    for _ in 0..3 {
+        let mut refs: Vec<&mut SceneState> = ahead.iter_mut().collect();
+        engine.step(&mut refs).unwrap();
+    }
+    let joining: Vec<(&SceneTokens, usize)> = vec![
+        (&tokens[2], 5),
+        (&tokens[1], 16),
+        (&tokens[3], 9),
+        (&tokens[4], 16),
+        (&tokens[5], 2),
+        (&tokens[7], 11),
+    ];
+    let mut states: Vec<SceneState> = engine
+        .prefill(&joining)
+        .unwrap()
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect();
+    states.extend(ahead);
     while states.iter().any(|s| !s.is_finished()) {
         let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
         engine.step(&mut refs).unwrap();
     }
-    let batched = states[2].finish(6, config.nms_distance as f32);
+    assert_eq!(states.len(), 8);
+    let batched = states[1].finish(6, config.nms_distance as f32);
     let difference = max_difference(&flatten(&alone[0].1), &flatten(&batched));
     assert!(
-        difference < 1e-4,
+        difference < 1e-5,
         "batched predictions differ by {difference}"
     );
-    assert_eq!(states[1].produced(), 5);
-    assert_eq!(states[3].produced(), 9);
+    assert_eq!(states[0].produced(), 5);
+    assert_eq!(states[4].produced(), 2);
 }
 
 #[test]
@@ -437,4 +464,20 @@ fn saved_weights_reload_bit_identical_and_damage_is_refused() {
     mismatched.extend_from_slice(&bytes[12 + config_len..]);
     let err = load(&mismatched);
     assert!(matches!(err, WeightsError::Mismatch { .. }), "{err}");
+}
+
+#[test]
+fn a_scene_with_no_map_and_no_other_agents_still_predicts() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 19);
+    let mut scene = real_scenes(1).remove(0);
+    let focal: Vec<_> = scene.focal_agents().cloned().collect();
+    scene.agents = focal;
+    scene.focal = (0..scene.agents.len()).collect();
+    scene.map = SceneMap::Inline(Default::default());
+    let tokens = tokens_of(&scene, &config);
+    assert!(tokens.map.is_empty() && tokens.context_agents.is_empty());
+    let predictions = predict(&net, &device, &[&tokens]).remove(0).1;
+    let values = flatten(&predictions);
+    assert!(!values.is_empty() && values.iter().all(|v| v.is_finite()));
 }

@@ -1,11 +1,19 @@
 //! `amp-model`: the model's command line. Each subcommand is one tool of the model's life
-//! (inspecting data now; simulating, training, evaluating and benchmarking as they land).
+//! (inspecting data, benchmarking the engine; simulating, training and evaluating as they
+//! land).
 
+mod bench;
 mod inspect;
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+
+/// The engine allocates and frees large tensors every step; the system allocator hands them
+/// back to the kernel each time, and the page faults and TLB shootdowns that follow cost more
+/// than the matrix products (seen in a profile of `amp-model bench`). mimalloc keeps them.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -22,12 +30,15 @@ struct Cli {
 enum Command {
     /// Print what WOMD scenario files hold: ids, track and map feature counts, tracks to predict.
     Inspect(inspect::Args),
+    /// Time the inference engine on generated WOMD-like scenes (random weights).
+    Bench(bench::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(&args),
+        Command::Bench(args) => bench::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
