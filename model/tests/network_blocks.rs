@@ -15,24 +15,12 @@ use amp_model::{
         pointnet::{PointIndex, PointNetConfig},
         pose_encoding::{PoseEncoding, PoseEncodingConfig},
     },
-    scene::{PolylineChunking, Scene, SceneMap},
+    scene::PolylineChunking,
     tokens::{Pose, SceneTokens},
     womd::{read_scenarios, scenario_to_scene},
 };
 use burn::prelude::*;
-use common::{data, transformed};
-
-fn values(t: Tensor<2>) -> Vec<f32> {
-    t.try_into_vec_as::<f32>().unwrap()
-}
-
-fn max_difference(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
+use common::{data, max_difference, tokens_of, transformed, values};
 
 fn random(shape: [usize; 2], device: &Device) -> Tensor<2> {
     Tensor::random(shape, burn::tensor::Distribution::Normal(0.0, 1.0), device)
@@ -189,13 +177,6 @@ fn real_tokens(config: &AmpConfig) -> Vec<SceneTokens> {
             tokens_of(&scene, config)
         })
         .collect()
-}
-
-fn tokens_of(scene: &Scene, config: &AmpConfig) -> SceneTokens {
-    let SceneMap::Inline(map) = &scene.map else {
-        panic!()
-    };
-    SceneTokens::new(scene, map, config)
 }
 
 fn encode(

@@ -17,7 +17,7 @@ use amp_model::{
     womd::{read_scenarios, scenario_to_scene},
 };
 use burn::prelude::*;
-use common::{data, transformed};
+use common::{data, max_difference, shuffle, tokens_of, transformed, values};
 
 fn real_scenes(count: usize) -> Vec<Scene> {
     read_scenarios(&data("womd/real6/scenarios.tfrecord"))
@@ -26,13 +26,6 @@ fn real_scenes(count: usize) -> Vec<Scene> {
         .take(count)
         .map(|s| scenario_to_scene(s, &PolylineChunking::default()).unwrap())
         .collect()
-}
-
-fn tokens_of(scene: &Scene, config: &AmpConfig) -> SceneTokens {
-    let SceneMap::Inline(map) = &scene.map else {
-        panic!()
-    };
-    SceneTokens::new(scene, map, config)
 }
 
 /// A plausible future for every focal agent: its current velocity, turning slowly.
@@ -62,18 +55,6 @@ fn network(config: &AmpConfig, seed: u64) -> (AmpNetwork, Device) {
         AmpNetwork::new(config, &Anchors::spread(config), &device),
         device,
     )
-}
-
-fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.try_into_vec_as::<f32>().unwrap()
-}
-
-fn max_difference(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 fn forced(
@@ -348,17 +329,6 @@ fn predictions_move_with_the_scene() {
         worst < 1e-3,
         "predictions off by {worst} m after a rigid motion"
     );
-}
-
-/// A deterministic shuffle (a fixed-seed Fisher-Yates).
-fn shuffle<T>(items: &mut [T], seed: u64) {
-    let mut state = seed;
-    for i in (1..items.len()).rev() {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        items.swap(i, (state >> 33) as usize % (i + 1));
-    }
 }
 
 #[test]

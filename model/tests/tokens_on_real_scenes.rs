@@ -11,7 +11,7 @@ use amp_model::{
     tokens::{AgentToken, MapToken, Pose, SceneTokens},
     womd::{read_scenarios, scenario_to_scene},
 };
-use common::{data, transformed};
+use common::{data, shuffle, transformed};
 
 fn real_scenes() -> Vec<Scene> {
     [
@@ -95,17 +95,6 @@ fn token_features_and_relative_poses_are_se2_invariant() {
             );
             assert!(close(&r, &rm, 1e-3), "{}: relative poses changed", scene.id);
         }
-    }
-}
-
-/// A deterministic shuffle (a fixed-seed Fisher-Yates).
-fn shuffle<T>(items: &mut [T], seed: u64) {
-    let mut state = seed;
-    for i in (1..items.len()).rev() {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        items.swap(i, (state >> 33) as usize % (i + 1));
     }
 }
 

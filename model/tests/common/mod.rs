@@ -7,9 +7,11 @@
 use std::path::PathBuf;
 
 use amp_model::{
+    config::AmpConfig,
     scene::{Scene, SceneMap},
-    tokens::Pose,
+    tokens::{Pose, SceneTokens},
 };
+use burn::prelude::*;
 
 pub(crate) fn data(relative: &str) -> PathBuf {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -42,4 +44,34 @@ pub(crate) fn transformed(scene: &Scene, motion: Pose) -> Scene {
         }
     }
     out
+}
+
+pub(crate) fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.try_into_vec_as::<f32>().unwrap()
+}
+
+pub(crate) fn max_difference(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// A deterministic shuffle (a fixed-seed Fisher-Yates).
+pub(crate) fn shuffle<T>(items: &mut [T], seed: u64) {
+    let mut state = seed;
+    for i in (1..items.len()).rev() {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        items.swap(i, (state >> 33) as usize % (i + 1));
+    }
+}
+
+pub(crate) fn tokens_of(scene: &Scene, config: &AmpConfig) -> SceneTokens {
+    let SceneMap::Inline(map) = &scene.map else {
+        panic!()
+    };
+    SceneTokens::new(scene, map, config)
 }
