@@ -42,9 +42,4 @@ impl<'a> Engine<'a> {
     pub fn new(network: &'a AmpNetwork, device: Device) -> Self {
         Self { network, device }
     }
-
-    /// The network it runs.
-    pub fn network(&self) -> &AmpNetwork {
-        self.network
-    }
 }

@@ -105,11 +105,6 @@ impl ContextBatch {
             neighbors,
         }
     }
-
-    /// Rows of the table.
-    pub fn rows(&self) -> usize {
-        self.poses.len()
-    }
 }
 
 /// Puts neighbour rows computed scene by scene (each scene's map rows, then its agent rows)

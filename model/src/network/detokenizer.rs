@@ -202,16 +202,6 @@ impl Detokenizer {
                 .reshape([n, self.future_steps, STATE_VALUES]),
         }
     }
-
-    /// Long anchors `[types * modes, 2]`, for picking positive modes.
-    pub fn long_anchor_points(&self) -> Tensor<2> {
-        self.long_anchors.val()
-    }
-
-    /// Short anchors `[types * short_modes, 2]`.
-    pub fn short_anchor_points(&self) -> Tensor<2> {
-        self.short_anchors.val()
-    }
 }
 
 /// `[n, width]` indices `type * width + j`: each row's block of a per-type table.

@@ -85,13 +85,6 @@ pub struct Map {
     pub polylines: Vec<Polyline>,
 }
 
-impl Map {
-    /// Points over all polylines.
-    pub fn total_points(&self) -> usize {
-        self.polylines.iter().map(|p| p.points.len()).sum()
-    }
-}
-
 /// Where a scene's map comes from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SceneMap {
