@@ -1,7 +1,7 @@
 //! From decoded token-frame values to scene-frame states, and the fuse of eq. 10 applied to
 //! one sequence.
 
-use crate::{tokens::Pose, trajectory::fuse_weights};
+use crate::{network::detokenizer::STATE_VALUES, tokens::Pose, trajectory::fuse_weights};
 
 /// A decoded state `[x, y, cos, sin]` in `frame` as a scene-frame pose.
 pub(super) fn to_scene(frame: &Pose, value: &[f32]) -> Pose {
@@ -11,6 +11,16 @@ pub(super) fn to_scene(frame: &Pose, value: &[f32]) -> Pose {
         y,
         frame.heading + f64::from(value[3]).atan2(f64::from(value[2])),
     )
+}
+
+/// Row `row` of decoded values (`states` states of `STATE_VALUES` each per row), in the
+/// row's token `frame`, as scene-frame poses.
+pub(super) fn row_states(values: &[f32], row: usize, states: usize, frame: &Pose) -> Vec<Pose> {
+    let width = states * STATE_VALUES;
+    values[row * width..(row + 1) * width]
+        .chunks(STATE_VALUES)
+        .map(|v| to_scene(frame, v))
+        .collect()
 }
 
 /// The states of chunk `chunk`: the short-term prediction of its token blended with the

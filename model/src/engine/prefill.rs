@@ -5,7 +5,7 @@ use burn::prelude::*;
 
 use super::{
     Engine, EngineError,
-    fuse::{fuse_chunk, to_scene},
+    fuse::{fuse_chunk, row_states},
     state::{LayerCache, SceneState, Sequence, StepOutput},
 };
 use crate::{
@@ -80,7 +80,6 @@ impl Engine<'_> {
 
         let steps = config.steps_per_token;
         let future = config.future_steps();
-        let per_state = crate::network::detokenizer::STATE_VALUES;
         let mut results = Vec::with_capacity(scenes.len());
         let mut r = 0;
         for (s, ((scene, horizon), rows)) in scenes.iter().zip(observed).enumerate() {
@@ -98,17 +97,8 @@ impl Engine<'_> {
             for (a, focal) in scene.focal.iter().enumerate() {
                 let frame = rows.agent_keys(a).last().map_or(focal.current, |k| k.pose);
                 for mode in 0..modes {
-                    let short_states: Vec<_> = short
-                        [r * steps * per_state..(r + 1) * steps * per_state]
-                        .chunks(per_state)
-                        .map(|v| to_scene(&frame, v))
-                        .collect();
-                    let long_states: Vec<_> = long
-                        [r * future * per_state..(r + 1) * future * per_state]
-                        .chunks(per_state)
-                        .map(|v| to_scene(&frame, v))
-                        .collect();
-                    let long = vec![long_states];
+                    let short_states = row_states(&short, r, steps, &frame);
+                    let long = vec![row_states(&long, r, future, &frame)];
                     sequences.push(Sequence {
                         states: fuse_chunk(&short_states, &long, 0, config.fuse_tau),
                         long,

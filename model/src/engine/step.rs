@@ -4,13 +4,13 @@ use burn::prelude::*;
 
 use super::{
     Engine, EngineError,
-    fuse::{fuse_chunk, to_scene},
+    fuse::{fuse_chunk, row_states},
     prefill::values,
     state::{SceneState, StepOutput},
 };
 use crate::{
     network::{
-        detokenizer::{Anchors, STATE_VALUES},
+        detokenizer::Anchors,
         int_tensor,
         queries::{Key, QueryLists, context_table},
     },
@@ -100,12 +100,7 @@ impl Engine<'_> {
                 } else {
                     sequence.states[(chunk - 1) * steps - 1]
                 };
-                let (pose, token_states, token_mask) =
-                    focal.future_token(previous, last).unwrap_or((
-                        previous,
-                        vec![0.0; steps * crate::tokens::AGENT_FEATURES],
-                        vec![false; steps],
-                    ));
+                let (pose, token_states, token_mask) = focal.future_token(previous, last);
                 let mut keys: Vec<Key> = scene.observed[agent]
                     .iter()
                     .map(|k| Key {
@@ -177,14 +172,8 @@ impl Engine<'_> {
             for (q, sequence) in scene.sequences.iter_mut().enumerate() {
                 let r = row + q;
                 let frame = frames[r];
-                let to_states = |values: &[f32], n: usize| -> Vec<Pose> {
-                    values[r * n * STATE_VALUES..(r + 1) * n * STATE_VALUES]
-                        .chunks(STATE_VALUES)
-                        .map(|v| to_scene(&frame, v))
-                        .collect()
-                };
-                let short_states = to_states(&short, steps);
-                sequence.long.push(to_states(&long, future));
+                let short_states = row_states(&short, r, steps, &frame);
+                sequence.long.push(row_states(&long, r, future, &frame));
                 sequence.token_poses.push(frame);
                 sequence.logit = logits[r * config.modes + q % scene_modes];
                 let fused = fuse_chunk(&short_states, &sequence.long, chunk, config.fuse_tau);

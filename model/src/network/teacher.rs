@@ -98,9 +98,7 @@ impl AmpNetwork {
                         future[u * steps - 1]
                     };
                     let chunk = &future[u * steps..(u + 1) * steps];
-                    let (pose, token_states, token_mask) = focal
-                        .future_token(previous, chunk)
-                        .unwrap_or((previous, vec![0.0; token_len(&config)], vec![false; steps]));
+                    let (pose, token_states, token_mask) = focal.future_token(previous, chunk);
                     let row = lists.len();
                     let t = config.history_tokens + u;
                     keys.push(Key {
@@ -145,8 +143,4 @@ impl AmpNetwork {
             tokens: predicting,
         }
     }
-}
-
-fn token_len(config: &crate::config::AmpConfig) -> usize {
-    config.steps_per_token * crate::tokens::AGENT_FEATURES
 }

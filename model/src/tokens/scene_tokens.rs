@@ -8,7 +8,7 @@
 use std::cmp::Ordering;
 
 use super::{
-    features::{agent_token, future_states, map_token},
+    features::{AGENT_FEATURES, agent_token, future_states, map_token},
     geometry::Pose,
 };
 use crate::{
@@ -61,14 +61,15 @@ pub struct FocalAgent {
 
 impl FocalAgent {
     /// The token of `poses` (one interval at 10 Hz) following `previous`: the input of the next
-    /// decoder step, whether the poses are predicted or, in training, the ground truth.
-    pub fn future_token(
-        &self,
-        previous: Pose,
-        poses: &[Pose],
-    ) -> Option<(Pose, Vec<f32>, Vec<bool>)> {
+    /// decoder step, whether the poses are predicted or, in training, the ground truth. Every
+    /// future state is valid; an empty interval gives a fully masked token at `previous`.
+    pub fn future_token(&self, previous: Pose, poses: &[Pose]) -> (Pose, Vec<f32>, Vec<bool>) {
         let states = future_states(previous, poses, STEP_SECONDS);
-        agent_token(&states, self.kind, self.length, self.width)
+        agent_token(&states, self.kind, self.length, self.width).unwrap_or((
+            previous,
+            vec![0.0; states.len() * AGENT_FEATURES],
+            vec![false; states.len()],
+        ))
     }
 }
 
