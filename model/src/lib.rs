@@ -5,9 +5,12 @@
 //!   `amp.v1` protos with errors that name the offending field and the limit it broke.
 //! - [`womd`]: Waymo Open Motion Dataset I/O: TFRecord framing, `Scenario` to [`scene::Scene`],
 //!   and challenge submissions.
+//! - [`baseline`]: constant-velocity and constant-turn-rate baselines, as submissions.
 //! - [`config`]: every hyper-parameter of the network, with the `tiny`, `small` and `paper`
 //!   presets.
 //! - [`network`]: the AMP network's modules in burn, and its teacher-forced forward.
+//! - [`metrics`]: the official WOMD motion metrics (minADE, minFDE, miss rate, overlap rate,
+//!   mAP), reproduced to the official op's outputs.
 //! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
 //! - [`synthetic`]: WOMD-like scenes of exact sizes, for benchmarks and load tests.
@@ -16,9 +19,11 @@
 //! - [`trajectory`]: the fuse of short- and long-term predictions and the NMS that picks the
 //!   returned trajectories.
 
+pub mod baseline;
 pub mod config;
 pub mod engine;
 pub mod flops;
+pub mod metrics;
 pub mod network;
 pub mod scene;
 pub mod synthetic;

@@ -60,6 +60,30 @@ pub fn sample_trajectory(states: &[[f32; 2]]) -> Option<pb::Trajectory> {
     })
 }
 
+/// A motion-prediction submission of single-object predictions, one entry per scenario id.
+pub fn motion_submission(
+    method: &str,
+    scenarios: Vec<(String, Vec<pb::SingleObjectPrediction>)>,
+) -> pb::MotionChallengeSubmission {
+    use pb::challenge_scenario_predictions::PredictionSet;
+    pb::MotionChallengeSubmission {
+        scenario_predictions: scenarios
+            .into_iter()
+            .map(|(id, predictions)| pb::ChallengeScenarioPredictions {
+                scenario_id: Some(id),
+                prediction_set: Some(PredictionSet::SinglePredictions(pb::PredictionSet {
+                    predictions,
+                })),
+            })
+            .collect(),
+        submission_type: Some(
+            pb::motion_challenge_submission::SubmissionType::MotionPrediction as i32,
+        ),
+        unique_method_name: Some(method.to_owned()),
+        ..Default::default()
+    }
+}
+
 /// Every single-object trajectory must hold exactly 16 finite positions.
 fn check(submission: &pb::MotionChallengeSubmission, file: &str) -> Result<(), WomdError> {
     use pb::challenge_scenario_predictions::PredictionSet;

@@ -2,8 +2,10 @@
 //! (inspecting data, benchmarking the engine; simulating, training and evaluating as they
 //! land).
 
+mod baseline;
 mod bench;
 mod inspect;
+mod metrics;
 
 use std::process::ExitCode;
 
@@ -32,6 +34,10 @@ enum Command {
     Inspect(inspect::Args),
     /// Time the inference engine on generated WOMD-like scenes (random weights).
     Bench(bench::Args),
+    /// Score a challenge submission with the official WOMD motion metrics.
+    Metrics(metrics::Args),
+    /// Write a kinematic baseline's predictions as a challenge submission.
+    Baseline(baseline::Args),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +45,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Metrics(args) => metrics::run(&args),
+        Command::Baseline(args) => baseline::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
