@@ -14,6 +14,7 @@
 //! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
 //! - [`synthetic`]: WOMD-like scenes of exact sizes, for benchmarks and load tests.
+//! - [`training`]: samples, anchors, the eq. 11 objective and the training loop.
 //! - [`tokens`]: a scene cut into the token tables the network reads, in plain Rust.
 //! - [`weights`]: weights files that carry their config, format version and checksum.
 //! - [`trajectory`]: the fuse of short- and long-term predictions and the NMS that picks the
@@ -28,6 +29,7 @@ pub mod network;
 pub mod scene;
 pub mod synthetic;
 pub mod tokens;
+pub mod training;
 pub mod trajectory;
 pub mod weights;
 pub mod womd;

@@ -30,6 +30,15 @@ pub struct AmpNetwork {
     config: AmpConfig,
 }
 
+/// Touches every float parameter, which runs its pending initialiser.
+struct Materialize;
+
+impl burn::module::ModuleVisitor for Materialize {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let _ = param.val();
+    }
+}
+
 /// The output of the decoder stack.
 #[derive(Clone, Debug)]
 pub struct DecoderOutput {
@@ -42,9 +51,12 @@ pub struct DecoderOutput {
 
 impl AmpNetwork {
     /// A network with fresh weights around `anchors`.
+    /// Parameters are drawn from the device's generator here, at construction: burn
+    /// initialises lazily, on first use, and a draw that happens whenever some later code first
+    /// touches a weight would make a seeded network depend on what ran in between.
     pub fn new(config: &AmpConfig, anchors: &Anchors, device: &Device) -> Self {
         let tokens = config.history_tokens + config.future_tokens;
-        Self {
+        let network = Self {
             pose: PoseEncodingConfig::new(config.fourier_bands, config.pose_hidden).init(device),
             context: ContextEncoder::new(config, device),
             decoder: (0..config.decoder_layers)
@@ -57,7 +69,9 @@ impl AmpNetwork {
             .init([tokens, config.hidden], device),
             detokenizer: Detokenizer::new(config, anchors, device),
             config: config.clone(),
-        }
+        };
+        network.visit(&mut Materialize);
+        network
     }
 
     /// The hyper-parameters.
@@ -72,9 +86,20 @@ impl AmpNetwork {
 
     /// Encodes the context of several scenes in one batch and hands back each scene's part.
     pub fn encode_context(&self, scenes: &[&SceneTokens], device: &Device) -> Vec<SceneContext> {
+        self.encode_context_with_dense(scenes, device).0
+    }
+
+    /// [`Self::encode_context`], plus the dense future head's output: `[context agent tokens,
+    /// future_steps * 2]`, scene-major in each scene's `context_agents` order (`None` when no
+    /// scene has a context agent). Training regresses it; inference has no use for it.
+    pub fn encode_context_with_dense(
+        &self,
+        scenes: &[&SceneTokens],
+        device: &Device,
+    ) -> (Vec<SceneContext>, Option<Tensor<2>>) {
         let batch = ContextBatch::new(scenes, &self.config);
         let encoded = self.context.forward(&batch, &self.pose, device);
-        batch
+        let contexts = batch
             .scenes
             .iter()
             .map(|rows| {
@@ -93,7 +118,8 @@ impl AmpNetwork {
                     map_rows: rows.map.len(),
                 }
             })
-            .collect()
+            .collect();
+        (contexts, encoded.dense_future)
     }
 
     /// Encodes agent tokens (`tokens x steps_per_token x AGENT_FEATURES` states and their mask)

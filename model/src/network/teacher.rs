@@ -48,6 +48,9 @@ pub struct TeacherForced {
     pub decoded: Decoded,
     /// `[rows, hidden]` decoder output features.
     pub features: Tensor<2>,
+    /// The context encoder's dense future of every context agent token (see
+    /// [`AmpNetwork::encode_context_with_dense`]).
+    pub dense_future: Option<Tensor<2>>,
 }
 
 impl AmpNetwork {
@@ -60,7 +63,7 @@ impl AmpNetwork {
     ) -> TeacherForced {
         let config = self.config().clone();
         let token_list: Vec<&SceneTokens> = scenes.iter().map(|s| s.tokens).collect();
-        let contexts = self.encode_context(&token_list, device);
+        let (contexts, dense_future) = self.encode_context_with_dense(&token_list, device);
         let (table, offsets) =
             context_table(&contexts.iter().collect::<Vec<_>>(), device, config.hidden);
         let mut lists = QueryLists::new(&config);
@@ -141,6 +144,7 @@ impl AmpNetwork {
                 .decode(features.clone(), types, int_tensor(modes, device)),
             features,
             tokens: predicting,
+            dense_future,
         }
     }
 }
