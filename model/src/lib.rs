@@ -13,6 +13,7 @@
 //!   mAP), reproduced to the official op's outputs.
 //! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
+//! - [`sumo`]: training data simulated with Eclipse SUMO, cut into WOMD scenarios.
 //! - [`synthetic`]: WOMD-like scenes of exact sizes, for benchmarks and load tests.
 //! - [`training`]: samples, anchors, the eq. 11 objective and the training loop.
 //! - [`tokens`]: a scene cut into the token tables the network reads, in plain Rust.
@@ -27,6 +28,7 @@ pub mod flops;
 pub mod metrics;
 pub mod network;
 pub mod scene;
+pub mod sumo;
 pub mod synthetic;
 pub mod tokens;
 pub mod training;

@@ -157,6 +157,20 @@ impl TrajectoryType {
     /// Buckets in the official order.
     pub(super) const COUNT: usize = 8;
 
+    /// Its name in reports.
+    pub(super) fn label(self) -> &'static str {
+        match self {
+            Self::Stationary => "stationary",
+            Self::Straight => "straight",
+            Self::StraightLeft => "straight_left",
+            Self::StraightRight => "straight_right",
+            Self::LeftUTurn => "left_u_turn",
+            Self::LeftTurn => "left_turn",
+            Self::RightUTurn => "right_u_turn",
+            Self::RightTurn => "right_turn",
+        }
+    }
+
     /// The bucket index; right U-turns are scored with right turns.
     pub(super) fn bucket(self) -> usize {
         match self {

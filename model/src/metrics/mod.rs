@@ -40,6 +40,13 @@ pub struct MetricsError {
     pub problem: String,
 }
 
+/// How a track moves from the current step to its last valid state, as the official metrics
+/// bucket it for mAP: `stationary`, `straight`, `straight_left`, `straight_right`, `left_turn`,
+/// `right_turn`, `left_u_turn`, `right_u_turn`; `None` without a valid current and later state.
+pub fn trajectory_label(config: &MetricsConfig, track: &pb::Track) -> Option<&'static str> {
+    ground_truth::classify(config, &GtTrack::of(track)).map(ground_truth::TrajectoryType::label)
+}
+
 /// Scores `submission` against `scenarios` (every predicted scenario must be among them;
 /// scenarios without predictions are not scored, as in the official op).
 pub fn compute_metrics(

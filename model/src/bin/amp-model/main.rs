@@ -6,6 +6,7 @@ mod baseline;
 mod bench;
 mod inspect;
 mod metrics;
+mod sumo;
 
 use std::process::ExitCode;
 
@@ -34,6 +35,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Time the inference engine on generated WOMD-like scenes (random weights).
     Bench(bench::Args),
+    /// Simulate city traffic with Eclipse SUMO and cut it into train/validation WOMD scenarios.
+    Sumo(sumo::Args),
     /// Score a challenge submission with the official WOMD motion metrics.
     Metrics(metrics::Args),
     /// Write a kinematic baseline's predictions as a challenge submission.
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Metrics(args) => metrics::run(&args),
+        Command::Sumo(args) => sumo::run(&args),
         Command::Baseline(args) => baseline::run(&args),
     };
     match result {

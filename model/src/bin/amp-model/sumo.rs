@@ -1,0 +1,150 @@
+//! `amp-model sumo --out DIR --train-networks N --val-networks M --seed S`.
+
+use std::{collections::BTreeMap, path::PathBuf};
+
+use amp_model::{
+    metrics::{MetricsConfig, trajectory_label},
+    sumo::{SumoOptions, scenes::Cutting, simulate_network},
+    womd::tfrecord,
+};
+use anyhow::Context;
+use prost::Message;
+use serde::Serialize;
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct Args {
+    /// Output directory: `train.tfrecord`, `val.tfrecord`, `manifest.json`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Random networks simulated for the training split.
+    #[arg(long, default_value_t = 8)]
+    train_networks: usize,
+    /// Random networks (never seen in training) for the validation split.
+    #[arg(long, default_value_t = 2)]
+    val_networks: usize,
+    /// Seed of everything.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Simulated seconds per network.
+    #[arg(long, default_value_t = 300.0)]
+    duration: f64,
+    /// Vehicle and bicycle departures per simulated minute.
+    #[arg(long, default_value_t = 90.0)]
+    vehicles_per_minute: f64,
+    /// Pedestrian departures per simulated minute.
+    #[arg(long, default_value_t = 45.0)]
+    persons_per_minute: f64,
+    /// Seconds between two window starts.
+    #[arg(long, default_value_t = 3.0)]
+    stride: f64,
+    /// Scenes (ego vehicles at least 60 m apart) per window.
+    #[arg(long, default_value_t = 2)]
+    egos_per_window: usize,
+    /// Directory of the SUMO binaries (default: `$SUMO_HOME/bin`, else the `PATH`).
+    #[arg(long, env = "AMP_SUMO_BIN")]
+    sumo_bin: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct NetworkEntry {
+    split: String,
+    index: usize,
+    network_seed: u64,
+    netgenerate: Vec<String>,
+    scenes: usize,
+}
+
+#[derive(Serialize, Default)]
+struct SplitSummary {
+    scenes: usize,
+    tracks: usize,
+    tracks_to_predict: BTreeMap<String, usize>,
+    labels: BTreeMap<String, usize>,
+}
+
+#[derive(Serialize)]
+struct Manifest {
+    seed: u64,
+    duration_seconds: f64,
+    vehicles_per_minute: f64,
+    persons_per_minute: f64,
+    networks: Vec<NetworkEntry>,
+    splits: BTreeMap<String, SplitSummary>,
+    /// Per scenario: the label of each track to predict, by track id.
+    labels: BTreeMap<String, BTreeMap<i32, String>>,
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let cutting = Cutting {
+        warmup_steps: 300,
+        stride_steps: (args.stride * 10.0).round().max(1.0) as usize,
+        egos_per_window: args.egos_per_window,
+        ego_spacing: 60.0,
+        track_radius: 60.0,
+        predict_radius: 40.0,
+        map_radius: 80.0,
+        max_tracks: 96,
+    };
+    let metrics = MetricsConfig::challenge();
+    let mut manifest = Manifest {
+        seed: args.seed,
+        duration_seconds: args.duration,
+        vehicles_per_minute: args.vehicles_per_minute,
+        persons_per_minute: args.persons_per_minute,
+        networks: Vec::new(),
+        splits: BTreeMap::new(),
+        labels: BTreeMap::new(),
+    };
+    for (split, networks) in [("train", args.train_networks), ("val", args.val_networks)] {
+        let options = SumoOptions {
+            seed: args.seed,
+            split: split.to_owned(),
+            duration: args.duration,
+            demand_per_minute: (args.vehicles_per_minute, args.persons_per_minute),
+            cutting,
+            bin_dir: args.sumo_bin.clone(),
+        };
+        let mut records = Vec::new();
+        let summary = manifest.splits.entry(split.to_owned()).or_default();
+        for index in 0..networks {
+            let started = std::time::Instant::now();
+            let result = simulate_network(&options, index)?;
+            eprintln!(
+                "{split} network {index}: {} scenes in {:.1} s",
+                result.scenarios.len(),
+                started.elapsed().as_secs_f64()
+            );
+            for scenario in &result.scenarios {
+                summary.scenes += 1;
+                summary.tracks += scenario.tracks.len();
+                let mut labels = BTreeMap::new();
+                for required in &scenario.tracks_to_predict {
+                    let track = &scenario.tracks[required.track_index() as usize];
+                    let kind = track.object_type().as_str_name().to_owned();
+                    *summary.tracks_to_predict.entry(kind).or_default() += 1;
+                    let label = trajectory_label(&metrics, track).unwrap_or("unknown");
+                    *summary.labels.entry(label.to_owned()).or_default() += 1;
+                    labels.insert(track.id(), label.to_owned());
+                }
+                manifest.labels.insert(scenario.scenario_id().to_owned(), labels);
+                records.push(scenario.encode_to_vec());
+            }
+            manifest.networks.push(NetworkEntry {
+                split: split.to_owned(),
+                index,
+                network_seed: result.network_seed,
+                netgenerate: result.netgenerate,
+                scenes: result.scenarios.len(),
+            });
+        }
+        let path = args.out.join(format!("{split}.tfrecord"));
+        tfrecord::write_file(&path, records.iter().map(Vec::as_slice))
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("{split}: {} scenes written to {}", records.len(), path.display());
+    }
+    let path = args.out.join("manifest.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&manifest)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
