@@ -12,6 +12,7 @@
 //! - [`metrics`]: the official WOMD motion metrics (minADE, minFDE, miss rate, overlap rate,
 //!   mAP), reproduced to the official op's outputs.
 //! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
+//! - [`evaluation`]: a model's predictions over scenarios as submissions, and scene pictures.
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
 //! - [`sumo`]: training data simulated with Eclipse SUMO, cut into WOMD scenarios.
 //! - [`synthetic`]: WOMD-like scenes of exact sizes, for benchmarks and load tests.
@@ -24,6 +25,7 @@
 pub mod baseline;
 pub mod config;
 pub mod engine;
+pub mod evaluation;
 pub mod flops;
 pub mod metrics;
 pub mod network;

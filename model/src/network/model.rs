@@ -79,6 +79,13 @@ impl AmpNetwork {
         &self.config
     }
 
+    /// The same weights with another fuse exponent (eq. 10): the fuse is not learned, so
+    /// trying another needs no retraining.
+    pub fn with_fuse_tau(mut self, tau: f64) -> Self {
+        self.config.fuse_tau = tau;
+        self
+    }
+
     /// The detokenizer.
     pub fn detokenizer(&self) -> &Detokenizer {
         &self.detokenizer

@@ -63,9 +63,9 @@ pub fn read_fcd(
         let fields: Vec<&str> = line.split(';').collect();
         let get = |i: usize| fields.get(i).copied().unwrap_or("");
         let number = |i: usize| {
-            get(i)
-                .parse::<f64>()
-                .map_err(|_| SumoError::Parse(format!("FCD line {}: bad number {:?}", n + 2, get(i))))
+            get(i).parse::<f64>().map_err(|_| {
+                SumoError::Parse(format!("FCD line {}: bad number {:?}", n + 2, get(i)))
+            })
         };
         if get(id).is_empty() {
             continue;
@@ -112,7 +112,10 @@ mod tests {
         assert!(s.heading.abs() < 1e-12);
         let bus = timelines["veh:v2"].states[&1];
         assert!((bus.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-        assert!((bus.y + 6.0).abs() < 1e-9, "north-facing bus centre 6 m behind its front");
+        assert!(
+            (bus.y + 6.0).abs() < 1e-9,
+            "north-facing bus centre 6 m behind its front"
+        );
         assert!(read_fcd("time;id\n0;v\n", "", 0.1, &mut timelines).is_err());
     }
 }

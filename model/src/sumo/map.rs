@@ -108,7 +108,11 @@ pub fn crop(elements: &[MapElement], centre: [f64; 2], radius: f64) -> Vec<pb::M
             continue;
         }
         let mut run: Vec<[f64; 2]> = Vec::new();
-        for p in element.points.iter().chain(std::iter::once(&[f64::NAN, f64::NAN])) {
+        for p in element
+            .points
+            .iter()
+            .chain(std::iter::once(&[f64::NAN, f64::NAN]))
+        {
             if inside(p) {
                 run.push(*p);
             } else {

@@ -17,7 +17,11 @@ pub mod map;
 pub mod net;
 pub mod scenes;
 
-use std::{collections::HashMap, path::{Path, PathBuf}, process::Command};
+use std::{
+    collections::HashMap,
+    path::{Path, PathBuf},
+    process::Command,
+};
 
 use crate::{training::sample::mix, womd::pb};
 use demand::{Demand, trips_xml, types_xml};
@@ -81,7 +85,10 @@ const STEP_SECONDS: f64 = 0.1;
 
 /// Simulates network `index` of the split and cuts it into scenarios.
 pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkScenes, SumoError> {
-    let split_key = options.split.bytes().fold(0u64, |h, b| mix(h ^ u64::from(b)));
+    let split_key = options
+        .split
+        .bytes()
+        .fold(0u64, |h, b| mix(h ^ u64::from(b)));
     let network_seed = mix(options.seed ^ mix(split_key ^ index as u64));
     let dir = tempfile::tempdir().map_err(|source| SumoError::Io {
         path: std::env::temp_dir(),
@@ -118,7 +125,10 @@ pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkSc
         until: (options.duration - 20.0).max(1.0),
     };
     write(&path("types.add.xml"), &types_xml())?;
-    write(&path("trips.xml"), &trips_xml(&network, &demand, network_seed))?;
+    write(
+        &path("trips.xml"),
+        &trips_xml(&network, &demand, network_seed),
+    )?;
     let seed_arg = format!("--seed={}", network_seed % 1_000_000);
     run(
         options,
@@ -158,12 +168,29 @@ pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkSc
         ],
     )?;
     let mut timelines = HashMap::new();
-    fcd::read_fcd(&read(&path("vehicles.csv"))?, "v:", STEP_SECONDS, &mut timelines)?;
-    fcd::read_fcd(&read(&path("persons.csv"))?, "p:", STEP_SECONDS, &mut timelines)?;
+    fcd::read_fcd(
+        &read(&path("vehicles.csv"))?,
+        "v:",
+        STEP_SECONDS,
+        &mut timelines,
+    )?;
+    fcd::read_fcd(
+        &read(&path("persons.csv"))?,
+        "p:",
+        STEP_SECONDS,
+        &mut timelines,
+    )?;
     let elements = map::map_elements(&network);
     let steps = (options.duration / STEP_SECONDS).round() as usize;
     let prefix = format!("sumo-{}-{index:03}", options.split);
-    let scenarios = scenes::cut_scenes(&timelines, steps, &elements, &options.cutting, &prefix, network_seed);
+    let scenarios = scenes::cut_scenes(
+        &timelines,
+        steps,
+        &elements,
+        &options.cutting,
+        &prefix,
+        network_seed,
+    );
     Ok(NetworkScenes {
         network_seed,
         netgenerate,
@@ -207,7 +234,15 @@ fn run(options: &SumoOptions, tool: &str, args: &[String]) -> Result<(), SumoErr
         return Ok(());
     }
     let stderr = String::from_utf8_lossy(&output.stderr);
-    let tail: String = stderr.lines().rev().take(5).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n");
+    let tail: String = stderr
+        .lines()
+        .rev()
+        .take(5)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect::<Vec<_>>()
+        .join("\n");
     Err(SumoError::Tool {
         tool: tool.to_owned(),
         message: format!("{}: {tail}", output.status),

@@ -65,7 +65,9 @@ impl Edge {
 
     /// Length of the first lane, metres.
     pub fn length(&self) -> f64 {
-        self.lanes.first().map_or(0.0, |l| polyline_length(&l.shape))
+        self.lanes
+            .first()
+            .map_or(0.0, |l| polyline_length(&l.shape))
     }
 }
 
@@ -82,7 +84,11 @@ impl Network {
         let doc = roxmltree::Document::parse(text)
             .map_err(|e| SumoError::Parse(format!("network: {e}")))?;
         let mut edges = Vec::new();
-        for edge in doc.root_element().children().filter(|n| n.has_tag_name("edge")) {
+        for edge in doc
+            .root_element()
+            .children()
+            .filter(|n| n.has_tag_name("edge"))
+        {
             let kind = match edge.attribute("function") {
                 None | Some("normal") => EdgeKind::Normal,
                 Some("internal") => EdgeKind::Internal,

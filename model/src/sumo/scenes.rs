@@ -11,11 +11,7 @@ use super::{
     fcd::{FcdState, Timeline},
     map::{MapElement, crop},
 };
-use crate::{
-    scene::MAX_FOCAL_AGENTS,
-    training::sample::mix,
-    womd::pb,
-};
+use crate::{scene::MAX_FOCAL_AGENTS, training::sample::mix, womd::pb};
 
 /// Steps of one scenario.
 pub const WINDOW_STEPS: usize = 91;
@@ -101,7 +97,9 @@ pub fn cut_scenes(
             if chosen.len() >= cutting.egos_per_window {
                 break;
             }
-            let Some(e) = objects[ego].at(now) else { continue };
+            let Some(e) = objects[ego].at(now) else {
+                continue;
+            };
             let centre = [e.x, e.y];
             if chosen
                 .iter()
@@ -122,7 +120,9 @@ pub fn cut_scenes(
 }
 
 fn hash(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -144,7 +144,8 @@ fn scenario(
             let closest = (start..start + WINDOW_STEPS)
                 .filter_map(|s| o.at(s).map(distance))
                 .fold(f64::INFINITY, f64::min);
-            (closest <= cutting.track_radius || i == ego).then_some((if i == ego { -1.0 } else { closest }, i))
+            (closest <= cutting.track_radius || i == ego)
+                .then_some((if i == ego { -1.0 } else { closest }, i))
         })
         .collect();
     near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));

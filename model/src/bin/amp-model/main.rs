@@ -4,9 +4,11 @@
 
 mod baseline;
 mod bench;
+mod eval;
 mod inspect;
 mod metrics;
 mod sumo;
+mod train;
 
 use std::process::ExitCode;
 
@@ -37,6 +39,10 @@ enum Command {
     Bench(bench::Args),
     /// Simulate city traffic with Eclipse SUMO and cut it into train/validation WOMD scenarios.
     Sumo(sumo::Args),
+    /// Train a model on WOMD scenarios (checkpoints, resume, loss curve).
+    Train(train::Args),
+    /// Predict scenarios with a model and score it next to the baselines; render scenes.
+    Eval(eval::Args),
     /// Score a challenge submission with the official WOMD motion metrics.
     Metrics(metrics::Args),
     /// Write a kinematic baseline's predictions as a challenge submission.
@@ -50,6 +56,8 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(&args),
         Command::Metrics(args) => metrics::run(&args),
         Command::Sumo(args) => sumo::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
         Command::Baseline(args) => baseline::run(&args),
     };
     match result {

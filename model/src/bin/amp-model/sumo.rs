@@ -75,7 +75,8 @@ struct Manifest {
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let cutting = Cutting {
         warmup_steps: 300,
         stride_steps: (args.stride * 10.0).round().max(1.0) as usize,
@@ -127,7 +128,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                     *summary.labels.entry(label.to_owned()).or_default() += 1;
                     labels.insert(track.id(), label.to_owned());
                 }
-                manifest.labels.insert(scenario.scenario_id().to_owned(), labels);
+                manifest
+                    .labels
+                    .insert(scenario.scenario_id().to_owned(), labels);
                 records.push(scenario.encode_to_vec());
             }
             manifest.networks.push(NetworkEntry {
@@ -141,7 +144,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let path = args.out.join(format!("{split}.tfrecord"));
         tfrecord::write_file(&path, records.iter().map(Vec::as_slice))
             .with_context(|| format!("writing {}", path.display()))?;
-        eprintln!("{split}: {} scenes written to {}", records.len(), path.display());
+        eprintln!(
+            "{split}: {} scenes written to {}",
+            records.len(),
+            path.display()
+        );
     }
     let path = args.out.join("manifest.json");
     std::fs::write(&path, serde_json::to_string_pretty(&manifest)?)
