@@ -10,6 +10,7 @@
 use crate::womd::{
     pb,
     submission::{SUBMISSION_POINTS, SUBMISSION_STRIDE, motion_submission, sample_trajectory},
+    tracks_to_predict,
 };
 
 /// One kinematic hypothesis.
@@ -82,14 +83,7 @@ impl Baseline {
             .iter()
             .map(|scenario| {
                 let current = usize::try_from(scenario.current_time_index()).unwrap_or(0);
-                let predictions = scenario
-                    .tracks_to_predict
-                    .iter()
-                    .filter_map(|r| {
-                        usize::try_from(r.track_index())
-                            .ok()
-                            .and_then(|i| scenario.tracks.get(i))
-                    })
+                let predictions = tracks_to_predict(scenario)
                     .map(|track| self.predict(track, current))
                     .collect();
                 (scenario.scenario_id().to_owned(), predictions)

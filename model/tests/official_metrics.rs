@@ -23,17 +23,18 @@ fn computed(set: &str) -> MetricsReport {
     compute_metrics(&MetricsConfig::challenge(), &scenarios, &submission).unwrap()
 }
 
-fn assert_reproduces(set: &str) {
-    let (want, got) = (expected(set), computed(set));
-    assert_eq!(got.config, want.config, "the challenge configuration");
-    assert_eq!(got.scenario_ids, want.scenario_ids);
-    assert_eq!(got.metrics.len(), want.metrics.len());
+/// Every metric of every breakdown that is more than 1e-4 off the official value.
+fn differences(
+    label: &str,
+    got: &std::collections::BTreeMap<String, amp_model::metrics::Breakdown>,
+    want: &std::collections::BTreeMap<String, amp_model::metrics::Breakdown>,
+) -> Vec<String> {
     let mut failures = Vec::new();
-    for (name, w) in &want.metrics {
-        let g = got
-            .metrics
-            .get(name)
-            .unwrap_or_else(|| panic!("{name} missing"));
+    for (name, w) in want {
+        let Some(g) = got.get(name) else {
+            failures.push(format!("{label} {name}: missing"));
+            continue;
+        };
         for (metric, gv, wv) in [
             ("minADE", g.min_ade, w.min_ade),
             ("minFDE", g.min_fde, w.min_fde),
@@ -43,11 +44,20 @@ fn assert_reproduces(set: &str) {
         ] {
             if (gv - wv).abs() > 1e-4 {
                 failures.push(format!(
-                    "{set} {name} {metric}: computed {gv}, official {wv}"
+                    "{label} {name} {metric}: computed {gv}, official {wv}"
                 ));
             }
         }
     }
+    failures
+}
+
+fn assert_reproduces(set: &str) {
+    let (want, got) = (expected(set), computed(set));
+    assert_eq!(got.config, want.config, "the challenge configuration");
+    assert_eq!(got.scenario_ids, want.scenario_ids);
+    assert_eq!(got.metrics.len(), want.metrics.len());
+    let failures = differences(set, &got.metrics, &want.metrics);
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
@@ -186,23 +196,7 @@ fn both_baselines_score_as_the_official_op_scored_them() {
         let got = compute_metrics(&MetricsConfig::challenge(), &scenarios, &submission).unwrap();
         let want = &official.baselines[baseline.name].official;
         assert_eq!(got.metrics.len(), want.len());
-        for (name, w) in want {
-            let g = got.metrics[name];
-            for (metric, gv, wv) in [
-                ("minADE", g.min_ade, w.min_ade),
-                ("minFDE", g.min_fde, w.min_fde),
-                ("MissRate", g.miss_rate, w.miss_rate),
-                ("OverlapRate", g.overlap_rate, w.overlap_rate),
-                ("mAP", g.map, w.map),
-            ] {
-                if (gv - wv).abs() > 1e-4 {
-                    failures.push(format!(
-                        "{} {name} {metric}: computed {gv}, official {wv}",
-                        baseline.name
-                    ));
-                }
-            }
-        }
+        failures.extend(differences(baseline.name, &got.metrics, want));
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 
 use super::predict::ScenarioPrediction;
-use crate::womd::pb;
+use crate::womd::{pb, tracks_to_predict};
 
 /// Pixels per metre.
 const SCALE: f64 = 6.0;
@@ -15,15 +15,7 @@ const MARGIN: f64 = 15.0;
 /// The picture of `scenario` with `prediction` (its tracks to predict in the same order).
 pub fn render_svg(scenario: &pb::Scenario, prediction: &ScenarioPrediction) -> String {
     let current = usize::try_from(scenario.current_time_index()).unwrap_or(0);
-    let focal: Vec<&pb::Track> = scenario
-        .tracks_to_predict
-        .iter()
-        .filter_map(|r| {
-            usize::try_from(r.track_index())
-                .ok()
-                .and_then(|i| scenario.tracks.get(i))
-        })
-        .collect();
+    let focal: Vec<&pb::Track> = tracks_to_predict(scenario).collect();
     let mut points: Vec<[f64; 2]> = focal
         .iter()
         .flat_map(|t| {

@@ -93,9 +93,14 @@ pub struct SceneTokens {
 impl SceneTokens {
     /// Tokenizes a scene whose map has been resolved to `map`.
     pub fn new(scene: &Scene, map: &Map, config: &AmpConfig) -> Self {
+        Self::with_encoded_map(scene, &EncodedMap::new(map, config), config)
+    }
+
+    /// Tokenizes a scene whose map was encoded before.
+    pub fn with_encoded_map(scene: &Scene, map: &EncodedMap, config: &AmpConfig) -> Self {
         let focal: Vec<Pose> = scene.focal_agents().map(current_pose).collect();
         Self {
-            map: map_tokens(map, &focal, config),
+            map: map.nearest(&focal, config),
             context_agents: context_agents(scene, &focal, config),
             focal_history: scene
                 .focal
@@ -136,43 +141,83 @@ fn by_distance_then_features(a: (f64, &[f32]), b: (f64, &[f32])) -> Ordering {
         .then_with(|| a.1.iter().map(quantized).cmp(b.1.iter().map(quantized)))
 }
 
-fn map_tokens(map: &Map, focal: &[Pose], config: &AmpConfig) -> Vec<MapToken> {
-    // Caller polylines may be of any length and spacing: only cut them, never split at gaps.
-    let chunking = PolylineChunking {
-        max_points: config.map_points,
-        max_gap: f64::INFINITY,
-    };
-    let mut tokens: Vec<MapToken> = map
-        .polylines
-        .iter()
-        .flat_map(|polyline| {
-            chunk_polyline(&polyline.points, &chunking)
-                .into_iter()
-                .filter_map(move |chunk| {
-                    let (pose, features, points) =
-                        map_token(&chunk, polyline.kind, config.map_points)?;
-                    let distance = chunk
-                        .iter()
-                        .map(|p| focal_distance(focal, p[0], p[1]))
-                        .fold(f64::INFINITY, f64::min);
-                    Some(MapToken {
-                        pose,
-                        features,
-                        points,
-                        distance,
+/// A map cut into its tokens once, for a map that many requests share (an uploaded map):
+/// each request then only picks the tokens nearest its focal agents.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EncodedMap {
+    chunks: Vec<(MapToken, Vec<[f64; 2]>)>,
+}
+
+impl EncodedMap {
+    /// Cuts and encodes every polyline of `map`. Caller polylines may be of any length and
+    /// spacing: they are only cut, never split at gaps.
+    pub fn new(map: &Map, config: &AmpConfig) -> Self {
+        let chunking = PolylineChunking {
+            max_points: config.map_points,
+            max_gap: f64::INFINITY,
+        };
+        let chunks = map
+            .polylines
+            .iter()
+            .flat_map(|polyline| {
+                chunk_polyline(&polyline.points, &chunking)
+                    .into_iter()
+                    .filter_map(move |chunk| {
+                        let (pose, features, points) =
+                            map_token(&chunk, polyline.kind, config.map_points)?;
+                        let token = MapToken {
+                            pose,
+                            features,
+                            points,
+                            distance: f64::INFINITY,
+                        };
+                        Some((token, chunk))
                     })
-                })
-        })
-        .collect();
-    let order = |a: &MapToken, b: &MapToken| {
-        by_distance_then_features((a.distance, &a.features), (b.distance, &b.features))
-    };
-    if tokens.len() > config.max_map_tokens {
-        tokens.select_nth_unstable_by(config.max_map_tokens - 1, order);
-        tokens.truncate(config.max_map_tokens);
+            })
+            .collect();
+        Self { chunks }
     }
-    tokens.sort_by(order);
-    tokens
+
+    /// Number of map tokens.
+    pub fn tokens(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// Approximate heap bytes held, for memory-bounded caches.
+    pub fn heap_bytes(&self) -> usize {
+        self.chunks
+            .iter()
+            .map(|(t, points)| {
+                std::mem::size_of::<(MapToken, Vec<[f64; 2]>)>()
+                    + t.features.len() * std::mem::size_of::<f32>()
+                    + points.len() * std::mem::size_of::<[f64; 2]>()
+            })
+            .sum()
+    }
+
+    /// The `max_map_tokens` tokens nearest the focal agents, nearest first.
+    fn nearest(&self, focal: &[Pose], config: &AmpConfig) -> Vec<MapToken> {
+        let mut tokens: Vec<MapToken> = self
+            .chunks
+            .iter()
+            .map(|(token, chunk)| MapToken {
+                distance: chunk
+                    .iter()
+                    .map(|p| focal_distance(focal, p[0], p[1]))
+                    .fold(f64::INFINITY, f64::min),
+                ..token.clone()
+            })
+            .collect();
+        let order = |a: &MapToken, b: &MapToken| {
+            by_distance_then_features((a.distance, &a.features), (b.distance, &b.features))
+        };
+        if tokens.len() > config.max_map_tokens {
+            tokens.select_nth_unstable_by(config.max_map_tokens - 1, order);
+            tokens.truncate(config.max_map_tokens);
+        }
+        tokens.sort_by(order);
+        tokens
+    }
 }
 
 fn context_agents(scene: &Scene, focal: &[Pose], config: &AmpConfig) -> Vec<AgentToken> {

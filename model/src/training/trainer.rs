@@ -255,24 +255,7 @@ impl Trainer {
     }
 
     fn step(&mut self, samples: &[&TrainingSample], lr: f64) -> Result<LossParts, TrainingError> {
-        let config = self.network.config().clone();
-        let modes = positive_modes(samples, &self.anchors, &config);
-        let scenes: Vec<TrainingScene<'_>> = samples
-            .iter()
-            .map(|s| TrainingScene {
-                tokens: &s.tokens,
-                futures: &s.futures,
-            })
-            .collect();
-        let output = self.network.teacher_forced(&scenes, &modes, &self.device);
-        let (loss, parts) = objective(
-            samples,
-            &output,
-            &modes,
-            &self.anchors,
-            &config,
-            &self.device,
-        );
+        let (loss, parts) = forward_loss(&self.network, samples, &self.anchors, &self.device);
         if !parts.total.is_finite() {
             return Err(TrainingError::Diverged {
                 step: self.state.steps,
@@ -297,20 +280,10 @@ impl Trainer {
             .first()
             .cloned()
             .unwrap_or_else(|| self.device.clone());
-        let config = network.config().clone();
         let mut parts = Vec::new();
         for batch in samples.chunks(self.options.batch_size.max(1)) {
             let refs: Vec<&TrainingSample> = batch.iter().collect();
-            let modes = positive_modes(&refs, &self.anchors, &config);
-            let scenes: Vec<TrainingScene<'_>> = refs
-                .iter()
-                .map(|s| TrainingScene {
-                    tokens: &s.tokens,
-                    futures: &s.futures,
-                })
-                .collect();
-            let output = network.teacher_forced(&scenes, &modes, &device);
-            parts.push(objective(&refs, &output, &modes, &self.anchors, &config, &device).1);
+            parts.push(forward_loss(&network, &refs, &self.anchors, &device).1);
         }
         Ok(Some(LossParts::mean(&parts)))
     }
@@ -329,6 +302,26 @@ impl Trainer {
             TrainingError::Checkpoint(format!("{}: {e}", dir.join(STATE_FILE).display()))
         })
     }
+}
+
+/// The teacher-forced forward of a batch and its objective.
+fn forward_loss(
+    network: &AmpNetwork,
+    samples: &[&TrainingSample],
+    anchors: &Anchors,
+    device: &Device,
+) -> (Tensor<1>, LossParts) {
+    let config = network.config();
+    let modes = positive_modes(samples, anchors, config);
+    let scenes: Vec<TrainingScene<'_>> = samples
+        .iter()
+        .map(|s| TrainingScene {
+            tokens: &s.tokens,
+            futures: &s.futures,
+        })
+        .collect();
+    let output = network.teacher_forced(&scenes, &modes, device);
+    objective(samples, &output, &modes, anchors, config, device)
 }
 
 fn optimizer(options: &TrainOptions) -> ModuleOptimizer {

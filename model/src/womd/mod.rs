@@ -13,4 +13,4 @@ pub mod tfrecord;
 
 pub use amp_proto::waymo::open_dataset as pb;
 pub use error::WomdError;
-pub use scenario::{decode_scenario, read_scenarios, scenario_to_scene};
+pub use scenario::{decode_scenario, read_scenarios, scenario_to_scene, tracks_to_predict};

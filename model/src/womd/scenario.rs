@@ -36,6 +36,15 @@ pub fn read_scenarios(path: &Path) -> Result<Vec<pb::Scenario>, WomdError> {
         .collect()
 }
 
+/// The tracks to predict, in `tracks_to_predict` order (indices outside the tracks skipped).
+pub fn tracks_to_predict(scenario: &pb::Scenario) -> impl Iterator<Item = &pb::Track> {
+    scenario.tracks_to_predict.iter().filter_map(|r| {
+        usize::try_from(r.track_index())
+            .ok()
+            .and_then(|i| scenario.tracks.get(i))
+    })
+}
+
 /// The scene of a scenario at its current time index.
 pub fn scenario_to_scene(
     scenario: &pb::Scenario,

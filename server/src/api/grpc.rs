@@ -1,0 +1,126 @@
+//! `amp.v1.MotionPredictor` over gRPC.
+
+use std::{pin::Pin, sync::Arc, time::Duration};
+
+use amp_proto::amp::v1::{self as pb, motion_predictor_server::MotionPredictor};
+use futures::Stream;
+use tonic::{Request, Response, Status};
+
+use crate::{error::ServeError, observability, scheduler::JobEvent, service::Service};
+
+/// The gRPC service.
+#[derive(Debug, Clone)]
+pub struct GrpcApi {
+    service: Arc<Service>,
+}
+
+impl GrpcApi {
+    /// Serves `service`.
+    pub fn new(service: Arc<Service>) -> Self {
+        Self { service }
+    }
+}
+
+/// tonic's own timer cuts a call at its `grpc-timeout` with CANCELLED, counting from before
+/// the body was decoded; answering 10 ms plus a tenth of the budget earlier makes the client
+/// see DEADLINE_EXCEEDED, which is what happened.
+fn grpc_timeout<T>(request: &Request<T>) -> Option<Duration> {
+    header_timeout(request).map(|t| t.saturating_sub(Duration::from_millis(10) + t / 10))
+}
+
+fn header_timeout<T>(request: &Request<T>) -> Option<Duration> {
+    let value = request.metadata().get("grpc-timeout")?.to_str().ok()?;
+    let (digits, unit) = value.split_at(value.len().checked_sub(1)?);
+    let n: u64 = digits.parse().ok()?;
+    Some(match unit {
+        "H" => Duration::from_secs(n.saturating_mul(3600)),
+        "M" => Duration::from_secs(n.saturating_mul(60)),
+        "S" => Duration::from_secs(n),
+        "m" => Duration::from_millis(n),
+        "u" => Duration::from_micros(n),
+        "n" => Duration::from_nanos(n),
+        _ => return None,
+    })
+}
+
+fn refused(error: ServeError) -> Status {
+    observability::request("grpc", error.outcome());
+    error.into()
+}
+
+type EventStream = Pin<Box<dyn Stream<Item = Result<pb::PredictStreamResponse, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl MotionPredictor for GrpcApi {
+    async fn predict(
+        &self,
+        request: Request<pb::PredictRequest>,
+    ) -> Result<Response<pb::Prediction>, Status> {
+        let timeout = grpc_timeout(&request);
+        let events = self
+            .service
+            .predict(request.get_ref(), timeout)
+            .map_err(refused)?;
+        let prediction = events.prediction().await.map_err(refused)?;
+        observability::request("grpc", "ok");
+        Ok(Response::new(prediction))
+    }
+
+    type PredictStreamStream = EventStream;
+
+    async fn predict_stream(
+        &self,
+        request: Request<pb::PredictRequest>,
+    ) -> Result<Response<Self::PredictStreamStream>, Status> {
+        use pb::predict_stream_response::Event;
+        let timeout = grpc_timeout(&request);
+        let events = self
+            .service
+            .predict(request.get_ref(), timeout)
+            .map_err(refused)?;
+        let stream = futures::stream::unfold(Some(events), |events| async move {
+            let mut events = events?;
+            let item = match events.next().await? {
+                JobEvent::Step(step) => Ok(pb::PredictStreamResponse {
+                    event: Some(Event::Step(step)),
+                }),
+                JobEvent::Done(prediction) => {
+                    observability::request("grpc", "ok");
+                    Ok(pb::PredictStreamResponse {
+                        event: Some(Event::Prediction(prediction)),
+                    })
+                }
+                JobEvent::Failed(error) => Err(refused(error)),
+            };
+            Some((item, Some(events)))
+        });
+        Ok(Response::new(Box::pin(stream)))
+    }
+
+    async fn put_map(
+        &self,
+        request: Request<pb::PutMapRequest>,
+    ) -> Result<Response<pb::PutMapResponse>, Status> {
+        Ok(Response::new(
+            self.service.put_map(request.get_ref()).map_err(refused)?,
+        ))
+    }
+
+    async fn delete_map(
+        &self,
+        request: Request<pb::DeleteMapRequest>,
+    ) -> Result<Response<pb::DeleteMapResponse>, Status> {
+        Ok(Response::new(
+            self.service
+                .delete_map(&request.get_ref().map_id)
+                .map_err(refused)?,
+        ))
+    }
+
+    async fn get_model_info(
+        &self,
+        _request: Request<pb::GetModelInfoRequest>,
+    ) -> Result<Response<pb::ModelInfo>, Status> {
+        Ok(Response::new(self.service.model_info()))
+    }
+}

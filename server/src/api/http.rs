@@ -1,0 +1,207 @@
+//! The HTTP API: the same messages as gRPC, as proto3 JSON (or binary protobuf with
+//! `Content-Type: application/x-protobuf`), with SSE for streams.
+//!
+//! Routes: `POST /v1/predict`, `POST /v1/predict/stream`, `PUT`/`DELETE /v1/maps/{id}`,
+//! `GET /v1/model`, `GET /health`, `GET /ready`, `GET /metrics`, `GET /openapi.json`,
+//! `GET /docs`. A deadline comes as `X-Timeout-Ms`. Errors are
+//! `{"error": {"code", "status", "message", "field"}}` with the status of
+//! [`ServeError::http_status`] (and `Retry-After` on 429).
+
+use std::{convert::Infallible, sync::Arc, time::Duration};
+
+use amp_proto::amp::v1 as pb;
+use axum::{
+    Json, Router,
+    body::Bytes,
+    extract::{DefaultBodyLimit, Path, State},
+    http::{HeaderMap, HeaderValue, StatusCode, header},
+    response::{
+        Html, IntoResponse, Response,
+        sse::{Event, Sse},
+    },
+    routing::{get, post, put},
+};
+use metrics_exporter_prometheus::PrometheusHandle;
+use prost::Message;
+use serde::de::DeserializeOwned;
+
+use super::openapi;
+use crate::{error::ServeError, observability, scheduler::JobEvent, service::Service};
+
+#[derive(Clone)]
+struct AppState {
+    service: Arc<Service>,
+    metrics: Option<PrometheusHandle>,
+}
+
+/// The router, with bodies limited to `max_body_bytes`.
+pub fn router(
+    service: Arc<Service>,
+    metrics: Option<PrometheusHandle>,
+    max_body_bytes: usize,
+) -> Router {
+    Router::new()
+        .route("/v1/predict", post(predict))
+        .route("/v1/predict/stream", post(predict_stream))
+        .route("/v1/maps/{id}", put(put_map).delete(delete_map))
+        .route("/v1/model", get(model))
+        .route("/health", get(|| async { "ok" }))
+        .route("/ready", get(ready))
+        .route("/metrics", get(metrics_text))
+        .route("/openapi.json", get(|| async { Json(openapi::document()) }))
+        .route("/docs", get(|| async { Html(openapi::docs_page()) }))
+        .layer(DefaultBodyLimit::max(max_body_bytes))
+        .with_state(AppState { service, metrics })
+}
+
+impl IntoResponse for ServeError {
+    fn into_response(self) -> Response {
+        observability::request("http", self.outcome());
+        let status = self.http_status();
+        let mut response = (status, Json(error_body(&self))).into_response();
+        if let Some(seconds) = self.retry_after() {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(seconds));
+        }
+        response
+    }
+}
+
+/// `{"error": {"code", "status", "message", "field"}}`.
+fn error_body(error: &ServeError) -> serde_json::Value {
+    serde_json::json!({
+        "error": {
+            "code": error.code_name(),
+            "status": error.http_status().as_u16(),
+            "message": error.to_string(),
+            "field": error.field(),
+        }
+    })
+}
+
+fn timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
+    match headers.get("x-timeout-ms") {
+        None => Ok(None),
+        Some(value) => value
+            .to_str()
+            .ok()
+            .and_then(|v| v.trim().parse::<u64>().ok())
+            .map(|ms| Some(Duration::from_millis(ms)))
+            .ok_or_else(|| {
+                ServeError::Malformed("X-Timeout-Ms must be a whole number of milliseconds".into())
+            }),
+    }
+}
+
+/// A JSON or binary protobuf body as a message.
+fn decode<T: Message + Default + DeserializeOwned>(
+    headers: &HeaderMap,
+    body: &Bytes,
+) -> Result<T, ServeError> {
+    let binary = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| {
+            v.starts_with("application/x-protobuf") || v.starts_with("application/protobuf")
+        });
+    if binary {
+        T::decode(body.as_ref()).map_err(|e| ServeError::Malformed(format!("protobuf body: {e}")))
+    } else {
+        serde_json::from_slice(body).map_err(|e| ServeError::Malformed(format!("JSON body: {e}")))
+    }
+}
+
+async fn predict(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Json<pb::Prediction>, ServeError> {
+    let request: pb::PredictRequest = decode(&headers, &body)?;
+    let prediction = app
+        .service
+        .predict(&request, timeout(&headers)?)?
+        .prediction()
+        .await?;
+    observability::request("http", "ok");
+    Ok(Json(prediction))
+}
+
+async fn predict_stream(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ServeError> {
+    let request: pb::PredictRequest = decode(&headers, &body)?;
+    let events = app.service.predict(&request, timeout(&headers)?)?;
+    let stream = futures::stream::unfold(Some(events), |events| async move {
+        let mut events = events?;
+        let (event, more) = match events.next().await? {
+            JobEvent::Step(step) => (Event::default().event("step").json_data(step), true),
+            JobEvent::Done(prediction) => {
+                observability::request("http", "ok");
+                (
+                    Event::default().event("prediction").json_data(prediction),
+                    false,
+                )
+            }
+            JobEvent::Failed(error) => {
+                observability::request("http", error.outcome());
+                (
+                    Event::default()
+                        .event("error")
+                        .json_data(error_body(&error)),
+                    false,
+                )
+            }
+        };
+        let event = event.unwrap_or_else(|e| Event::default().event("error").data(e.to_string()));
+        Some((Ok::<_, Infallible>(event), more.then_some(events)))
+    });
+    Ok(Sse::new(stream).into_response())
+}
+
+async fn put_map(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Json<pb::PutMapResponse>, ServeError> {
+    let map: pb::Map = decode(&headers, &body)?;
+    Ok(Json(app.service.put_map(&pb::PutMapRequest {
+        map_id: id,
+        map: Some(map),
+    })?))
+}
+
+async fn delete_map(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ServeError> {
+    let response = app.service.delete_map(&id)?;
+    let status = if response.deleted {
+        StatusCode::OK
+    } else {
+        StatusCode::NOT_FOUND
+    };
+    Ok((status, Json(response)).into_response())
+}
+
+async fn model(State(app): State<AppState>) -> Json<pb::ModelInfo> {
+    Json(app.service.model_info())
+}
+
+async fn ready(State(app): State<AppState>) -> (StatusCode, &'static str) {
+    if app.service.is_ready() {
+        (StatusCode::OK, "ready")
+    } else {
+        (StatusCode::SERVICE_UNAVAILABLE, "not ready")
+    }
+}
+
+async fn metrics_text(State(app): State<AppState>) -> Response {
+    match &app.metrics {
+        Some(handle) => handle.render().into_response(),
+        None => (StatusCode::NOT_FOUND, "metrics are disabled").into_response(),
+    }
+}

@@ -1,0 +1,6 @@
+//! The two front ends over [`crate::service::Service`]: gRPC (tonic, with health and
+//! reflection) and HTTP (axum, JSON and SSE).
+
+pub mod grpc;
+pub mod http;
+mod openapi;

@@ -1,0 +1,117 @@
+//! The server's configuration: every flag also an environment variable, checked for
+//! consistency (with the loaded model) before anything starts.
+
+use std::{net::SocketAddr, path::PathBuf};
+
+use amp_model::{config::AmpConfig, scene::MAX_FOCAL_AGENTS};
+
+/// The model the repository ships, trained here on SUMO data (see the README).
+pub const SHIPPED_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/weights/small.ampw");
+
+/// Which burn CPU device runs the model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DeviceKind {
+    /// burn-flex: the faster of the two on this kind of machine.
+    Flex,
+    /// burn-ndarray (deprecated upstream; kept for comparison).
+    Ndarray,
+}
+
+/// Log line format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line, with the request's span fields.
+    Json,
+}
+
+/// `amp-server`: serves an AMP model over gRPC and HTTP with continuous batching.
+#[derive(Debug, Clone, clap::Parser)]
+#[command(name = "amp-server", version, about)]
+pub struct ServerConfig {
+    /// Weights file to serve [default: the shipped model, model/weights/small.ampw].
+    #[arg(long, env = "AMP_MODEL")]
+    pub model: Option<PathBuf>,
+    /// gRPC listen address (port 0 picks a free port).
+    #[arg(long, env = "AMP_GRPC_ADDR", default_value = "0.0.0.0:50051")]
+    pub grpc_addr: SocketAddr,
+    /// HTTP listen address (port 0 picks a free port).
+    #[arg(long, env = "AMP_HTTP_ADDR", default_value = "0.0.0.0:8080")]
+    pub http_addr: SocketAddr,
+    /// CPU device of the model.
+    #[arg(long, env = "AMP_DEVICE", value_enum, default_value_t = DeviceKind::Flex)]
+    pub device: DeviceKind,
+    /// Requests that may wait for admission; beyond it requests are refused at once (429 /
+    /// RESOURCE_EXHAUSTED).
+    #[arg(long, env = "AMP_QUEUE_CAPACITY", default_value_t = 64)]
+    pub queue_capacity: usize,
+    /// Sequences (focal agents x goal modes) decoded together at most; one scene of 8 focal
+    /// agents is 8 x 64 = 512.
+    #[arg(long, env = "AMP_MAX_ACTIVE_SEQUENCES", default_value_t = 4096)]
+    pub max_active_sequences: usize,
+    /// Scenes whose context is encoded (prefilled) per scheduler iteration at most: bounds how
+    /// long active streams wait for newcomers.
+    #[arg(long, env = "AMP_MAX_PREFILL_SCENES", default_value_t = 8)]
+    pub max_prefill_scenes: usize,
+    /// Memory for uploaded maps (pre-encoded, least recently used evicted), MiB.
+    #[arg(long, env = "AMP_MAP_CACHE_MIB", default_value_t = 256)]
+    pub map_cache_mib: usize,
+    /// Largest request body or gRPC message, bytes.
+    #[arg(long, env = "AMP_MAX_REQUEST_BYTES", default_value_t = 32 * 1024 * 1024)]
+    pub max_request_bytes: usize,
+    /// Deadline for requests that bring none, milliseconds (none by default).
+    #[arg(long, env = "AMP_DEFAULT_TIMEOUT_MS")]
+    pub default_timeout_ms: Option<u64>,
+    /// Seconds a refused client is told to wait (`Retry-After`).
+    #[arg(long, env = "AMP_RETRY_AFTER_S", default_value_t = 1)]
+    pub retry_after_s: u64,
+    /// On SIGTERM or Ctrl-C, how long in-flight requests may take to finish, seconds.
+    #[arg(long, env = "AMP_DRAIN_TIMEOUT_S", default_value_t = 30.0)]
+    pub drain_timeout_s: f64,
+    /// Log format.
+    #[arg(long, env = "AMP_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+}
+
+impl ServerConfig {
+    /// The weights file to load.
+    pub fn model_path(&self) -> PathBuf {
+        self.model
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(SHIPPED_MODEL))
+    }
+
+    /// Checks the flags against each other and the model; the message names the flag.
+    pub fn validate(&self, model: &AmpConfig) -> Result<(), String> {
+        let scene = MAX_FOCAL_AGENTS * model.modes;
+        if self.max_active_sequences < scene {
+            return Err(format!(
+                "--max-active-sequences must be at least {scene} (one scene of {MAX_FOCAL_AGENTS} focal agents x {} modes), got {}",
+                model.modes, self.max_active_sequences
+            ));
+        }
+        for (flag, value) in [
+            ("--queue-capacity", self.queue_capacity),
+            ("--max-prefill-scenes", self.max_prefill_scenes),
+            ("--max-request-bytes", self.max_request_bytes),
+        ] {
+            if value == 0 {
+                return Err(format!("{flag} must be positive"));
+            }
+        }
+        if self.grpc_addr == self.http_addr && self.grpc_addr.port() != 0 {
+            return Err(format!(
+                "--grpc-addr and --http-addr are both {}",
+                self.grpc_addr
+            ));
+        }
+        if !(self.drain_timeout_s.is_finite() && self.drain_timeout_s >= 0.0) {
+            return Err(format!(
+                "--drain-timeout-s must be a non-negative number, got {}",
+                self.drain_timeout_s
+            ));
+        }
+        Ok(())
+    }
+}

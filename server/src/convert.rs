@@ -1,0 +1,83 @@
+//! Engine outputs as `amp.v1` messages.
+
+use amp_model::{
+    engine::{AgentTrajectories, StepOutput},
+    scene::{PredictOptions, StepModes},
+    tokens::Pose,
+};
+use amp_proto::amp::v1 as pb;
+
+fn pose(p: &Pose) -> pb::Pose {
+    pb::Pose {
+        x: p.x,
+        y: p.y,
+        heading: p.heading as f32,
+    }
+}
+
+/// One decoded step: every agent's modes (all, or the `num_trajectories` most likely).
+pub fn step_event(
+    step: &StepOutput,
+    agent_ids: &[i32],
+    options: &PredictOptions,
+    seconds_per_token: f32,
+) -> pb::StepEvent {
+    let agents = step
+        .agents
+        .iter()
+        .zip(agent_ids)
+        .map(|(modes, &agent_id)| {
+            let mut modes: Vec<&amp_model::engine::ModeStep> = modes.iter().collect();
+            if options.step_modes == StepModes::Top {
+                modes.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.mode.cmp(&b.mode)));
+                modes.truncate(options.num_trajectories);
+            }
+            pb::AgentStep {
+                agent_id,
+                modes: modes
+                    .into_iter()
+                    .map(|m| pb::ModeStep {
+                        mode: m.mode as u32,
+                        score: m.score,
+                        states: m.states.iter().map(pose).collect(),
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    pb::StepEvent {
+        token_index: step.chunk as u32,
+        t_start: step.chunk as f32 * seconds_per_token,
+        t_end: (step.chunk + 1) as f32 * seconds_per_token,
+        agents,
+    }
+}
+
+/// The final prediction.
+pub fn prediction(
+    scene_id: &str,
+    agents: &[AgentTrajectories],
+    agent_ids: &[i32],
+    timing: pb::Timing,
+) -> pb::Prediction {
+    pb::Prediction {
+        scene_id: scene_id.to_owned(),
+        agents: agents
+            .iter()
+            .zip(agent_ids)
+            .map(|(a, &agent_id)| pb::AgentPrediction {
+                agent_id,
+                trajectories: a
+                    .trajectories
+                    .iter()
+                    .map(|t| pb::Trajectory {
+                        probability: t.probability,
+                        mode: t.mode as u32,
+                        states: t.states.iter().map(pose).collect(),
+                    })
+                    .collect(),
+            })
+            .collect(),
+        timing: Some(timing),
+    }
+}

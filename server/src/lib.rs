@@ -1,0 +1,170 @@
+//! The AMP prediction server.
+//!
+//! - [`config`]: flags and environment, checked against the model.
+//! - [`scheduler`]: the bounded queue and the inference thread (continuous batching).
+//! - [`service`]: what every protocol does with a request.
+//! - [`api`]: gRPC (tonic, health, reflection) and HTTP (axum, SSE, OpenAPI).
+//! - [`maps`]: uploaded maps, pre-encoded, in an LRU.
+//! - [`convert`]: engine outputs as `amp.v1` messages.
+//! - [`error`]: the serving error and its gRPC and HTTP spelling.
+//! - [`observability`]: Prometheus metrics and logs.
+//!
+//! [`start`] brings a server up (model loaded, warm-up prediction run, both ports bound) and
+//! [`RunningServer::shutdown`] drains it: unready, new work refused, in-flight requests
+//! finished within the drain timeout.
+
+pub mod api;
+pub mod config;
+pub mod convert;
+pub mod error;
+pub mod maps;
+pub mod observability;
+pub mod scheduler;
+pub mod service;
+
+use std::{net::SocketAddr, sync::Arc, time::Duration};
+
+use amp_model::weights;
+use amp_proto::amp::v1::motion_predictor_server::MotionPredictorServer;
+use anyhow::Context;
+use burn::{module::Module, prelude::Device};
+use tokio::{net::TcpListener, sync::watch, task::JoinHandle};
+use tokio_stream::wrappers::TcpListenerStream;
+
+use config::{DeviceKind, ServerConfig};
+use scheduler::{Scheduler, SchedulerConfig};
+use service::Service;
+
+/// A server that is up and ready.
+#[derive(Debug)]
+pub struct RunningServer {
+    /// Where gRPC listens.
+    pub grpc_addr: SocketAddr,
+    /// Where HTTP listens.
+    pub http_addr: SocketAddr,
+    service: Arc<Service>,
+    stop: watch::Sender<bool>,
+    servers: Vec<JoinHandle<anyhow::Result<()>>>,
+    health: tonic_health::server::HealthReporter,
+    drain_timeout: Duration,
+}
+
+/// Loads the model, starts the scheduler, binds both ports, runs the warm-up prediction and
+/// marks the server ready.
+pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
+    let device = match config.device {
+        DeviceKind::Flex => Device::flex(),
+        #[allow(deprecated)]
+        DeviceKind::Ndarray => Device::ndarray(),
+    };
+    let path = config.model_path();
+    let network = weights::load(&path, &device)
+        .with_context(|| format!("loading the model {}", path.display()))?;
+    let model = network.config().clone();
+    config.validate(&model).map_err(anyhow::Error::msg)?;
+    let parameters = network.num_params() as u64;
+    let scheduler = Scheduler::start(
+        network,
+        device,
+        SchedulerConfig {
+            queue_capacity: config.queue_capacity,
+            max_active_sequences: config.max_active_sequences,
+            max_prefill_scenes: config.max_prefill_scenes,
+            retry_after_s: config.retry_after_s,
+        },
+    )?;
+    let service = Arc::new(Service::new(
+        scheduler,
+        model,
+        parameters,
+        config.map_cache_mib * 1024 * 1024,
+        config.default_timeout_ms.map(Duration::from_millis),
+    ));
+    let metrics = observability::metrics_handle();
+    let (stop, stopped) = watch::channel(false);
+    let grpc = TcpListener::bind(config.grpc_addr)
+        .await
+        .with_context(|| format!("binding gRPC on {}", config.grpc_addr))?;
+    let http = TcpListener::bind(config.http_addr)
+        .await
+        .with_context(|| format!("binding HTTP on {}", config.http_addr))?;
+    let (grpc_addr, http_addr) = (grpc.local_addr()?, http.local_addr()?);
+    let (health, health_service) = tonic_health::server::health_reporter();
+    let reflection_v1 = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(amp_proto::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let reflection_v1alpha = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(amp_proto::FILE_DESCRIPTOR_SET)
+        .build_v1alpha()?;
+    let predictor = MotionPredictorServer::new(api::grpc::GrpcApi::new(service.clone()))
+        .max_decoding_message_size(config.max_request_bytes)
+        .max_encoding_message_size(usize::MAX);
+    let signal = |mut stopped: watch::Receiver<bool>| async move {
+        let _ = stopped.wait_for(|s| *s).await;
+    };
+    let grpc_server = tokio::spawn({
+        let stopped = stopped.clone();
+        async move {
+            tonic::transport::Server::builder()
+                .add_service(health_service)
+                .add_service(reflection_v1)
+                .add_service(reflection_v1alpha)
+                .add_service(predictor)
+                .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), signal(stopped))
+                .await
+                .context("gRPC server")
+        }
+    });
+    let router = api::http::router(service.clone(), metrics, config.max_request_bytes);
+    let http_server = tokio::spawn(async move {
+        axum::serve(http, router)
+            .with_graceful_shutdown(signal(stopped))
+            .await
+            .context("HTTP server")
+    });
+    service.warm_up().await.context("the warm-up prediction")?;
+    service.set_ready(true);
+    health
+        .set_serving::<MotionPredictorServer<api::grpc::GrpcApi>>()
+        .await;
+    tracing::info!(%grpc_addr, %http_addr, model = %path.display(), "ready");
+    Ok(RunningServer {
+        grpc_addr,
+        http_addr,
+        service,
+        stop,
+        servers: vec![grpc_server, http_server],
+        health,
+        drain_timeout: Duration::from_secs_f64(config.drain_timeout_s),
+    })
+}
+
+impl RunningServer {
+    /// Drains: unready and refusing new work at once, in-flight requests finished (within the
+    /// drain timeout), then both listeners closed.
+    pub async fn shutdown(self) -> anyhow::Result<()> {
+        tracing::info!("draining");
+        self.service.close();
+        self.health
+            .set_not_serving::<MotionPredictorServer<api::grpc::GrpcApi>>()
+            .await;
+        let service = self.service.clone();
+        let drained = tokio::task::spawn_blocking(move || service.join());
+        if tokio::time::timeout(self.drain_timeout, drained)
+            .await
+            .is_err()
+        {
+            tracing::warn!("drain timeout: requests still in flight are cut off");
+        }
+        let _ = self.stop.send(true);
+        for server in self.servers {
+            match tokio::time::timeout(Duration::from_secs(5), server).await {
+                Ok(Ok(result)) => result?,
+                Ok(Err(join)) => return Err(join.into()),
+                Err(_) => tracing::warn!("a listener did not close in 5 s"),
+            }
+        }
+        tracing::info!("stopped");
+        Ok(())
+    }
+}

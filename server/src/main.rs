@@ -1,0 +1,58 @@
+//! `amp-server`: see `amp-server --help`.
+
+use std::process::ExitCode;
+
+use amp_server::{config::ServerConfig, observability, start};
+use clap::Parser;
+
+/// As in `amp-model`: the engine's large short-lived tensors are far cheaper with mimalloc.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+#[tokio::main]
+async fn main() -> ExitCode {
+    let config = ServerConfig::parse();
+    observability::init_logging(config.log_format);
+    let server = match start(config).await {
+        Ok(server) => server,
+        Err(error) => {
+            eprintln!("amp-server: {error:#}");
+            return ExitCode::FAILURE;
+        }
+    };
+    eprintln!(
+        "amp-server: ready. gRPC on {}, HTTP on {} (Ctrl-C or SIGTERM drains and stops)",
+        server.grpc_addr, server.http_addr
+    );
+    wait_for_signal().await;
+    match server.shutdown().await {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("amp-server: {error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn wait_for_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(term) => term,
+                Err(_) => {
+                    let _ = ctrl_c.await;
+                    return;
+                }
+            };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}

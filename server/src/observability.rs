@@ -1,0 +1,85 @@
+//! Prometheus metrics and logs.
+//!
+//! Metric names (all prefixed `amp_`): `queue_size`, `active_scenes`, `active_sequences`
+//! (gauges); `batch_scenes` (scenes per batched engine call, by `phase`), `step_seconds` (by
+//! `phase`: prefill, decode), `time_to_first_step_seconds`, `inter_step_seconds`,
+//! `request_seconds` (by `outcome`) (histograms); `requests_total` (by `protocol` and
+//! `outcome`), `map_cache_total` (by `result`: hit, miss) (counters).
+
+use std::{sync::OnceLock, time::Instant};
+
+use metrics::{counter, gauge, histogram};
+use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
+
+use crate::config::LogFormat;
+
+static RECORDER: OnceLock<Option<PrometheusHandle>> = OnceLock::new();
+
+/// Installs the process's metrics recorder (once; later calls share it) and returns the
+/// handle that renders `/metrics`.
+pub fn metrics_handle() -> Option<PrometheusHandle> {
+    RECORDER
+        .get_or_init(|| {
+            let seconds = [
+                0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0,
+            ];
+            let scenes = [1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 24.0, 32.0, 64.0];
+            PrometheusBuilder::new()
+                .set_buckets_for_metric(Matcher::Suffix("_seconds".into()), &seconds)
+                .and_then(|b| {
+                    b.set_buckets_for_metric(Matcher::Full("amp_batch_scenes".into()), &scenes)
+                })
+                .and_then(|b| b.install_recorder())
+                .map_err(|e| eprintln!("amp-server: metrics disabled: {e}"))
+                .ok()
+        })
+        .clone()
+}
+
+/// Sets up logging: human-readable or one JSON object per line; `RUST_LOG` filters.
+pub fn init_logging(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = match format {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => builder.json().with_current_span(true).try_init(),
+    };
+}
+
+pub(crate) fn queue_size(queued: usize) {
+    gauge!("amp_queue_size").set(queued as f64);
+}
+
+pub(crate) fn active(scenes: usize, sequences: usize) {
+    gauge!("amp_active_scenes").set(scenes as f64);
+    gauge!("amp_active_sequences").set(sequences as f64);
+}
+
+pub(crate) fn step_duration(phase: &'static str, started: Instant, scenes: usize) {
+    histogram!("amp_step_seconds", "phase" => phase).record(started.elapsed().as_secs_f64());
+    histogram!("amp_batch_scenes", "phase" => phase).record(scenes as f64);
+}
+
+pub(crate) fn first_step(received: Instant, now: Instant) {
+    histogram!("amp_time_to_first_step_seconds").record(now.duration_since(received).as_secs_f64());
+}
+
+pub(crate) fn inter_step(previous: Instant, now: Instant) {
+    histogram!("amp_inter_step_seconds").record(now.duration_since(previous).as_secs_f64());
+}
+
+pub(crate) fn request_finished(outcome: &'static str, received: Instant) {
+    histogram!("amp_request_seconds", "outcome" => outcome)
+        .record(received.elapsed().as_secs_f64());
+}
+
+pub(crate) fn request(protocol: &'static str, outcome: &'static str) {
+    counter!("amp_requests_total", "protocol" => protocol, "outcome" => outcome).increment(1);
+}
+
+pub(crate) fn map_cache(hit: bool) {
+    counter!("amp_map_cache_total", "result" => if hit { "hit" } else { "miss" }).increment(1);
+}

@@ -1,0 +1,249 @@
+//! What every protocol does with a request, once: validate, resolve the map, tokenize, queue,
+//! and hand back the stream of the job's events.
+
+use std::{
+    sync::{
+        Arc, Mutex,
+        atomic::{AtomicBool, Ordering},
+    },
+    time::{Duration, Instant},
+};
+
+use amp_model::{
+    config::AmpConfig,
+    scene::{SceneLimits, SceneMap, parse_map, parse_map_id, parse_request},
+    tokens::{EncodedMap, SceneTokens},
+};
+use amp_proto::amp::v1 as pb;
+use tokio::sync::mpsc;
+
+use crate::{
+    error::ServeError,
+    maps::MapStore,
+    observability,
+    scheduler::{Job, JobEvent, Scheduler},
+};
+
+/// The serving core the gRPC and HTTP front ends share.
+#[derive(Debug)]
+pub struct Service {
+    scheduler: Scheduler,
+    maps: Mutex<MapStore>,
+    model: AmpConfig,
+    parameters: u64,
+    limits: SceneLimits,
+    ready: AtomicBool,
+    default_timeout: Option<Duration>,
+}
+
+/// A queued request's events, cut off at its deadline.
+#[derive(Debug)]
+pub struct Events {
+    receiver: mpsc::UnboundedReceiver<JobEvent>,
+    deadline: Option<Instant>,
+    received: Instant,
+}
+
+impl Events {
+    /// The next event; after `Done` or `Failed`, `None`.
+    pub async fn next(&mut self) -> Option<JobEvent> {
+        let event = match self.deadline {
+            None => self.receiver.recv().await,
+            Some(deadline) => {
+                match tokio::time::timeout_at(deadline.into(), self.receiver.recv()).await {
+                    Ok(event) => event,
+                    Err(_) => Some(JobEvent::Failed(ServeError::DeadlineExceeded {
+                        elapsed_ms: self.received.elapsed().as_millis() as u64,
+                    })),
+                }
+            }
+        };
+        if matches!(event, Some(JobEvent::Done(_) | JobEvent::Failed(_))) {
+            self.receiver.close();
+        }
+        event
+    }
+
+    /// Skips the steps and waits for the final prediction.
+    pub async fn prediction(mut self) -> Result<pb::Prediction, ServeError> {
+        loop {
+            match self.next().await {
+                Some(JobEvent::Step(_)) => continue,
+                Some(JobEvent::Done(prediction)) => return Ok(prediction),
+                Some(JobEvent::Failed(error)) => return Err(error),
+                None => {
+                    return Err(ServeError::Internal(
+                        "the inference thread dropped the request".into(),
+                    ));
+                }
+            }
+        }
+    }
+}
+
+impl Service {
+    /// A service over a started scheduler.
+    pub fn new(
+        scheduler: Scheduler,
+        model: AmpConfig,
+        parameters: u64,
+        map_cache_bytes: usize,
+        default_timeout: Option<Duration>,
+    ) -> Self {
+        Self {
+            scheduler,
+            maps: Mutex::new(MapStore::new(map_cache_bytes)),
+            model,
+            parameters,
+            limits: SceneLimits::default(),
+            ready: AtomicBool::new(false),
+            default_timeout,
+        }
+    }
+
+    /// Validates and queues a prediction; errors come before any event.
+    pub fn predict(
+        &self,
+        request: &pb::PredictRequest,
+        timeout: Option<Duration>,
+    ) -> Result<Events, ServeError> {
+        if !self.is_ready() {
+            return Err(ServeError::Unavailable(
+                "the server is not ready (warming up or shutting down)",
+            ));
+        }
+        self.queue(request, timeout)
+    }
+
+    /// Runs one prediction of a generated scene through the whole path, before readiness.
+    pub async fn warm_up(&self) -> Result<(), ServeError> {
+        let scene = amp_model::synthetic::womd_like_scene(
+            1,
+            amp_model::synthetic::SceneSize {
+                focal: 2,
+                others: 8,
+                polylines: 32,
+            },
+        );
+        let request = pb::PredictRequest {
+            scene: Some(scene.to_proto()),
+            options: None,
+        };
+        self.queue(&request, None)?.prediction().await.map(|_| ())
+    }
+
+    fn queue(
+        &self,
+        request: &pb::PredictRequest,
+        timeout: Option<Duration>,
+    ) -> Result<Events, ServeError> {
+        let received = Instant::now();
+        let (scene, options) = parse_request(request, &self.limits)?;
+        let map = match &scene.map {
+            SceneMap::Inline(map) => Arc::new(EncodedMap::new(map, &self.model)),
+            SceneMap::Stored(id) => {
+                let found = self.maps.lock().ok().and_then(|mut maps| maps.get(id));
+                observability::map_cache(found.is_some());
+                found.ok_or_else(|| ServeError::UnknownMap(id.clone()))?
+            }
+        };
+        let tokens = SceneTokens::with_encoded_map(&scene, &map, &self.model);
+        let agent_ids = scene.focal_agents().map(|a| a.id).collect();
+        let (events, receiver) = mpsc::unbounded_channel();
+        let deadline = timeout.or(self.default_timeout).map(|t| received + t);
+        let span = tracing::info_span!("predict", scene_id = %scene.id);
+        self.scheduler.submit(Job {
+            scene_id: scene.id,
+            tokens,
+            agent_ids,
+            options,
+            received,
+            deadline,
+            events,
+            span,
+        })?;
+        Ok(Events {
+            receiver,
+            deadline,
+            received,
+        })
+    }
+
+    /// Validates, encodes and stores a map.
+    pub fn put_map(&self, request: &pb::PutMapRequest) -> Result<pb::PutMapResponse, ServeError> {
+        let id = parse_map_id(&request.map_id, "map_id")?;
+        let map = request.map.as_ref().ok_or_else(|| {
+            ServeError::Invalid(amp_model::scene::SceneError {
+                field: "map".into(),
+                problem: "is required".into(),
+            })
+        })?;
+        let map = parse_map(map, "map", &self.limits)?;
+        let encoded = EncodedMap::new(&map, &self.model);
+        let tokens = encoded.tokens() as u32;
+        let mut maps = self
+            .maps
+            .lock()
+            .map_err(|_| ServeError::Internal("map cache poisoned".into()))?;
+        if !maps.insert(id.clone(), encoded) {
+            return Err(ServeError::Invalid(amp_model::scene::SceneError {
+                field: "map".into(),
+                problem: "is larger than the whole map cache (--map-cache-mib)".into(),
+            }));
+        }
+        Ok(pb::PutMapResponse { map_id: id, tokens })
+    }
+
+    /// Removes a stored map.
+    pub fn delete_map(&self, map_id: &str) -> Result<pb::DeleteMapResponse, ServeError> {
+        let id = parse_map_id(map_id, "map_id")?;
+        let deleted = self.maps.lock().map(|mut m| m.remove(&id)).unwrap_or(false);
+        Ok(pb::DeleteMapResponse { deleted })
+    }
+
+    /// What is served.
+    pub fn model_info(&self) -> pb::ModelInfo {
+        let l = &self.limits;
+        pb::ModelInfo {
+            name: format!("AMP {}", self.model.name),
+            config: serde_json::to_string(&self.model).unwrap_or_default(),
+            parameters: self.parameters,
+            history_steps: amp_model::scene::HISTORY_STEPS as u32,
+            max_horizon_tokens: self.model.future_tokens as u32,
+            steps_per_token: self.model.steps_per_token as u32,
+            modes: self.model.modes as u32,
+            max_trajectories: amp_model::scene::MAX_TRAJECTORIES as u32,
+            limits: Some(pb::SceneLimits {
+                max_agents: l.max_agents as u32,
+                max_focal_agents: l.max_focal_agents as u32,
+                max_polylines: l.max_polylines as u32,
+                max_points_per_polyline: l.max_points_per_polyline as u32,
+                max_total_points: l.max_total_points as u32,
+                max_abs_coordinate: l.max_abs_coordinate,
+                max_speed: l.max_speed,
+                max_agent_size: l.max_agent_size,
+            }),
+        }
+    }
+
+    /// Whether new work is accepted.
+    pub fn is_ready(&self) -> bool {
+        self.ready.load(Ordering::SeqCst)
+    }
+
+    /// Marks the service ready (after warm-up) or not (draining).
+    pub fn set_ready(&self, ready: bool) {
+        self.ready.store(ready, Ordering::SeqCst);
+    }
+
+    /// Stops accepting work; in-flight requests complete.
+    pub fn close(&self) {
+        self.set_ready(false);
+        self.scheduler.close();
+    }
+
+    /// Blocks until every admitted request is done.
+    pub fn join(&self) {
+        self.scheduler.join();
+    }
+}

@@ -1,0 +1,120 @@
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+#![allow(dead_code)] // each test binary uses its own share of these helpers
+
+//! A real server on loopback (random `tiny` weights, so predictions are quick) and the clients
+//! the end-to-end tests talk to it with.
+
+use std::path::PathBuf;
+
+use amp_model::{
+    config::AmpConfig,
+    network::{detokenizer::Anchors, model::AmpNetwork},
+    synthetic::{SceneSize, womd_like_scene},
+    weights,
+};
+use amp_proto::amp::v1::{self as pb, motion_predictor_client::MotionPredictorClient};
+use amp_server::{RunningServer, config::ServerConfig, start};
+use burn::prelude::*;
+use clap::Parser;
+
+/// A tiny random model file (the same weights for every call with the same seed).
+pub(crate) fn tiny_model(dir: &std::path::Path) -> PathBuf {
+    let config = AmpConfig::tiny();
+    let device = Device::flex();
+    device.seed(7);
+    let network = AmpNetwork::new(&config, &Anchors::spread(&config), &device);
+    let path = dir.join("tiny.ampw");
+    weights::save(&network, &path).unwrap();
+    path
+}
+
+/// Starts a server on free loopback ports with `extra` flags.
+pub(crate) async fn server(extra: &[&str]) -> (RunningServer, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_model(dir.path());
+    let mut args = vec![
+        "amp-server".to_owned(),
+        format!("--model={}", model.display()),
+        "--grpc-addr=127.0.0.1:0".to_owned(),
+        "--http-addr=127.0.0.1:0".to_owned(),
+    ];
+    args.extend(extra.iter().map(|s| (*s).to_owned()));
+    let config = ServerConfig::try_parse_from(args).unwrap();
+    (start(config).await.unwrap(), dir)
+}
+
+/// A generated scene as a request.
+pub(crate) fn request(seed: u64, focal: usize) -> pb::PredictRequest {
+    let scene = womd_like_scene(
+        seed,
+        SceneSize {
+            focal,
+            others: 12,
+            polylines: 48,
+        },
+    );
+    pb::PredictRequest {
+        scene: Some(scene.to_proto()),
+        options: None,
+    }
+}
+
+pub(crate) async fn grpc(
+    server: &RunningServer,
+) -> MotionPredictorClient<tonic::transport::Channel> {
+    MotionPredictorClient::connect(format!("http://{}", server.grpc_addr))
+        .await
+        .unwrap()
+}
+
+pub(crate) fn http_url(server: &RunningServer, path: &str) -> String {
+    format!("http://{}{path}", server.http_addr)
+}
+
+/// The largest coordinate difference between two predictions (same agents, same modes).
+pub(crate) fn difference(a: &pb::Prediction, b: &pb::Prediction) -> f64 {
+    assert_eq!(a.agents.len(), b.agents.len());
+    let mut worst = 0.0f64;
+    for (x, y) in a.agents.iter().zip(&b.agents) {
+        assert_eq!(x.agent_id, y.agent_id);
+        assert_eq!(x.trajectories.len(), y.trajectories.len());
+        for (s, t) in x.trajectories.iter().zip(&y.trajectories) {
+            assert_eq!(s.mode, t.mode, "same modes kept");
+            worst = worst.max(f64::from((s.probability - t.probability).abs()));
+            for (p, q) in s.states.iter().zip(&t.states) {
+                worst = worst.max((p.x - q.x).abs()).max((p.y - q.y).abs());
+            }
+        }
+    }
+    worst
+}
+
+/// Parses an SSE body into (event, data) pairs.
+pub(crate) fn sse_events(body: &str) -> Vec<(String, String)> {
+    body.split("\n\n")
+        .filter(|block| !block.trim().is_empty())
+        .map(|block| {
+            let mut event = String::new();
+            let mut data = String::new();
+            for line in block.lines() {
+                if let Some(v) = line.strip_prefix("event:") {
+                    event = v.trim().to_owned();
+                } else if let Some(v) = line.strip_prefix("data:") {
+                    data.push_str(v.trim_start());
+                }
+            }
+            (event, data)
+        })
+        .collect()
+}
+
+/// The value of a Prometheus sample line `name{labels} value` (labels matched as a substring).
+pub(crate) fn metric(text: &str, name: &str, labels: &str) -> Option<f64> {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .find(|l| {
+            l.starts_with(name) && l[name.len()..].starts_with(['{', ' ']) && l.contains(labels)
+        })
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse().ok())
+}

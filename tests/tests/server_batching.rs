@@ -1,0 +1,157 @@
+//! The batching scheduler seen from outside: concurrent clients are batched together and each
+//! gets exactly its own answer, a client that hangs up leaves the batch, and an overloaded
+//! server refuses at once while completing everything it accepted.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{difference, grpc, http_url, metric, request, server};
+
+async fn metrics(http: &reqwest::Client, server: &amp_server::RunningServer) -> String {
+    http.get(http_url(server, "/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn concurrent_clients_are_batched_get_their_own_answers_and_overload_is_refused() {
+    let (server, _dir) = server(&[
+        "--queue-capacity=32",
+        "--max-active-sequences=2048",
+        "--max-prefill-scenes=16",
+    ])
+    .await;
+    let http = reqwest::Client::new();
+    let mut client = grpc(&server).await;
+
+    // Alone, one by one.
+    let requests: Vec<_> = (0..16)
+        .map(|i| request(100 + i, 1 + (i as usize % 4)))
+        .collect();
+    let mut alone = Vec::new();
+    for r in &requests {
+        alone.push(client.predict(r.clone()).await.unwrap().into_inner());
+    }
+    let before = metrics(&http, &server).await;
+    let decode_calls = metric(&before, "amp_batch_scenes_count", "decode").unwrap_or(0.0);
+    let decode_scenes = metric(&before, "amp_batch_scenes_sum", "decode").unwrap_or(0.0);
+
+    // Together: 16 clients at once.
+    let together = futures::future::join_all(requests.iter().map(|r| {
+        let mut c = client.clone();
+        let r = r.clone();
+        async move { c.predict(r).await.unwrap().into_inner() }
+    }))
+    .await;
+    for (a, b) in alone.iter().zip(&together) {
+        assert!(
+            difference(a, b) < 1e-5,
+            "a client got a different answer in a batch"
+        );
+    }
+    let after = metrics(&http, &server).await;
+    let calls = metric(&after, "amp_batch_scenes_count", "decode").unwrap() - decode_calls;
+    let scenes = metric(&after, "amp_batch_scenes_sum", "decode").unwrap() - decode_scenes;
+    assert!(
+        scenes / calls > 4.0,
+        "mean decode batch {:.1} scenes: not batched",
+        scenes / calls
+    );
+
+    // A client that hangs up mid-stream leaves the batch.
+    let mut stream = client
+        .predict_stream(request(200, 8))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(stream.message().await.unwrap().is_some());
+    drop(stream);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let text = metrics(&http, &server).await;
+        if metric(&text, "amp_active_sequences", "").unwrap_or(1.0) == 0.0 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the abandoned scene never left the batch"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn beyond_the_queue_bound_requests_are_refused_at_once_and_the_rest_complete() {
+    let (server, _dir) = server(&[
+        "--queue-capacity=2",
+        "--max-active-sequences=512",
+        "--max-prefill-scenes=1",
+    ])
+    .await;
+    let http = reqwest::Client::new();
+    let req = request(300, 8);
+    let expected = grpc(&server)
+        .await
+        .predict(req.clone())
+        .await
+        .unwrap()
+        .into_inner();
+    let results = futures::future::join_all((0..24).map(|_| {
+        let http = http.clone();
+        let url = http_url(&server, "/v1/predict");
+        let req = req.clone();
+        async move {
+            let started = Instant::now();
+            let r = http.post(url).json(&req).send().await.unwrap();
+            let status = r.status().as_u16();
+            let retry = r
+                .headers()
+                .get("retry-after")
+                .map(|v| v.to_str().unwrap().to_owned());
+            let body = r.text().await.unwrap();
+            (status, retry, body, started.elapsed())
+        }
+    }))
+    .await;
+    let refused: Vec<_> = results.iter().filter(|r| r.0 == 429).collect();
+    let accepted: Vec<_> = results.iter().filter(|r| r.0 == 200).collect();
+    assert_eq!(
+        refused.len() + accepted.len(),
+        24,
+        "only 200 or 429: {:?}",
+        results.iter().map(|r| r.0).collect::<Vec<_>>()
+    );
+    assert!(!refused.is_empty() && !accepted.is_empty());
+    for (_, retry, body, took) in &refused {
+        assert_eq!(retry.as_deref(), Some("1"));
+        assert!(body.contains("RESOURCE_EXHAUSTED"), "{body}");
+        assert!(*took < Duration::from_secs(2), "refused late: {took:?}");
+    }
+    for (_, _, body, _) in &accepted {
+        let p: amp_proto::amp::v1::Prediction = serde_json::from_str(body).unwrap();
+        assert!(difference(&expected, &p) < 1e-5);
+    }
+    let mut client = grpc(&server).await;
+    let statuses = futures::future::join_all((0..24).map(|_| {
+        let mut c = client.clone();
+        let r = req.clone();
+        async move { c.predict(r).await.map(|_| ()).map_err(|s| s.code()) }
+    }))
+    .await;
+    assert!(statuses.contains(&Err(tonic::Code::ResourceExhausted)));
+    assert!(
+        statuses
+            .iter()
+            .all(|s| s.is_ok() || *s == Err(tonic::Code::ResourceExhausted))
+    );
+    assert!(client.predict(req).await.is_ok(), "healthy after the burst");
+    server.shutdown().await.unwrap();
+}
