@@ -140,3 +140,16 @@ fn a_real_scene_survives_json_and_protobuf_alike() {
         scene
     );
 }
+
+#[test]
+fn the_readme_request_file_is_a_valid_request() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../server/examples/predict.json"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let request: pb::PredictRequest = serde_json::from_str(&text).unwrap();
+    let (scene, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+    assert_eq!(scene.focal.len(), 2);
+    assert_eq!((options.num_trajectories, options.horizon_tokens), (6, 16));
+}

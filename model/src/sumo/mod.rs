@@ -212,11 +212,22 @@ fn write(path: &Path, text: &str) -> Result<(), SumoError> {
     })
 }
 
+/// `--sumo-bin`, else `$SUMO_HOME/bin`, else where the `eclipse-sumo` Python package put its
+/// binaries (pip may install them off the `PATH`), else the `PATH`.
 fn tool_path(options: &SumoOptions, tool: &str) -> PathBuf {
+    let python_home = || {
+        let output = Command::new("python3")
+            .args(["-c", "import sumo; print(sumo.SUMO_HOME)"])
+            .output()
+            .ok()?;
+        let home = String::from_utf8(output.stdout).ok()?;
+        Some(PathBuf::from(home.trim()).join("bin"))
+    };
     options
         .bin_dir
         .clone()
         .or_else(|| std::env::var_os("SUMO_HOME").map(|home| PathBuf::from(home).join("bin")))
+        .or_else(python_home)
         .map(|dir| dir.join(tool))
         .filter(|p| p.exists())
         .unwrap_or_else(|| PathBuf::from(tool))

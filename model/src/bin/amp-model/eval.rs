@@ -25,7 +25,10 @@ pub(crate) struct Args {
     /// Output directory: submissions, `metrics.json`, pictures.
     #[arg(long)]
     out: PathBuf,
-    /// Score only the first N scenarios.
+    /// Score every Nth scenario only (a subset spread over the whole file).
+    #[arg(long, default_value_t = 1)]
+    every: usize,
+    /// Score at most N scenarios (after `--every`).
     #[arg(long)]
     limit: Option<usize>,
     /// Scenes per engine batch.
@@ -62,7 +65,10 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     let device = Device::flex();
     let network = weights::load(&args.model, &device)?;
-    let mut scenarios = read_scenarios(&args.scenarios)?;
+    let mut scenarios: Vec<_> = read_scenarios(&args.scenarios)?
+        .into_iter()
+        .step_by(args.every.max(1))
+        .collect();
     if let Some(limit) = args.limit {
         scenarios.truncate(limit);
     }
