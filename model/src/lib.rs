@@ -14,6 +14,7 @@
 //! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
 //! - [`evaluation`]: a model's predictions over scenarios as submissions, and scene pictures.
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
+//! - [`seeded`]: seeded randomness for data generation and training.
 //! - [`sumo`]: training data simulated with Eclipse SUMO, cut into WOMD scenarios.
 //! - [`synthetic`]: WOMD-like scenes of exact sizes, for benchmarks and load tests.
 //! - [`training`]: samples, anchors, the eq. 11 objective and the training loop.
@@ -30,6 +31,7 @@ pub mod flops;
 pub mod metrics;
 pub mod network;
 pub mod scene;
+pub mod seeded;
 pub mod sumo;
 pub mod synthetic;
 pub mod tokens;

@@ -87,7 +87,7 @@ impl GtTrack {
 /// One submitted trajectory of one object.
 pub(super) type Positions = [Vec<f32>; 2];
 
-fn position(trajectory: &Positions, step: usize) -> [f64; 2] {
+pub(super) fn position(trajectory: &Positions, step: usize) -> [f64; 2] {
     [
         f64::from(trajectory[0][step]),
         f64::from(trajectory[1][step]),

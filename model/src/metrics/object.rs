@@ -6,6 +6,7 @@ use super::{
     config::{MetricsConfig, StepConfig},
     ground_truth::{
         GtTrack, Positions, average_displacement, classify, displacement, is_true_positive,
+        position,
     },
     polygon::ConvexPolygon,
     precision::{PrecisionStats, Sample},
@@ -177,7 +178,7 @@ fn overlaps(
         let Some(own) = object.track.states.get(track_step) else {
             return false;
         };
-        let center = point(trajectory, step);
+        let center = position(trajectory, step);
         let heading = box_heading(trajectory, step);
         let predicted = ConvexPolygon::oriented_box(center, heading, own.length, own.width);
         others
@@ -197,19 +198,12 @@ fn overlaps(
     }))
 }
 
-fn point(trajectory: &Positions, step: usize) -> [f64; 2] {
-    [
-        f64::from(trajectory[0][step]),
-        f64::from(trajectory[1][step]),
-    ]
-}
-
 /// The heading of a predicted box: along the trajectory, the mean of the headings of the
 /// segments before and after the point.
 fn box_heading(trajectory: &Positions, step: usize) -> f64 {
     let n = trajectory[0].len();
     let angle = |a: usize, b: usize| {
-        let (p, q) = (point(trajectory, a), point(trajectory, b));
+        let (p, q) = (position(trajectory, a), position(trajectory, b));
         (q[1] - p[1]).atan2(q[0] - p[0])
     };
     if n < 2 {

@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use super::net::{EdgeKind, LaneUse, Network};
-use crate::{training::sample::mix, womd::pb::track::ObjectType};
+use crate::{seeded::Uniform, womd::pb::track::ObjectType};
 
 /// One kind of road user.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -131,17 +131,13 @@ pub fn trips_xml(network: &Network, demand: &Demand, seed: u64) -> String {
             .collect()
     };
     let (roads, walks) = (edges(LaneUse::Vehicles), edges(LaneUse::Sidewalk));
-    let mut state = seed;
-    let mut uniform = || {
-        state = mix(state);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut random = Uniform::new(seed);
     let mut trips: Vec<(f64, String)> = Vec::new();
     let minutes = demand.until / 60.0;
     if roads.len() >= 2 {
         for i in 0..(demand.vehicles_per_minute * minutes) as usize {
-            let depart = uniform() * demand.until;
-            let mut pick = uniform();
+            let depart = random.next_f64() * demand.until;
+            let mut pick = random.next_f64();
             let class = CLASSES
                 .iter()
                 .find(|c| {
@@ -149,8 +145,8 @@ pub fn trips_xml(network: &Network, demand: &Demand, seed: u64) -> String {
                     pick <= 0.0 && c.share > 0.0
                 })
                 .unwrap_or(&CLASSES[0]);
-            let from = roads[(uniform() * roads.len() as f64) as usize % roads.len()];
-            let to = roads[(uniform() * roads.len() as f64) as usize % roads.len()];
+            let from = roads[random.index(roads.len())];
+            let to = roads[random.index(roads.len())];
             if from != to {
                 trips.push((
                     depart,
@@ -164,9 +160,9 @@ pub fn trips_xml(network: &Network, demand: &Demand, seed: u64) -> String {
     }
     if walks.len() >= 2 {
         for i in 0..(demand.persons_per_minute * minutes) as usize {
-            let depart = uniform() * demand.until;
-            let from = walks[(uniform() * walks.len() as f64) as usize % walks.len()];
-            let to = walks[(uniform() * walks.len() as f64) as usize % walks.len()];
+            let depart = random.next_f64() * demand.until;
+            let from = walks[random.index(walks.len())];
+            let to = walks[random.index(walks.len())];
             if from != to {
                 trips.push((
                     depart,

@@ -23,7 +23,7 @@ use std::{
     process::Command,
 };
 
-use crate::{training::sample::mix, womd::pb};
+use crate::{seeded::mix, womd::pb};
 use demand::{Demand, trips_xml, types_xml};
 use scenes::Cutting;
 

@@ -11,7 +11,11 @@ use super::{
     fcd::{FcdState, Timeline},
     map::{MapElement, crop},
 };
-use crate::{scene::MAX_FOCAL_AGENTS, training::sample::mix, womd::pb};
+use crate::{
+    scene::MAX_FOCAL_AGENTS,
+    seeded::{hash_text, mix},
+    womd::pb,
+};
 
 /// Steps of one scenario.
 pub const WINDOW_STEPS: usize = 91;
@@ -89,7 +93,7 @@ pub fn cut_scenes(
             .enumerate()
             .filter(|(_, o)| o.object_type == pb::track::ObjectType::TypeVehicle)
             .filter(|(_, o)| (start..start + WINDOW_STEPS).all(|s| o.at(s).is_some()))
-            .map(|(i, o)| (mix(seed ^ window as u64 ^ hash(o.key)), i))
+            .map(|(i, o)| (mix(seed ^ window as u64 ^ hash_text(o.key)), i))
             .collect();
         egos.sort_unstable();
         let mut chosen: Vec<[f64; 2]> = Vec::new();
@@ -117,12 +121,6 @@ pub fn cut_scenes(
         window += 1;
     }
     scenarios
-}
-
-fn hash(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
-    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -178,7 +176,7 @@ fn scenario(
                 (_, true, false) => 2,
                 _ => 0,
             };
-            Some((rank, mix(seed ^ hash(o.key) ^ start as u64), t))
+            Some((rank, mix(seed ^ hash_text(o.key) ^ start as u64), t))
         })
         .collect();
     candidates.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));

@@ -2,7 +2,8 @@
 //! from now (`modes` per type) and one token from now (`short_modes` per type), in the agent's
 //! frame at the current step.
 
-use super::sample::{TrainingSample, mix};
+use super::sample::TrainingSample;
+use crate::seeded::Uniform;
 use crate::{
     config::AmpConfig,
     network::detokenizer::{ANCHOR_TYPES, Anchors},
@@ -58,13 +59,9 @@ fn kmeans(points: &[[f32; 2]], k: usize, default: &[f32], seed: u64) -> Vec<f32>
             |best, (i, d)| if d < best.1 { (i, d) } else { best },
         )
     };
-    let mut state = seed;
-    let mut uniform = || {
-        state = mix(state);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut random = Uniform::new(seed);
     if !points.is_empty() {
-        centres.push(points[(uniform() * points.len() as f64) as usize % points.len()]);
+        centres.push(points[random.index(points.len())]);
     }
     while centres.len() < k && !points.is_empty() {
         let weights: Vec<f64> = points
@@ -75,7 +72,7 @@ fn kmeans(points: &[[f32; 2]], k: usize, default: &[f32], seed: u64) -> Vec<f32>
         if total <= 0.0 {
             break;
         }
-        let mut pick = uniform() * total;
+        let mut pick = random.next_f64() * total;
         let index = weights
             .iter()
             .position(|w| {

@@ -11,6 +11,7 @@ use std::collections::HashMap;
 use crate::{
     config::AmpConfig,
     scene::{MAX_FOCAL_AGENTS, PolylineChunking, SceneMap},
+    seeded::mix,
     tokens::{Pose, SceneTokens},
     womd::{WomdError, pb, scenario_to_scene},
 };
@@ -131,12 +132,4 @@ pub fn training_sample(
         futures: targets.into_iter().map(|(_, f)| f).collect(),
         dense,
     }))
-}
-
-/// A 64-bit mix (splitmix64's finaliser): a seeded order that does not depend on input order.
-pub(crate) fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }

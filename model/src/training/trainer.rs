@@ -20,10 +20,11 @@ use serde::{Deserialize, Serialize};
 use super::{
     TrainingError,
     loss::{LossParts, objective, positive_modes},
-    sample::{TrainingSample, mix},
+    sample::TrainingSample,
 };
 use crate::{
     network::{detokenizer::Anchors, model::AmpNetwork, teacher::TrainingScene},
+    seeded::mix,
     weights,
 };
 
