@@ -26,7 +26,12 @@ pub(super) struct Sequence {
     pub long: Vec<Vec<Pose>>,
     /// The frames of its future tokens so far (the keys of its temporal attention).
     pub token_poses: Vec<Pose>,
-    /// Current logit of its own mode.
+    /// The logit of its own mode at the first future token, where all modes are scored
+    /// against the same observed history. Later tokens are not asked again: each sequence
+    /// has by then seen its own predictions, and the classifier (trained on ground-truth
+    /// inputs only) scores the mode it is following as near-certain whatever its quality.
+    /// On 87 validation vehicles, NMS by the last token's scores kept 6 trajectories whose
+    /// best ended 45.3 m from the truth at 8 s; by the first token's, 7.4 m, from the same 64.
     pub logit: f32,
 }
 
@@ -49,7 +54,7 @@ pub struct SceneState {
 pub struct ModeStep {
     /// The goal mode.
     pub mode: usize,
-    /// Its probability among the agent's modes now.
+    /// Its probability among the agent's modes (fixed at the first future token).
     pub score: f32,
     /// The chunk's states, scene frame, 10 Hz.
     pub states: Vec<Pose>,
@@ -124,7 +129,7 @@ impl SceneState {
     }
 
     /// The final trajectories: `count` per agent by NMS over the end points with the
-    /// current scores, `distance` metres apart.
+    /// first token's scores, `distance` metres apart.
     pub fn finish(&self, count: usize, distance: f32) -> Vec<AgentTrajectories> {
         self.focal
             .iter()

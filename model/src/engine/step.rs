@@ -145,14 +145,11 @@ impl Engine<'_> {
         let out = network.decode(x, table, &neighbors, |l, x| {
             Tensor::cat(vec![layer_tables[l].clone(), x.clone()], 0)
         });
-        let types = int_tensor(&types, device);
-        let logits = network
-            .detokenizer()
-            .mode_logits(out.features.clone(), types.clone());
-        let decoded = network
-            .detokenizer()
-            .decode(out.features, types, int_tensor(&modes, device));
-        let logits = values(logits)?;
+        let decoded = network.detokenizer().decode(
+            out.features,
+            int_tensor(&types, device),
+            int_tensor(&modes, device),
+        );
         let short = values(decoded.short)?;
         let long = values(decoded.long)?;
 
@@ -168,14 +165,12 @@ impl Engine<'_> {
                     .push(inputs.clone().slice_dim(0, row..row + count));
             }
             let chunk = scene.produced();
-            let scene_modes = scene.modes;
             for (q, sequence) in scene.sequences.iter_mut().enumerate() {
                 let r = row + q;
                 let frame = frames[r];
                 let short_states = row_states(&short, r, steps, &frame);
                 sequence.long.push(row_states(&long, r, future, &frame));
                 sequence.token_poses.push(frame);
-                sequence.logit = logits[r * config.modes + q % scene_modes];
                 let fused = fuse_chunk(&short_states, &sequence.long, chunk, config.fuse_tau);
                 sequence.states.extend(fused);
             }

@@ -12,7 +12,7 @@ pub const MAX_HORIZON_TOKENS: usize = 16;
 /// Which modes each streamed step carries.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum StepModes {
-    /// The `num_trajectories` best modes by their current score.
+    /// The `num_trajectories` best modes by score.
     #[default]
     Top,
     /// All modes.
