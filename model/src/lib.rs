@@ -1,5 +1,9 @@
 //! The AMP model crate: what a scene is, how it arrives (the public API, WOMD files), and
-//! (in later modules) the network that predicts it.
+//! the network that predicts it.
+//!
+//! The modules that need burn (`network`, `engine`, `evaluation`, `training`, `weights`) sit
+//! behind the default `network` feature: clients take the crate without it for scenes, WOMD
+//! files, metrics and baselines, and never compile burn.
 //!
 //! - [`scene`]: validated domain types for one prediction request, converted from the
 //!   `amp.v1` protos with errors that name the offending field and the limit it broke.
@@ -11,6 +15,7 @@
 //! - [`network`]: the AMP network's modules in burn, and its teacher-forced forward.
 //! - [`metrics`]: the official WOMD motion metrics (minADE, minFDE, miss rate, overlap rate,
 //!   mAP), reproduced to the official op's outputs.
+//! - [`plot`]: line charts as SVG (loss curves, load sweeps).
 //! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
 //! - [`evaluation`]: a model's predictions over scenarios as submissions, and scene pictures.
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
@@ -25,17 +30,23 @@
 
 pub mod baseline;
 pub mod config;
+#[cfg(feature = "network")]
 pub mod engine;
+#[cfg(feature = "network")]
 pub mod evaluation;
 pub mod flops;
 pub mod metrics;
+#[cfg(feature = "network")]
 pub mod network;
+pub mod plot;
 pub mod scene;
 pub mod seeded;
 pub mod sumo;
 pub mod synthetic;
 pub mod tokens;
+#[cfg(feature = "network")]
 pub mod training;
 pub mod trajectory;
+#[cfg(feature = "network")]
 pub mod weights;
 pub mod womd;
