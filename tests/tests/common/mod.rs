@@ -17,11 +17,16 @@ use amp_server::{RunningServer, config::ServerConfig, start};
 use burn::prelude::*;
 use clap::Parser;
 
-/// A tiny random model file (the same weights for every call with the same seed).
+/// A tiny random model file (the same weights for every call).
 pub(crate) fn tiny_model(dir: &std::path::Path) -> PathBuf {
+    seeded_tiny_model(dir, 7)
+}
+
+/// A tiny random model file with the weights of `seed`.
+pub(crate) fn seeded_tiny_model(dir: &std::path::Path, seed: u64) -> PathBuf {
     let config = AmpConfig::tiny();
     let device = Device::flex();
-    device.seed(7);
+    device.seed(seed);
     let network = AmpNetwork::new(&config, &Anchors::spread(&config), &device);
     let path = dir.join("tiny.ampw");
     weights::save(&network, &path).unwrap();
@@ -30,12 +35,21 @@ pub(crate) fn tiny_model(dir: &std::path::Path) -> PathBuf {
 
 /// Starts a server on free loopback ports with `extra` flags.
 pub(crate) async fn server(extra: &[&str]) -> (RunningServer, tempfile::TempDir) {
+    seeded_server(7, "127.0.0.1:0", extra).await
+}
+
+/// Starts a server with the tiny model of `seed`, gRPC on `grpc_addr`, HTTP on a free port.
+pub(crate) async fn seeded_server(
+    seed: u64,
+    grpc_addr: &str,
+    extra: &[&str],
+) -> (RunningServer, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
-    let model = tiny_model(dir.path());
+    let model = seeded_tiny_model(dir.path(), seed);
     let mut args = vec![
         "amp-server".to_owned(),
         format!("--model={}", model.display()),
-        "--grpc-addr=127.0.0.1:0".to_owned(),
+        format!("--grpc-addr={grpc_addr}"),
         "--http-addr=127.0.0.1:0".to_owned(),
     ];
     args.extend(extra.iter().map(|s| (*s).to_owned()));

@@ -1,0 +1,159 @@
+//! `amp predict`, `amp put-map` and `amp info`: one call each, printed for people or as JSON.
+
+use std::path::PathBuf;
+
+use amp_client::{Client, StreamEvent, request_from_scenario};
+use amp_model::womd::{pb, read_scenarios};
+use amp_proto::amp::v1 as api;
+use anyhow::{Context, bail};
+use futures::StreamExt;
+
+/// Which scenario of which file.
+#[derive(Debug, clap::Args)]
+pub(crate) struct ScenarioArgs {
+    /// A WOMD Scenario TFRecord file.
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Which record of the file (0-based).
+    #[arg(long, default_value_t = 0)]
+    index: usize,
+}
+
+impl ScenarioArgs {
+    fn read(&self) -> anyhow::Result<pb::Scenario> {
+        let mut scenarios = read_scenarios(&self.scenario)?;
+        if self.index >= scenarios.len() {
+            bail!(
+                "--index {} is out of range: {} holds {} scenarios",
+                self.index,
+                self.scenario.display(),
+                scenarios.len()
+            );
+        }
+        Ok(scenarios.swap_remove(self.index))
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct PredictArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Stream: print every decoded step as it arrives, then the prediction.
+    #[arg(long)]
+    stream: bool,
+    /// Print proto3 JSON (one document per line when streaming) instead of a summary.
+    #[arg(long)]
+    json: bool,
+    /// Send the scene with `mapId` instead of its map (put it first with `amp put-map`).
+    #[arg(long)]
+    map_id: Option<String>,
+    /// Future tokens to decode (0.5 s each), 1 to 16; the server's default when absent.
+    #[arg(long)]
+    horizon_tokens: Option<u32>,
+    /// Trajectories per focal agent, 1 to 6.
+    #[arg(long)]
+    trajectories: Option<u32>,
+}
+
+pub(crate) async fn predict(client: &Client, args: &PredictArgs) -> anyhow::Result<()> {
+    let options = api::PredictOptions {
+        num_trajectories: args.trajectories,
+        horizon_tokens: args.horizon_tokens,
+        step_modes: api::StepModes::Top.into(),
+    };
+    let mut request = request_from_scenario(&args.scenario.read()?, Some(options))?;
+    if let (Some(id), Some(scene)) = (&args.map_id, request.scene.as_mut()) {
+        scene.map_source = Some(api::scene::MapSource::MapId(id.clone()));
+    }
+    if !args.stream {
+        let prediction = client.predict(request).await?;
+        return print_prediction(&prediction, args.json);
+    }
+    let mut stream = client.predict_stream(request).await?;
+    while let Some(event) = stream.next().await {
+        match event? {
+            StreamEvent::Step(step) if args.json => println!("{}", serde_json::to_string(&step)?),
+            StreamEvent::Step(step) => println!(
+                "step {:2} ({:.1}-{:.1} s): {} agents",
+                step.token_index,
+                step.t_start,
+                step.t_end,
+                step.agents.len()
+            ),
+            StreamEvent::Prediction(prediction) => print_prediction(&prediction, args.json)?,
+        }
+    }
+    Ok(())
+}
+
+fn print_prediction(prediction: &api::Prediction, json: bool) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(prediction)?);
+        return Ok(());
+    }
+    println!("scene {}", prediction.scene_id);
+    for agent in &prediction.agents {
+        println!("  agent {}", agent.agent_id);
+        for t in &agent.trajectories {
+            let end = t.states.last().map_or((0.0, 0.0), |p| (p.x, p.y));
+            println!(
+                "    p={:.3} mode {:2}: {} states, ends at ({:.1}, {:.1})",
+                t.probability,
+                t.mode,
+                t.states.len(),
+                end.0,
+                end.1
+            );
+        }
+    }
+    Ok(())
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct PutMapArgs {
+    /// The id later scenes name it by: 1 to 128 characters of [A-Za-z0-9._-].
+    #[arg(long)]
+    id: String,
+    /// The scenario whose map to upload.
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+}
+
+pub(crate) async fn put_map(client: &Client, args: &PutMapArgs) -> anyhow::Result<()> {
+    let request = request_from_scenario(&args.scenario.read()?, None)?;
+    let Some(api::scene::MapSource::Map(map)) = request.scene.and_then(|s| s.map_source) else {
+        bail!("the scenario has no map");
+    };
+    let reply = client.put_map(&args.id, map).await?;
+    println!("map {} stored: {} tokens", reply.map_id, reply.tokens);
+    Ok(())
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct InfoArgs {
+    /// Print proto3 JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub(crate) async fn info(client: &Client, args: &InfoArgs) -> anyhow::Result<()> {
+    let info = client.model_info().await?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&info)?);
+        return Ok(());
+    }
+    println!(
+        "model {} ({} config, {} parameters): {} history steps, up to {} tokens of {} steps, {} modes, {} trajectories",
+        info.name,
+        info.config,
+        info.parameters,
+        info.history_steps,
+        info.max_horizon_tokens,
+        info.steps_per_token,
+        info.modes,
+        info.max_trajectories
+    );
+    let limits = info.limits.context("the server sent no limits")?;
+    println!("limits: {}", serde_json::to_string(&limits)?);
+    Ok(())
+}

@@ -1,0 +1,204 @@
+//! Driving the load: open-loop Poisson arrivals (requests start on a clock whatever the
+//! server does, so queueing shows up as latency) or closed-loop callers (each waits for its
+//! answer before the next, so the server sets the pace), with a progress line while it runs.
+
+use std::{
+    io::IsTerminal,
+    sync::{
+        Arc, Mutex,
+        atomic::{AtomicUsize, Ordering},
+    },
+    time::{Duration, Instant},
+};
+
+use amp_client::{Client, StreamEvent};
+use amp_model::seeded::Uniform;
+use amp_proto::amp::v1 as api;
+use futures::StreamExt;
+use tokio::task::JoinSet;
+
+use super::report::Outcome;
+
+/// When a run stops sending.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Stop {
+    After(Duration),
+    Requests(usize),
+}
+
+impl Stop {
+    fn reached(self, started: Instant, sent: usize) -> bool {
+        match self {
+            Self::After(duration) => started.elapsed() >= duration,
+            Self::Requests(count) => sent >= count,
+        }
+    }
+}
+
+/// What every run shares: the client, the scenes (taken in turn), and the finished outcomes.
+#[derive(Clone, Debug)]
+pub(crate) struct Load {
+    pub(crate) client: Client,
+    pub(crate) requests: Arc<Vec<api::PredictRequest>>,
+    outcomes: Arc<Mutex<Vec<Outcome>>>,
+    sent: Arc<AtomicUsize>,
+}
+
+impl Load {
+    pub(crate) fn new(client: Client, requests: Vec<api::PredictRequest>) -> Self {
+        Self {
+            client,
+            requests: Arc::new(requests),
+            outcomes: Arc::default(),
+            sent: Arc::default(),
+        }
+    }
+
+    /// Claims the next request number, or `None` once `stop` is reached.
+    fn claim(&self, stop: Stop, started: Instant) -> Option<usize> {
+        let n = self.sent.fetch_add(1, Ordering::SeqCst);
+        if stop.reached(started, n) {
+            self.sent.fetch_sub(1, Ordering::SeqCst);
+            return None;
+        }
+        Some(n)
+    }
+
+    /// Streams request `n` and records how it went.
+    async fn one(&self, n: usize) {
+        let request = self.requests[n % self.requests.len()].clone();
+        let outcome = streamed(&self.client, request).await;
+        self.outcomes
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .push(outcome);
+    }
+
+    fn done(&self) -> usize {
+        self.outcomes
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .len()
+    }
+
+    /// Open loop: exponential gaps of mean `1 / rate`, seeded. Returns the outcomes and the
+    /// time from the first request to the last answer.
+    pub(crate) async fn open(&self, rate: f64, stop: Stop, seed: u64) -> (Vec<Outcome>, Duration) {
+        let started = Instant::now();
+        let progress = self.progress(started);
+        let mut uniform = Uniform::new(seed);
+        let mut tasks = JoinSet::new();
+        let mut at = Duration::ZERO;
+        loop {
+            tokio::time::sleep_until((started + at).into()).await;
+            let Some(n) = self.claim(stop, started) else {
+                break;
+            };
+            let load = self.clone();
+            tasks.spawn(async move { load.one(n).await });
+            at += Duration::from_secs_f64(-(1.0 - uniform.next_f64()).ln() / rate);
+        }
+        while tasks.join_next().await.is_some() {}
+        progress.abort();
+        self.finish(started)
+    }
+
+    /// Closed loop: `callers` tasks, each sending its next request when the last is answered.
+    pub(crate) async fn closed(&self, callers: usize, stop: Stop) -> (Vec<Outcome>, Duration) {
+        let started = Instant::now();
+        let progress = self.progress(started);
+        let mut tasks = JoinSet::new();
+        for _ in 0..callers.max(1) {
+            let load = self.clone();
+            tasks.spawn(async move {
+                while let Some(n) = load.claim(stop, started) {
+                    load.one(n).await;
+                }
+            });
+        }
+        while tasks.join_next().await.is_some() {}
+        progress.abort();
+        self.finish(started)
+    }
+
+    fn finish(&self, started: Instant) -> (Vec<Outcome>, Duration) {
+        let elapsed = started.elapsed();
+        let outcomes = std::mem::take(
+            &mut *self
+                .outcomes
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner),
+        );
+        self.sent.store(0, Ordering::SeqCst);
+        if std::io::stderr().is_terminal() {
+            eprintln!();
+        }
+        (outcomes, elapsed)
+    }
+
+    /// A line on stderr once a second: elapsed, sent, answered, in flight (rewritten in place
+    /// on a terminal, one line every 5 s otherwise).
+    fn progress(&self, started: Instant) -> tokio::task::JoinHandle<()> {
+        let load = self.clone();
+        let terminal = std::io::stderr().is_terminal();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(1));
+            let mut count = 0u64;
+            loop {
+                tick.tick().await;
+                count += 1;
+                let sent = load.sent.load(Ordering::SeqCst);
+                let done = load.done();
+                let line = format!(
+                    "{:6.1} s  sent {sent:5}  answered {done:5}  in flight {:3}",
+                    started.elapsed().as_secs_f64(),
+                    sent.saturating_sub(done)
+                );
+                if terminal {
+                    eprint!("\r{line}");
+                } else if count.is_multiple_of(5) {
+                    eprintln!("{line}");
+                }
+            }
+        })
+    }
+}
+
+/// One streamed prediction, timed: first step, gaps between steps, the prediction.
+async fn streamed(client: &Client, request: api::PredictRequest) -> Outcome {
+    let start = Instant::now();
+    let failed = |error: amp_client::ClientError| {
+        Outcome::Failed(
+            error
+                .code()
+                .map_or_else(|| "client".to_owned(), |c| format!("{c:?}")),
+        )
+    };
+    let mut stream = match client.predict_stream(request).await {
+        Ok(stream) => stream,
+        Err(error) => return failed(error),
+    };
+    let (mut first_step, mut last, mut inter_step) = (None, None::<Instant>, Vec::new());
+    while let Some(event) = stream.next().await {
+        match event {
+            Ok(StreamEvent::Step(_)) => {
+                let now = Instant::now();
+                first_step.get_or_insert(now - start);
+                if let Some(previous) = last {
+                    inter_step.push(now - previous);
+                }
+                last = Some(now);
+            }
+            Ok(StreamEvent::Prediction(_)) => {
+                let latency = start.elapsed();
+                return Outcome::Ok {
+                    first_step: first_step.unwrap_or(latency),
+                    inter_step,
+                    latency,
+                };
+            }
+            Err(error) => return failed(error),
+        }
+    }
+    Outcome::Failed("Unavailable".to_owned())
+}

@@ -1,0 +1,134 @@
+//! `amp load`: load tests against a running server over scenes from a TFRecord file.
+//!
+//! - [`drive`]: open-loop Poisson arrivals or closed-loop callers, with a progress line.
+//! - [`report`]: per-request outcomes summarised (percentiles, throughput, goodput, errors).
+//! - [`sweep`]: saturation, then open-loop rates as fractions of it: a table and a plot.
+
+mod drive;
+mod report;
+mod sweep;
+
+use std::{path::PathBuf, time::Duration};
+
+use amp_client::{Client, requests_from_file};
+use anyhow::{Context, bail};
+
+use drive::{Load, Stop};
+use report::{Report, Shape};
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct LoadArgs {
+    /// Scenes to send (WOMD Scenario TFRecord), taken in turn.
+    #[arg(long)]
+    scenarios: PathBuf,
+    /// Open loop: Poisson arrivals at this many requests per second.
+    #[arg(long, conflicts_with = "concurrency")]
+    rate: Option<f64>,
+    /// Closed loop: this many callers, each waiting for its answer (the default: 1).
+    #[arg(long)]
+    concurrency: Option<usize>,
+    /// How long to send, seconds (the default: 10, unless --requests is given).
+    #[arg(long, conflicts_with = "requests")]
+    duration: Option<f64>,
+    /// How many requests to send.
+    #[arg(long)]
+    requests: Option<usize>,
+    /// Goodput counts predictions finished within this many milliseconds.
+    #[arg(long, default_value_t = 2_000.0)]
+    latency_target_ms: f64,
+    /// Seed of the Poisson arrivals.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Sweep instead: find saturation with --concurrency callers (default 32), then run open
+    /// loop at these fractions of it; writes sweep.csv, sweep.md and sweep.svg to --out.
+    #[arg(long, value_delimiter = ',', requires = "out")]
+    sweep: Option<Vec<f64>>,
+    /// Where the sweep writes its table and plot.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+impl LoadArgs {
+    fn stop(&self) -> anyhow::Result<Stop> {
+        match (self.duration, self.requests) {
+            (_, Some(0)) => bail!("--requests must be at least 1"),
+            (_, Some(n)) => Ok(Stop::Requests(n)),
+            (Some(s), _) if !(s.is_finite() && s > 0.0) => {
+                bail!("--duration must be a positive number of seconds, got {s}")
+            }
+            (Some(s), _) => Ok(Stop::After(Duration::from_secs_f64(s))),
+            (None, None) => Ok(Stop::After(Duration::from_secs(10))),
+        }
+    }
+
+    fn latency_target(&self) -> anyhow::Result<Duration> {
+        let ms = self.latency_target_ms;
+        if !(ms.is_finite() && ms > 0.0) {
+            bail!("--latency-target-ms must be positive, got {ms}");
+        }
+        Ok(Duration::from_secs_f64(ms / 1e3))
+    }
+}
+
+pub(crate) async fn run(client: &Client, args: &LoadArgs) -> anyhow::Result<()> {
+    let stop = args.stop()?;
+    let latency_target = args.latency_target()?;
+    if let Some(rate) = args.rate
+        && !(rate.is_finite() && rate > 0.0)
+    {
+        bail!("--rate must be a positive number of requests per second, got {rate}");
+    }
+    if args.concurrency == Some(0) {
+        bail!("--concurrency must be at least 1");
+    }
+    let requests = requests_from_file(&args.scenarios, None)
+        .with_context(|| format!("reading scenes from {}", args.scenarios.display()))?;
+    if requests.is_empty() {
+        bail!("{} holds no scenarios", args.scenarios.display());
+    }
+    let load = Load::new(client.clone(), requests);
+    if let (Some(fractions), Some(out)) = (&args.sweep, &args.out) {
+        let callers = args.concurrency.unwrap_or(32);
+        let reports =
+            sweep::run(&load, callers, fractions, stop, latency_target, args.seed).await?;
+        sweep::write(out, &reports)?;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&reports)?);
+        } else {
+            print!("{}", sweep::table(&reports));
+        }
+        return Ok(());
+    }
+    let report = match args.rate {
+        Some(rate) => {
+            let (outcomes, elapsed) = load.open(rate, stop, args.seed).await;
+            let shape = Shape {
+                mode: "open",
+                rate: Some(rate),
+                concurrency: None,
+                latency_target,
+            };
+            Report::new(&shape, &outcomes, elapsed)
+        }
+        None => {
+            let callers = args.concurrency.unwrap_or(1);
+            let (outcomes, elapsed) = load.closed(callers, stop).await;
+            let shape = Shape {
+                mode: "closed",
+                rate: None,
+                concurrency: Some(callers),
+                latency_target,
+            };
+            Report::new(&shape, &outcomes, elapsed)
+        }
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.text());
+    }
+    Ok(())
+}

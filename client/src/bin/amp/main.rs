@@ -1,0 +1,101 @@
+//! `amp`: the command line of AMP Serve. Predictions, map uploads and model info for people;
+//! `amp load` for operators measuring a server.
+
+mod calls;
+mod load;
+
+use std::time::Duration;
+
+use amp_client::{Client, ClientConfig, RetryPolicy};
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "amp",
+    version,
+    about = "Call an AMP Serve server: predict, upload maps, inspect the model, load-test"
+)]
+struct Cli {
+    #[command(flatten)]
+    connection: Connection,
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// Where the servers are and how to talk to them (shared by every command).
+#[derive(Debug, clap::Args)]
+struct Connection {
+    /// gRPC endpoints; several balance round-robin.
+    #[arg(
+        long = "endpoint",
+        env = "AMP_ENDPOINTS",
+        value_delimiter = ',',
+        default_value = "http://localhost:50051",
+        global = true
+    )]
+    endpoints: Vec<String>,
+    /// Deadline per attempt, milliseconds (sent as grpc-timeout).
+    #[arg(long, env = "AMP_TIMEOUT_MS", default_value_t = 30_000, global = true)]
+    timeout_ms: u64,
+    /// Limit on opening a connection, milliseconds.
+    #[arg(
+        long,
+        env = "AMP_CONNECT_TIMEOUT_MS",
+        default_value_t = 2_000,
+        global = true
+    )]
+    connect_timeout_ms: u64,
+    /// Retries on UNAVAILABLE / RESOURCE_EXHAUSTED (`amp load` defaults to none: it measures
+    /// the server as it answers).
+    #[arg(long, env = "AMP_RETRIES", global = true)]
+    retries: Option<u32>,
+}
+
+impl Connection {
+    async fn client(&self, default_retries: u32) -> anyhow::Result<Client> {
+        let retries = self.retries.unwrap_or(default_retries);
+        let config = ClientConfig {
+            endpoints: self.endpoints.clone(),
+            connect_timeout: Duration::from_millis(self.connect_timeout_ms),
+            request_timeout: Some(Duration::from_millis(self.timeout_ms)),
+            retry: RetryPolicy {
+                max_attempts: retries.saturating_add(1),
+                ..RetryPolicy::default()
+            },
+        };
+        Ok(Client::connect(config).await?)
+    }
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Predict one scenario of a WOMD TFRecord file.
+    Predict(calls::PredictArgs),
+    /// Upload a scenario's map under an id (to every endpoint).
+    PutMap(calls::PutMapArgs),
+    /// Print the served model and its request limits.
+    Info(calls::InfoArgs),
+    /// Load-test: open-loop Poisson arrivals or closed-loop concurrency, or a rate sweep.
+    Load(load::LoadArgs),
+}
+
+#[tokio::main]
+async fn main() -> std::process::ExitCode {
+    match run(Cli::parse()).await {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("amp: {error:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
+    let connection = &cli.connection;
+    match &cli.command {
+        Command::Predict(args) => calls::predict(&connection.client(4).await?, args).await,
+        Command::PutMap(args) => calls::put_map(&connection.client(4).await?, args).await,
+        Command::Info(args) => calls::info(&connection.client(4).await?, args).await,
+        Command::Load(args) => load::run(&connection.client(0).await?, args).await,
+    }
+}

@@ -1,0 +1,265 @@
+//! The client: every call of the `amp.v1.MotionPredictor` service, with deadlines, retries
+//! and balancing over the configured servers.
+
+use std::{
+    collections::HashMap,
+    future::Future,
+    sync::{Arc, Mutex},
+};
+
+use amp_proto::amp::v1::{
+    self as pb, motion_predictor_client::MotionPredictorClient, predict_stream_response::Event,
+};
+use futures::{StreamExt, stream::BoxStream};
+use tonic::{Code, Status, transport::Channel};
+
+use crate::{balance::Endpoints, config::ClientConfig, error::ClientError, retry::retryable};
+
+/// One item of a prediction stream.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StreamEvent {
+    /// One decoded future token (0.5 s more of every focal agent's modes).
+    Step(pb::StepEvent),
+    /// The final trajectories; always the last item of a stream that did not fail.
+    Prediction(pb::Prediction),
+}
+
+/// The steps of one prediction, then the prediction.
+pub type PredictionStream = BoxStream<'static, Result<StreamEvent, ClientError>>;
+
+/// A handle on one or more AMP servers; cheap to clone and share between tasks.
+#[derive(Clone, Debug)]
+pub struct Client {
+    inner: Arc<Inner>,
+}
+
+#[derive(Debug)]
+struct Inner {
+    config: ClientConfig,
+    endpoints: Endpoints,
+    /// Maps put through this client: a server that answers NOT_FOUND for one (it restarted,
+    /// or never had it) gets it again before the retry.
+    maps: Mutex<HashMap<String, pb::Map>>,
+}
+
+impl Client {
+    /// A client for `config`'s endpoints. Connections open on first use (and reopen after a
+    /// server restarts), so this only fails on a configuration that cannot work.
+    pub async fn connect(config: ClientConfig) -> Result<Self, ClientError> {
+        let endpoints = Endpoints::new(&config)?;
+        Ok(Self {
+            inner: Arc::new(Inner {
+                config,
+                endpoints,
+                maps: Mutex::new(HashMap::new()),
+            }),
+        })
+    }
+
+    /// Predicts a scene; answers with the final trajectories.
+    pub async fn predict(
+        &self,
+        request: pb::PredictRequest,
+    ) -> Result<pb::Prediction, ClientError> {
+        let map = map_id(&request);
+        self.call(map, |mut client| {
+            let request = self.request(request.clone());
+            async move { client.predict(request).await }
+        })
+        .await
+        .map(|(_, prediction)| prediction)
+    }
+
+    /// Predicts a scene, streaming every decoded step and then the final trajectories. Retries
+    /// cover opening the stream; a stream that breaks after it started is reported, not
+    /// repeated (its steps were already handed out).
+    pub async fn predict_stream(
+        &self,
+        request: pb::PredictRequest,
+    ) -> Result<PredictionStream, ClientError> {
+        let map = map_id(&request);
+        let (endpoint, streaming) = self
+            .call(map, |mut client| {
+                let request = self.request(request.clone());
+                async move { client.predict_stream(request).await }
+            })
+            .await?;
+        let state = (streaming, endpoint, false);
+        Ok(
+            futures::stream::unfold(state, |(mut streaming, endpoint, done)| async move {
+                if done {
+                    return None;
+                }
+                let item = match streaming.message().await {
+                    Ok(Some(pb::PredictStreamResponse {
+                        event: Some(Event::Step(step)),
+                    })) => Ok(StreamEvent::Step(step)),
+                    Ok(Some(pb::PredictStreamResponse {
+                        event: Some(Event::Prediction(prediction)),
+                    })) => {
+                        return Some((
+                            Ok(StreamEvent::Prediction(prediction)),
+                            (streaming, endpoint, true),
+                        ));
+                    }
+                    Ok(Some(pb::PredictStreamResponse { event: None })) | Ok(None) => {
+                        Err(ClientError::Truncated {
+                            endpoint: endpoint.clone(),
+                        })
+                    }
+                    Err(status) => Err(ClientError::Status {
+                        endpoint: endpoint.clone(),
+                        status: Box::new(status),
+                    }),
+                };
+                let failed = item.is_err();
+                Some((item, (streaming, endpoint, failed)))
+            })
+            .boxed(),
+        )
+    }
+
+    /// Uploads a map to every configured server (each keeps its own maps) and remembers it,
+    /// so that a server that loses it gets it again. Answers with the first server's reply.
+    pub async fn put_map(
+        &self,
+        map_id: &str,
+        map: pb::Map,
+    ) -> Result<pb::PutMapResponse, ClientError> {
+        let request = pb::PutMapRequest {
+            map_id: map_id.to_owned(),
+            map: Some(map.clone()),
+        };
+        let mut first = None;
+        for index in 0..self.inner.endpoints.len() {
+            let reply = self.put_map_on(index, &request).await?;
+            first.get_or_insert(reply);
+        }
+        self.maps().insert(map_id.to_owned(), map);
+        first.ok_or(ClientError::NoEndpoint)
+    }
+
+    /// Deletes a map from every server; `true` when any of them had it.
+    pub async fn delete_map(&self, map_id: &str) -> Result<bool, ClientError> {
+        self.maps().remove(map_id);
+        let request = pb::DeleteMapRequest {
+            map_id: map_id.to_owned(),
+        };
+        let mut deleted = false;
+        for index in 0..self.inner.endpoints.len() {
+            let (endpoint, mut client) = self.inner.endpoints.get(index);
+            let reply = client
+                .delete_map(self.request(request.clone()))
+                .await
+                .map_err(|status| status_error(endpoint, status))?;
+            deleted |= reply.into_inner().deleted;
+        }
+        Ok(deleted)
+    }
+
+    /// The served model and the limits a request must respect.
+    pub async fn model_info(&self) -> Result<pb::ModelInfo, ClientError> {
+        self.call(None, |mut client| {
+            let request = self.request(pb::GetModelInfoRequest {});
+            async move { client.get_model_info(request).await }
+        })
+        .await
+        .map(|(_, info)| info)
+    }
+
+    fn maps(&self) -> std::sync::MutexGuard<'_, HashMap<String, pb::Map>> {
+        // A poisoned lock only means another task panicked mid-insert; the map is still whole.
+        self.inner
+            .maps
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The put request of a map this client uploaded before.
+    fn stored_map(&self, id: &str) -> Option<pb::PutMapRequest> {
+        let map = self.maps().get(id).cloned()?;
+        Some(pb::PutMapRequest {
+            map_id: id.to_owned(),
+            map: Some(map),
+        })
+    }
+
+    async fn put_map_on(
+        &self,
+        index: usize,
+        request: &pb::PutMapRequest,
+    ) -> Result<pb::PutMapResponse, ClientError> {
+        let (endpoint, mut client) = self.inner.endpoints.get(index);
+        client
+            .put_map(self.request(request.clone()))
+            .await
+            .map(tonic::Response::into_inner)
+            .map_err(|status| status_error(endpoint, status))
+    }
+
+    /// A message with this client's deadline.
+    fn request<T>(&self, message: T) -> tonic::Request<T> {
+        let mut request = tonic::Request::new(message);
+        if let Some(timeout) = self.inner.config.request_timeout {
+            request.set_timeout(timeout);
+        }
+        request
+    }
+
+    /// Runs `attempt` until it succeeds, fails for good, or the attempts are spent; each retry
+    /// on the next endpoint, after the policy's wait. A NOT_FOUND for `map` (a map this client put) puts
+    /// it on that server and tries again. Returns the endpoint that answered.
+    async fn call<T, F, Fut>(
+        &self,
+        map: Option<String>,
+        attempt: F,
+    ) -> Result<(String, T), ClientError>
+    where
+        F: Fn(MotionPredictorClient<Channel>) -> Fut,
+        Fut: Future<Output = Result<tonic::Response<T>, Status>>,
+    {
+        let policy = self.inner.config.retry;
+        let mut index = self.inner.endpoints.start();
+        let mut retries = 0;
+        loop {
+            let (endpoint, client) = self.inner.endpoints.get(index);
+            let status = match attempt(client).await {
+                Ok(response) => return Ok((endpoint.to_owned(), response.into_inner())),
+                Err(status) => status,
+            };
+            if retries + 1 >= policy.max_attempts.max(1) {
+                return Err(status_error(endpoint, status));
+            }
+            let lost = match &map {
+                Some(id) if status.code() == Code::NotFound => self.stored_map(id),
+                _ => None,
+            };
+            if let Some(request) = lost {
+                self.put_map_on(index, &request).await?;
+                retries += 1;
+                continue;
+            }
+            if !retryable(&status) {
+                return Err(status_error(endpoint, status));
+            }
+            tokio::time::sleep(policy.wait(retries, &status)).await;
+            retries += 1;
+            index += 1;
+        }
+    }
+}
+
+fn status_error(endpoint: &str, status: Status) -> ClientError {
+    ClientError::Status {
+        endpoint: endpoint.to_owned(),
+        status: Box::new(status),
+    }
+}
+
+/// The stored map a request names, if it names one.
+fn map_id(request: &pb::PredictRequest) -> Option<String> {
+    match request.scene.as_ref()?.map_source.as_ref()? {
+        pb::scene::MapSource::MapId(id) => Some(id.clone()),
+        pb::scene::MapSource::Map(_) => None,
+    }
+}

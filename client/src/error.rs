@@ -1,0 +1,45 @@
+//! The one error of the client library.
+
+/// Why a call failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The configuration names no endpoint.
+    #[error("no endpoint configured: give at least one http://host:port")]
+    NoEndpoint,
+    /// An endpoint is not a valid URI.
+    #[error("endpoint {endpoint:?}: {source}")]
+    Endpoint {
+        /// The endpoint as given.
+        endpoint: String,
+        /// What is wrong with it.
+        source: tonic::transport::Error,
+    },
+    /// The server answered with an error status (after any retries).
+    #[error("{endpoint}: {:?}: {}", .status.code(), .status.message())]
+    Status {
+        /// The endpoint that gave the final answer.
+        endpoint: String,
+        /// The status, with its metadata.
+        status: Box<tonic::Status>,
+    },
+    /// A stream ended without its final prediction.
+    #[error("{endpoint}: the stream ended before the final prediction")]
+    Truncated {
+        /// The endpoint streaming it.
+        endpoint: String,
+    },
+    /// A scenario could not be read or turned into a request.
+    #[error(transparent)]
+    Scenario(#[from] amp_model::womd::WomdError),
+}
+
+impl ClientError {
+    /// The gRPC code of a status error; `None` for errors that never reached a server.
+    pub fn code(&self) -> Option<tonic::Code> {
+        match self {
+            Self::Status { status, .. } => Some(status.code()),
+            Self::Truncated { .. } => Some(tonic::Code::Unavailable),
+            _ => None,
+        }
+    }
+}

@@ -1,0 +1,202 @@
+//! The `amp` binary against a real server on loopback: `info`, `predict` (unary and stream,
+//! JSON), `put-map`, a short `amp load` run whose counts add up, and precise errors.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+#[path = "../../tests/tests/common/mod.rs"]
+mod common;
+
+use std::{path::PathBuf, process::Command};
+
+use amp_proto::amp::v1 as pb;
+use serde_json::Value;
+
+fn scenarios() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data/womd/real6/scenarios.tfrecord")
+}
+
+/// Runs `amp` with `args` against `endpoint`; returns (success, stdout, stderr).
+fn amp(endpoint: &str, args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_amp"))
+        .arg(format!("--endpoint={endpoint}"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+async fn blocking(endpoint: &str, args: &[&str]) -> (bool, String, String) {
+    let endpoint = endpoint.to_owned();
+    let args: Vec<String> = args.iter().map(|a| (*a).to_owned()).collect();
+    tokio::task::spawn_blocking(move || {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        amp(&endpoint, &args)
+    })
+    .await
+    .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn predict_info_and_put_map_work_and_errors_are_precise() {
+    let (server, _dir) = common::server(&[]).await;
+    let endpoint = format!("http://{}", server.grpc_addr);
+    let file = scenarios().display().to_string();
+
+    let (ok, out, err) = blocking(&endpoint, &["info", "--json"]).await;
+    assert!(ok, "{err}");
+    let info: pb::ModelInfo = serde_json::from_str(&out).unwrap();
+    assert_eq!(
+        info.modes as usize,
+        amp_model::config::AmpConfig::tiny().modes
+    );
+
+    // Scenario 2 of the real file, with the given command and flags.
+    let third = |command: &str, flags: &[&str]| -> Vec<String> {
+        let mut args = vec![command, "--scenario", &file, "--index", "2"];
+        args.extend_from_slice(flags);
+        args.into_iter().map(str::to_owned).collect()
+    };
+    let run = |args: Vec<String>| {
+        let endpoint = endpoint.clone();
+        async move {
+            let args: Vec<&str> = args.iter().map(String::as_str).collect();
+            blocking(&endpoint, &args).await
+        }
+    };
+    let (ok, out, err) = run(third("predict", &["--json"])).await;
+    assert!(ok, "{err}");
+    let unary: pb::Prediction = serde_json::from_str(out.trim()).unwrap();
+    assert!(!unary.agents.is_empty());
+    assert!(unary.agents.iter().all(|a| a.trajectories.len() == 6));
+
+    let (ok, out, err) = run(third(
+        "predict",
+        &["--stream", "--json", "--horizon-tokens", "4"],
+    ))
+    .await;
+    assert!(ok, "{err}");
+    let lines: Vec<Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 5, "4 steps, then the prediction");
+    assert!(
+        lines[..4]
+            .iter()
+            .all(|l| l.get("tEnd").is_some() && l.get("agents").is_some())
+    );
+    let short: pb::Prediction = serde_json::from_value(lines[4].clone()).unwrap();
+    assert!(
+        short.agents[0].trajectories[0].states.len() == 20,
+        "4 tokens of 5 states"
+    );
+
+    let (ok, out, err) = run(third("put-map", &["--id", "city-2"])).await;
+    assert!(ok, "{err}");
+    assert!(out.contains("map city-2 stored"), "{out}");
+    let (ok, out, err) = run(third("predict", &["--map-id", "city-2", "--json"])).await;
+    assert!(ok, "{err}");
+    let by_id: pb::Prediction = serde_json::from_str(out.trim()).unwrap();
+    assert!(
+        common::difference(&unary, &by_id) < 1e-9,
+        "a stored map predicts like the inline one"
+    );
+
+    for (endpoint, args, needles) in [
+        (
+            endpoint.as_str(),
+            vec!["predict", "--scenario", &file, "--index", "99"],
+            vec!["--index 99 is out of range", "6 scenarios"],
+        ),
+        (
+            endpoint.as_str(),
+            vec!["predict", "--scenario", &file, "--horizon-tokens", "40"],
+            vec!["InvalidArgument", "16"],
+        ),
+        (
+            "http://127.0.0.1:1",
+            vec!["--retries=1", "info"],
+            vec!["Unavailable"],
+        ),
+    ] {
+        let (ok, _, err) = blocking(endpoint, &args).await;
+        assert!(
+            !ok && needles.iter().all(|n| err.contains(n)),
+            "{args:?}: {err}"
+        );
+    }
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
+    let (server, _dir) = common::server(&[]).await;
+    let endpoint = format!("http://{}", server.grpc_addr);
+    let file = scenarios().display().to_string();
+    let (ok, out, err) = blocking(
+        &endpoint,
+        &[
+            "load",
+            "--scenarios",
+            &file,
+            "--rate",
+            "2",
+            "--duration",
+            "3",
+            "--json",
+        ],
+    )
+    .await;
+    assert!(ok, "{err}");
+    let report: Value = serde_json::from_str(&out).unwrap();
+    let count = |k: &str| report[k].as_u64().unwrap();
+    assert!(count("sent") >= 1, "{report}");
+    assert_eq!(count("failed"), 0, "{report}");
+    assert_eq!(count("sent"), count("ok") + count("failed"));
+    assert_eq!(report["errors"].as_object().unwrap().len(), 0);
+    assert_eq!(report["latency_ms"]["count"].as_u64().unwrap(), count("ok"));
+    assert_eq!(
+        report["first_step_ms"]["count"].as_u64().unwrap(),
+        count("ok")
+    );
+    assert_eq!(
+        report["inter_step_ms"]["count"].as_u64().unwrap(),
+        15 * count("ok"),
+        "15 gaps between 16 steps per prediction"
+    );
+    let p50 = |k: &str| report[k]["p50"].as_f64().unwrap();
+    assert!(
+        p50("latency_ms") >= p50("first_step_ms"),
+        "a prediction ends after its first step"
+    );
+
+    let (ok, out, err) = blocking(
+        &endpoint,
+        &[
+            "load",
+            "--scenarios",
+            &file,
+            "--concurrency",
+            "3",
+            "--requests",
+            "6",
+            "--json",
+        ],
+    )
+    .await;
+    assert!(ok, "{err}");
+    let report: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(
+        (report["sent"].as_u64(), report["ok"].as_u64()),
+        (Some(6), Some(6))
+    );
+
+    let (ok, _, err) = blocking(&endpoint, &["load", "--scenarios", &file, "--rate=-1"]).await;
+    assert!(!ok && err.contains("--rate must be a positive"), "{err}");
+    server.shutdown().await.unwrap();
+}
