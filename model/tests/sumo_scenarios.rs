@@ -18,14 +18,8 @@ fn options(split: &str) -> SumoOptions {
         duration: 70.0,
         demand_per_minute: (90.0, 45.0),
         cutting: Cutting {
-            warmup_steps: 300,
             stride_steps: 100,
-            egos_per_window: 2,
-            ego_spacing: 60.0,
-            track_radius: 60.0,
-            predict_radius: 40.0,
-            map_radius: 80.0,
-            max_tracks: 96,
+            ..Cutting::default()
         },
         bin_dir: None,
     }

@@ -23,7 +23,11 @@ use std::{
     process::Command,
 };
 
-use crate::{seeded::mix, womd::pb};
+use crate::{
+    scene::PolylineChunking,
+    seeded::mix,
+    womd::{map_from_features, pb},
+};
 use demand::{Demand, trips_xml, types_xml};
 use scenes::Cutting;
 
@@ -83,22 +87,26 @@ pub struct NetworkScenes {
 /// Step length of the simulation, seconds.
 const STEP_SECONDS: f64 = 0.1;
 
-/// Simulates network `index` of the split and cuts it into scenarios.
-pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkScenes, SumoError> {
+/// A network with its routed traffic, written into a working directory: `net.net.xml`,
+/// `types.add.xml`, `routes.rou.xml`.
+struct City {
+    network_seed: u64,
+    netgenerate: Vec<String>,
+    network: net::Network,
+}
+
+/// Builds network `index` of the split and routes its traffic, into `dir`.
+fn build_city(options: &SumoOptions, index: usize, dir: &Path) -> Result<City, SumoError> {
     let split_key = options
         .split
         .bytes()
         .fold(0u64, |h, b| mix(h ^ u64::from(b)));
     let network_seed = mix(options.seed ^ mix(split_key ^ index as u64));
-    let dir = tempfile::tempdir().map_err(|source| SumoError::Io {
-        path: std::env::temp_dir(),
-        source,
-    })?;
-    let path = |name: &str| dir.path().join(name);
+    let path = |name: &str| dir.join(name);
     let pick = |salt: u64, n: u64| mix(network_seed ^ salt) % n;
     let netgenerate: Vec<String> = [
         "--rand".to_owned(),
-        format!("--seed={}", network_seed % 1_000_000),
+        seed_arg(network_seed),
         format!("--rand.iterations={}", 25 + pick(1, 25)),
         "--rand.min-distance=50".to_owned(),
         format!("--rand.max-distance={}", 90 + pick(2, 40)),
@@ -129,7 +137,6 @@ pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkSc
         &path("trips.xml"),
         &trips_xml(&network, &demand, network_seed),
     )?;
-    let seed_arg = format!("--seed={}", network_seed % 1_000_000);
     run(
         options,
         "duarouter",
@@ -142,9 +149,49 @@ pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkSc
             "--ignore-errors".to_owned(),
             "--no-step-log".to_owned(),
             "--no-warnings".to_owned(),
-            seed_arg.clone(),
+            seed_arg(network_seed),
         ],
     )?;
+    Ok(City {
+        network_seed,
+        netgenerate,
+        network,
+    })
+}
+
+fn seed_arg(network_seed: u64) -> String {
+    format!("--seed={}", network_seed % 1_000_000)
+}
+
+/// Writes network `index` of the split as a city for a simulator in the loop: the SUMO files
+/// (`net.net.xml`, `types.add.xml`, `routes.rou.xml`) and `map.json`, the whole network's map
+/// as an `amp.v1.Map` in proto3 JSON, made exactly as the training scenes' maps are. Returns
+/// the network seed.
+pub fn write_city(options: &SumoOptions, index: usize, dir: &Path) -> Result<u64, SumoError> {
+    let city = build_city(options, index, dir)?;
+    let features = map::crop(&map::map_elements(&city.network), [0.0, 0.0], f64::INFINITY);
+    let map = map_from_features(&features, &PolylineChunking::default()).to_proto();
+    let path = dir.join("map.json");
+    let json = serde_json::to_string(&map).map_err(|e| SumoError::Io {
+        path: path.clone(),
+        source: std::io::Error::other(e),
+    })?;
+    write(&path, &json)?;
+    Ok(city.network_seed)
+}
+
+/// Simulates network `index` of the split and cuts it into scenarios.
+pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkScenes, SumoError> {
+    let dir = tempfile::tempdir().map_err(|source| SumoError::Io {
+        path: std::env::temp_dir(),
+        source,
+    })?;
+    let path = |name: &str| dir.path().join(name);
+    let City {
+        network_seed,
+        netgenerate,
+        network,
+    } = build_city(options, index, dir.path())?;
     run(
         options,
         "sumo",
@@ -164,7 +211,7 @@ pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkSc
             "--no-step-log".to_owned(),
             "--no-warnings".to_owned(),
             "--duration-log.disable".to_owned(),
-            seed_arg,
+            seed_arg(network_seed),
         ],
     )?;
     let mut timelines = HashMap::new();

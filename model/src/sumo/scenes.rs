@@ -43,6 +43,23 @@ pub struct Cutting {
     pub max_tracks: usize,
 }
 
+impl Default for Cutting {
+    /// The cut of the shipped data: 30 s warm-up, a window every 3 s around two egos 60 m
+    /// apart, tracks within 60 m, targets within 40 m, map within 80 m, at most 96 tracks.
+    fn default() -> Self {
+        Self {
+            warmup_steps: 300,
+            stride_steps: 30,
+            egos_per_window: 2,
+            ego_spacing: 60.0,
+            track_radius: 60.0,
+            predict_radius: 40.0,
+            map_radius: 80.0,
+            max_tracks: 96,
+        }
+    }
+}
+
 /// An object of the simulation with its states as a dense array over steps.
 struct Object<'a> {
     key: &'a str,

@@ -102,7 +102,7 @@ pub fn scenario_to_scene(
     Ok(Scene {
         id: scenario.scenario_id().to_owned(),
         agents,
-        map: SceneMap::Inline(map_of(&scenario.map_features, chunking)),
+        map: SceneMap::Inline(map_from_features(&scenario.map_features, chunking)),
         focal,
     })
 }
@@ -138,7 +138,9 @@ fn track_to_agent(track: &pb::Track, window: &[pb::ObjectState]) -> Option<Agent
     })
 }
 
-fn map_of(features: &[pb::MapFeature], chunking: &PolylineChunking) -> Map {
+/// WOMD map features as a scene map: lanes, lines and edges chunked into polylines, polygons
+/// closed, stop signs as short segments along the lanes they control.
+pub fn map_from_features(features: &[pb::MapFeature], chunking: &PolylineChunking) -> Map {
     use pb::map_feature::FeatureData;
     let lanes: HashMap<i64, &pb::LaneCenter> = features
         .iter()

@@ -39,6 +39,8 @@ enum Command {
     Bench(bench::Args),
     /// Simulate city traffic with Eclipse SUMO and cut it into train/validation WOMD scenarios.
     Sumo(sumo::Args),
+    /// Write one SUMO city (network, routed traffic, its map as amp.v1 JSON) for a simulator in the loop.
+    SumoCity(sumo::CityArgs),
     /// Train a model on WOMD scenarios (checkpoints, resume, loss curve).
     Train(train::Args),
     /// Predict scenarios with a model and score it next to the baselines; render scenes.
@@ -56,6 +58,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(&args),
         Command::Metrics(args) => metrics::run(&args),
         Command::Sumo(args) => sumo::run(&args),
+        Command::SumoCity(args) => sumo::run_city(&args),
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Baseline(args) => baseline::run(&args),

@@ -4,7 +4,7 @@ use std::{collections::BTreeMap, path::PathBuf};
 
 use amp_model::{
     metrics::{MetricsConfig, trajectory_label},
-    sumo::{SumoOptions, scenes::Cutting, simulate_network},
+    sumo::{SumoOptions, scenes::Cutting, simulate_network, write_city},
     womd::tfrecord,
 };
 use anyhow::Context;
@@ -25,6 +25,19 @@ pub(crate) struct Args {
     /// Seed of everything.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    #[command(flatten)]
+    traffic: Traffic,
+    /// Seconds between two window starts.
+    #[arg(long, default_value_t = 3.0)]
+    stride: f64,
+    /// Scenes (ego vehicles at least 60 m apart) per window.
+    #[arg(long, default_value_t = 2)]
+    egos_per_window: usize,
+}
+
+/// How much traffic, and where SUMO is.
+#[derive(Debug, clap::Args)]
+struct Traffic {
     /// Simulated seconds per network.
     #[arg(long, default_value_t = 300.0)]
     duration: f64,
@@ -34,15 +47,51 @@ pub(crate) struct Args {
     /// Pedestrian departures per simulated minute.
     #[arg(long, default_value_t = 45.0)]
     persons_per_minute: f64,
-    /// Seconds between two window starts.
-    #[arg(long, default_value_t = 3.0)]
-    stride: f64,
-    /// Scenes (ego vehicles at least 60 m apart) per window.
-    #[arg(long, default_value_t = 2)]
-    egos_per_window: usize,
     /// Directory of the SUMO binaries (default: `$SUMO_HOME/bin`, else the `PATH`).
     #[arg(long, env = "AMP_SUMO_BIN")]
     sumo_bin: Option<PathBuf>,
+}
+
+impl Traffic {
+    fn options(&self, seed: u64, split: &str, cutting: Cutting) -> SumoOptions {
+        SumoOptions {
+            seed,
+            split: split.to_owned(),
+            duration: self.duration,
+            demand_per_minute: (self.vehicles_per_minute, self.persons_per_minute),
+            cutting,
+            bin_dir: self.sumo_bin.clone(),
+        }
+    }
+}
+
+/// `amp-model sumo-city --out DIR [--seed S] [--index I]`: one city for a simulator in the loop.
+#[derive(Debug, clap::Args)]
+pub(crate) struct CityArgs {
+    /// Output directory: `net.net.xml`, `types.add.xml`, `routes.rou.xml`, `map.json`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of the city (network `--index` of the `city` split).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Which network of the split.
+    #[arg(long, default_value_t = 0)]
+    index: usize,
+    #[command(flatten)]
+    traffic: Traffic,
+}
+
+pub(crate) fn run_city(args: &CityArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let options = args.traffic.options(args.seed, "city", Cutting::default());
+    let seed = write_city(&options, args.index, &args.out)?;
+    eprintln!(
+        "city {} (network seed {seed}) written to {}",
+        args.index,
+        args.out.display()
+    );
+    Ok(())
 }
 
 #[derive(Serialize)]
@@ -78,34 +127,22 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let cutting = Cutting {
-        warmup_steps: 300,
         stride_steps: (args.stride * 10.0).round().max(1.0) as usize,
         egos_per_window: args.egos_per_window,
-        ego_spacing: 60.0,
-        track_radius: 60.0,
-        predict_radius: 40.0,
-        map_radius: 80.0,
-        max_tracks: 96,
+        ..Cutting::default()
     };
     let metrics = MetricsConfig::challenge();
     let mut manifest = Manifest {
         seed: args.seed,
-        duration_seconds: args.duration,
-        vehicles_per_minute: args.vehicles_per_minute,
-        persons_per_minute: args.persons_per_minute,
+        duration_seconds: args.traffic.duration,
+        vehicles_per_minute: args.traffic.vehicles_per_minute,
+        persons_per_minute: args.traffic.persons_per_minute,
         networks: Vec::new(),
         splits: BTreeMap::new(),
         labels: BTreeMap::new(),
     };
     for (split, networks) in [("train", args.train_networks), ("val", args.val_networks)] {
-        let options = SumoOptions {
-            seed: args.seed,
-            split: split.to_owned(),
-            duration: args.duration,
-            demand_per_minute: (args.vehicles_per_minute, args.persons_per_minute),
-            cutting,
-            bin_dir: args.sumo_bin.clone(),
-        };
+        let options = args.traffic.options(args.seed, split, cutting);
         let mut records = Vec::new();
         let summary = manifest.splits.entry(split.to_owned()).or_default();
         for index in 0..networks {

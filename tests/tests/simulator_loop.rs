@@ -1,0 +1,72 @@
+//! The simulator in the loop end to end: a SUMO city written by `amp_model::sumo::write_city`,
+//! a real server, and `client/examples/sumo_in_the_loop.py` driving SUMO through TraCI and
+//! calling the server every 0.5 s simulated; its report must show calls without errors and
+//! predictions scored against what SUMO then did.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+mod common;
+
+use std::{path::PathBuf, process::Command};
+
+use amp_model::sumo::{SumoOptions, scenes::Cutting, write_city};
+use serde_json::Value;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_simulator_example_predicts_and_scores_a_sumo_city_online() {
+    let city = tempfile::tempdir().unwrap();
+    let options = SumoOptions {
+        seed: 3,
+        split: "city".into(),
+        duration: 60.0,
+        demand_per_minute: (90.0, 45.0),
+        cutting: Cutting::default(),
+        bin_dir: None,
+    };
+    write_city(&options, 0, city.path()).unwrap();
+    for file in ["net.net.xml", "routes.rou.xml", "types.add.xml", "map.json"] {
+        assert!(city.path().join(file).exists(), "{file} written");
+    }
+    let map: amp_proto::amp::v1::Map =
+        serde_json::from_str(&std::fs::read_to_string(city.path().join("map.json")).unwrap())
+            .unwrap();
+    assert!(
+        map.polylines.len() > 50,
+        "a whole city: {} polylines",
+        map.polylines.len()
+    );
+
+    let (server, _dir) = common::server(&[]).await;
+    let script =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../client/examples/sumo_in_the_loop.py");
+    let args = vec![
+        script.display().to_string(),
+        format!("--city={}", city.path().display()),
+        format!("--server=http://{}", server.http_addr),
+        "--duration=40".to_owned(),
+        "--warmup=15".to_owned(),
+        "--json".to_owned(),
+    ];
+    let out = tokio::task::spawn_blocking(move || Command::new("python3").args(&args).output())
+        .await
+        .unwrap()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "the example failed: {stderr}");
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let report: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let calls = report["calls"].as_u64().unwrap();
+    assert!(calls >= 10, "one call per 0.5 s tick: {report}");
+    assert_eq!(report["ticks"].as_u64().unwrap(), calls);
+    assert_eq!(report["errors"].as_object().unwrap().len(), 0, "{report}");
+    assert!(
+        report["scored_predictions"].as_u64().unwrap() > 0,
+        "{report}"
+    );
+    for key in ["min_ade_m", "min_fde_m", "constant_velocity_fde_m"] {
+        let v = report[key].as_f64().unwrap();
+        assert!(v.is_finite() && v >= 0.0, "{key}: {report}");
+    }
+    assert!(report["latency_ms"]["p50"].as_f64().unwrap() > 0.0);
+    server.shutdown().await.unwrap();
+}
