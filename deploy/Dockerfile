@@ -1,0 +1,19 @@
+# AMP Serve: the server (with the shipped small model) and the `amp` CLI in one slim image.
+# Build from the repository root:  docker build -f deploy/Dockerfile -t amp-serve .
+FROM rust:1.95-bookworm AS build
+WORKDIR /src
+COPY . .
+# One build of both binaries: burn is compiled once for the pair (~12 min on 2 cores).
+RUN cargo build --release --locked -p amp-server -p amp-client --bins
+
+FROM debian:bookworm-slim
+COPY --from=build /src/target/release/amp-server /src/target/release/amp /usr/local/bin/
+COPY --from=build /src/model/weights/small.ampw /opt/amp/small.ampw
+ENV AMP_MODEL=/opt/amp/small.ampw \
+    AMP_GRPC_ADDR=0.0.0.0:50051 \
+    AMP_HTTP_ADDR=0.0.0.0:8080 \
+    AMP_LOG_FORMAT=json
+# Not root; the server writes nothing to disk.
+USER 65532:65532
+EXPOSE 50051 8080
+ENTRYPOINT ["amp-server"]

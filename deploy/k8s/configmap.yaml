@@ -1,0 +1,15 @@
+# Server settings as AMP_* environment variables (each is also an amp-server flag; see
+# `amp-server --help`). Changing one needs a rollout: `kubectl rollout restart deploy/amp-serve`.
+apiVersion: v1
+kind: ConfigMap
+metadata:
+  name: amp-serve
+data:
+  AMP_QUEUE_CAPACITY: "64"
+  AMP_MAX_ACTIVE_SEQUENCES: "4096"
+  AMP_MAX_PREFILL_SCENES: "8"
+  AMP_MAP_CACHE_MIB: "256"
+  AMP_RETRY_AFTER_S: "1"
+  # Below the pod's terminationGracePeriodSeconds, so drained streams finish before SIGKILL.
+  AMP_DRAIN_TIMEOUT_S: "30"
+  AMP_LOG_FORMAT: json

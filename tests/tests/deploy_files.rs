@@ -1,0 +1,187 @@
+//! The deployment files are real: the Kubernetes manifests validate against the official
+//! schemas (`kubernetes-validate`, from `requirements.txt`, strict: unknown fields fail), the
+//! dashboard only charts metrics the server exports, and the scrape config, probes and image
+//! name what the server really serves.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+mod common;
+
+use std::{path::PathBuf, process::Command};
+
+use amp_proto::amp::v1 as pb;
+use serde_json::Value;
+
+fn deploy() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../deploy")
+}
+
+fn read(path: &str) -> String {
+    std::fs::read_to_string(deploy().join(path)).unwrap()
+}
+
+/// `python3 -m kubernetes_validate --strict FILES`: (passed, output).
+fn validate(files: &[PathBuf]) -> (bool, String) {
+    let out = Command::new("python3")
+        .args(["-m", "kubernetes_validate", "--strict", "--no-warn"])
+        .args(files)
+        .output()
+        .expect("python3 runs");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        !text.contains("No module named"),
+        "kubernetes-validate is missing: run `python3 -m pip install -r requirements.txt`"
+    );
+    (out.status.success(), text)
+}
+
+#[test]
+fn the_manifests_validate_against_the_kubernetes_schemas() {
+    let kustomization = read("k8s/kustomization.yaml");
+    let listed: Vec<PathBuf> = kustomization
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("- "))
+        .filter(|l| l.ends_with(".yaml"))
+        .map(|l| deploy().join("k8s").join(l))
+        .collect();
+    let mut present: Vec<PathBuf> = std::fs::read_dir(deploy().join("k8s"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| !p.ends_with("kustomization.yaml"))
+        .collect();
+    present.sort();
+    let mut sorted = listed.clone();
+    sorted.sort();
+    assert_eq!(sorted, present, "kustomization.yaml lists every manifest");
+
+    let (passed, output) = validate(&listed);
+    assert!(passed, "{output}");
+    assert_eq!(
+        output.matches("passed for resource").count(),
+        listed.len(),
+        "{output}"
+    );
+
+    // The checker is strict for real: a misspelt field fails.
+    let dir = tempfile::tempdir().unwrap();
+    let broken = dir.path().join("pdb.yaml");
+    std::fs::write(
+        &broken,
+        read("k8s/pdb.yaml").replace("maxUnavailable", "maxUnavailabel"),
+    )
+    .unwrap();
+    let (passed, output) = validate(&[broken]);
+    assert!(!passed && output.contains("maxUnavailabel"), "{output}");
+}
+
+#[test]
+fn probes_ports_and_image_match_the_server() {
+    let deployment = read("k8s/deployment.yaml");
+    for needle in [
+        "path: /ready",
+        "path: /health",
+        "containerPort: 50051",
+        "containerPort: 8080",
+    ] {
+        assert!(
+            deployment.contains(needle),
+            "deployment.yaml lacks {needle}"
+        );
+    }
+    let dockerfile = read("Dockerfile");
+    assert!(
+        dockerfile.contains("target/release/amp-server")
+            && dockerfile.contains("target/release/amp ")
+    );
+    assert!(dockerfile.contains("/src/model/weights/small.ampw"));
+    assert!(deploy().join("../model/weights/small.ampw").exists());
+    let config = read("k8s/configmap.yaml");
+    let drain: f64 = config
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("AMP_DRAIN_TIMEOUT_S: "))
+        .unwrap()
+        .trim_matches('"')
+        .parse()
+        .unwrap();
+    let grace: f64 = deployment
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("terminationGracePeriodSeconds: "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        drain + 5.0 < grace,
+        "the drain (plus preStop) ends before SIGKILL"
+    );
+    let scrape = read("monitoring/prometheus.yml");
+    assert!(
+        scrape.contains("localhost:8080"),
+        "the local job scrapes the default HTTP port"
+    );
+}
+
+/// Every `amp_*` series the dashboard queries, with histogram suffixes removed.
+fn dashboard_metrics() -> Vec<String> {
+    let dashboard: Value =
+        serde_json::from_str(&read("monitoring/grafana-dashboard.json")).unwrap();
+    let mut names = Vec::new();
+    for panel in dashboard["panels"].as_array().unwrap() {
+        for target in panel["targets"].as_array().unwrap() {
+            let expr = target["expr"].as_str().unwrap();
+            for (at, _) in expr.match_indices("amp_") {
+                let name: String = expr[at..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                let base = ["_bucket", "_sum", "_count"]
+                    .iter()
+                    .find_map(|s| name.strip_suffix(s))
+                    .unwrap_or(&name)
+                    .to_owned();
+                names.push(base);
+            }
+        }
+    }
+    names.sort();
+    names.dedup();
+    names
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_charts_only_metrics_the_server_exports() {
+    let (server, _dir) = common::server(&[]).await;
+    let mut grpc = common::grpc(&server).await;
+    // A prediction by stored map, so the map cache's series exist too.
+    let mut request = common::request(1, 2);
+    let scene = request.scene.as_mut().unwrap();
+    let Some(pb::scene::MapSource::Map(map)) = scene.map_source.take() else {
+        panic!("generated scenes carry their map");
+    };
+    scene.map_source = Some(pb::scene::MapSource::MapId("dash".into()));
+    grpc.put_map(pb::PutMapRequest {
+        map_id: "dash".into(),
+        map: Some(map),
+    })
+    .await
+    .unwrap();
+    grpc.predict(request).await.unwrap();
+    let text = reqwest::get(common::http_url(&server, "/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let names = dashboard_metrics();
+    assert!(names.len() >= 8, "{names:?}");
+    for name in &names {
+        assert!(
+            text.lines().any(|l| l.starts_with(name.as_str())),
+            "the dashboard charts {name}, which /metrics does not export:\n{text}"
+        );
+    }
+    server.shutdown().await.unwrap();
+}
