@@ -181,6 +181,8 @@ async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
             "load",
             "--scenarios",
             &file,
+            "--every",
+            "2",
             "--concurrency",
             "3",
             "--requests",

@@ -21,6 +21,9 @@ pub(crate) struct LoadArgs {
     /// Scenes to send (WOMD Scenario TFRecord), taken in turn.
     #[arg(long)]
     scenarios: PathBuf,
+    /// Use every N-th scenario of the file only.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    every: u64,
     /// Open loop: Poisson arrivals at this many requests per second.
     #[arg(long, conflicts_with = "concurrency")]
     rate: Option<f64>,
@@ -84,8 +87,11 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs) -> anyhow::Result<()> 
     if args.concurrency == Some(0) {
         bail!("--concurrency must be at least 1");
     }
-    let requests = requests_from_file(&args.scenarios, None)
-        .with_context(|| format!("reading scenes from {}", args.scenarios.display()))?;
+    let requests: Vec<_> = requests_from_file(&args.scenarios, None)
+        .with_context(|| format!("reading scenes from {}", args.scenarios.display()))?
+        .into_iter()
+        .step_by(usize::try_from(args.every).unwrap_or(usize::MAX))
+        .collect();
     if requests.is_empty() {
         bail!("{} holds no scenarios", args.scenarios.display());
     }
