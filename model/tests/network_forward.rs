@@ -451,3 +451,56 @@ fn a_scene_with_no_map_and_no_other_agents_still_predicts() {
     let values = flatten(&predictions);
     assert!(!values.is_empty() && values.iter().all(|v| v.is_finite()));
 }
+
+/// Modes are scored once, by the first future token: every later step streams the same
+/// scores, and the returned probabilities are those scores renormalised over the kept modes.
+/// (Re-scoring by each sequence's own last token made NMS keep arbitrary modes: the classifier
+/// rates whatever mode a sequence follows as near-certain.)
+#[test]
+fn modes_keep_the_first_tokens_scores_to_the_end() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 17);
+    let tokens = tokens_of(&real_scenes(2)[1], &config);
+    let engine = Engine::new(&net, device.clone());
+    let (mut state, first) = engine
+        .prefill(&[(&tokens, config.future_tokens)])
+        .unwrap()
+        .remove(0);
+    let scores = |step: &amp_model::engine::StepOutput| -> Vec<Vec<f32>> {
+        step.agents
+            .iter()
+            .map(|modes| modes.iter().map(|m| m.score).collect())
+            .collect()
+    };
+    let first_scores = scores(&first);
+    let mut last = first;
+    while !state.is_finished() {
+        last = engine.step(&mut [&mut state]).unwrap().remove(0);
+    }
+    assert_eq!(last.chunk, config.future_tokens - 1);
+    assert_eq!(
+        scores(&last),
+        first_scores,
+        "the streamed scores never change"
+    );
+    for (agent, kept) in state
+        .finish(6, config.nms_distance as f32)
+        .iter()
+        .enumerate()
+    {
+        let total: f32 = kept
+            .trajectories
+            .iter()
+            .map(|t| first_scores[agent][t.mode])
+            .sum();
+        for t in &kept.trajectories {
+            let expected = first_scores[agent][t.mode] / total;
+            assert!(
+                (t.probability - expected).abs() < 1e-5,
+                "agent {agent} mode {}: {} vs {expected}",
+                t.mode,
+                t.probability
+            );
+        }
+    }
+}
