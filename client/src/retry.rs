@@ -14,7 +14,7 @@ pub(crate) fn retryable(status: &Status) -> bool {
 }
 
 /// The server's `retry-after` (whole seconds), where it sent one.
-pub(crate) fn retry_after(status: &Status) -> Option<Duration> {
+fn retry_after(status: &Status) -> Option<Duration> {
     let value = status.metadata().get("retry-after")?.to_str().ok()?;
     value.trim().parse::<u64>().ok().map(Duration::from_secs)
 }

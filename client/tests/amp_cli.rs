@@ -30,6 +30,28 @@ fn amp(endpoint: &str, args: &[&str]) -> (bool, String, String) {
     )
 }
 
+/// `command FILE_FLAG FILE rest...`.
+fn with_file<'a>(
+    command: &'a str,
+    file_flag: &'a str,
+    file: &'a str,
+    rest: &[&'a str],
+) -> Vec<&'a str> {
+    let mut args = vec![command, file_flag, file];
+    args.extend_from_slice(rest);
+    args
+}
+
+/// `command` for scenario 2 of the real file, then `flags`.
+fn third<'a>(command: &'a str, file: &'a str, flags: &[&'a str]) -> Vec<&'a str> {
+    with_file(
+        command,
+        "--scenario",
+        file,
+        &[&["--index", "2"], flags].concat(),
+    )
+}
+
 async fn blocking(endpoint: &str, args: &[&str]) -> (bool, String, String) {
     let endpoint = endpoint.to_owned();
     let args: Vec<String> = args.iter().map(|a| (*a).to_owned()).collect();
@@ -44,7 +66,7 @@ async fn blocking(endpoint: &str, args: &[&str]) -> (bool, String, String) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn predict_info_and_put_map_work_and_errors_are_precise() {
     let (server, _dir) = common::server(&[]).await;
-    let endpoint = format!("http://{}", server.grpc_addr);
+    let endpoint = common::grpc_endpoint(&server);
     let file = scenarios().display().to_string();
 
     let (ok, out, err) = blocking(&endpoint, &["info", "--json"]).await;
@@ -55,29 +77,20 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
         amp_model::config::AmpConfig::tiny().modes
     );
 
-    // Scenario 2 of the real file, with the given command and flags.
-    let third = |command: &str, flags: &[&str]| -> Vec<String> {
-        let mut args = vec![command, "--scenario", &file, "--index", "2"];
-        args.extend_from_slice(flags);
-        args.into_iter().map(str::to_owned).collect()
-    };
-    let run = |args: Vec<String>| {
-        let endpoint = endpoint.clone();
-        async move {
-            let args: Vec<&str> = args.iter().map(String::as_str).collect();
-            blocking(&endpoint, &args).await
-        }
-    };
-    let (ok, out, err) = run(third("predict", &["--json"])).await;
+    let (ok, out, err) = blocking(&endpoint, &third("predict", &file, &["--json"])).await;
     assert!(ok, "{err}");
     let unary: pb::Prediction = serde_json::from_str(out.trim()).unwrap();
     assert!(!unary.agents.is_empty());
     assert!(unary.agents.iter().all(|a| a.trajectories.len() == 6));
 
-    let (ok, out, err) = run(third(
-        "predict",
-        &["--stream", "--json", "--horizon-tokens", "4"],
-    ))
+    let (ok, out, err) = blocking(
+        &endpoint,
+        &third(
+            "predict",
+            &file,
+            &["--stream", "--json", "--horizon-tokens", "4"],
+        ),
+    )
     .await;
     assert!(ok, "{err}");
     let lines: Vec<Value> = out
@@ -96,10 +109,14 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
         "4 tokens of 5 states"
     );
 
-    let (ok, out, err) = run(third("put-map", &["--id", "city-2"])).await;
+    let (ok, out, err) = blocking(&endpoint, &third("put-map", &file, &["--id", "city-2"])).await;
     assert!(ok, "{err}");
     assert!(out.contains("map city-2 stored"), "{out}");
-    let (ok, out, err) = run(third("predict", &["--map-id", "city-2", "--json"])).await;
+    let (ok, out, err) = blocking(
+        &endpoint,
+        &third("predict", &file, &["--map-id", "city-2", "--json"]),
+    )
+    .await;
     assert!(ok, "{err}");
     let by_id: pb::Prediction = serde_json::from_str(out.trim()).unwrap();
     assert!(
@@ -136,20 +153,16 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
     let (server, _dir) = common::server(&[]).await;
-    let endpoint = format!("http://{}", server.grpc_addr);
+    let endpoint = common::grpc_endpoint(&server);
     let file = scenarios().display().to_string();
     let (ok, out, err) = blocking(
         &endpoint,
-        &[
+        &with_file(
             "load",
             "--scenarios",
             &file,
-            "--rate",
-            "2",
-            "--duration",
-            "3",
-            "--json",
-        ],
+            &["--rate", "2", "--duration", "3", "--json"],
+        ),
     )
     .await;
     assert!(ok, "{err}");
@@ -175,22 +188,17 @@ async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
         "a prediction ends after its first step"
     );
 
-    let (ok, out, err) = blocking(
-        &endpoint,
-        &[
-            "load",
-            "--scenarios",
-            &file,
-            "--every",
-            "2",
-            "--concurrency",
-            "3",
-            "--requests",
-            "6",
-            "--json",
-        ],
-    )
-    .await;
+    let flags = [
+        "--every",
+        "2",
+        "--concurrency",
+        "3",
+        "--requests",
+        "6",
+        "--json",
+    ];
+    let (ok, out, err) =
+        blocking(&endpoint, &with_file("load", "--scenarios", &file, &flags)).await;
     assert!(ok, "{err}");
     let report: Value = serde_json::from_str(&out).unwrap();
     assert_eq!(
@@ -198,7 +206,11 @@ async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
         (Some(6), Some(6))
     );
 
-    let (ok, _, err) = blocking(&endpoint, &["load", "--scenarios", &file, "--rate=-1"]).await;
+    let (ok, _, err) = blocking(
+        &endpoint,
+        &with_file("load", "--scenarios", &file, &["--rate=-1"]),
+    )
+    .await;
     assert!(!ok && err.contains("--rate must be a positive"), "{err}");
     server.shutdown().await.unwrap();
 }

@@ -1,7 +1,7 @@
 //! Engine outputs as `amp.v1` messages.
 
 use amp_model::{
-    engine::{AgentTrajectories, StepOutput},
+    engine::{AgentTrajectories, ModeStep, StepOutput},
     scene::{PredictOptions, StepModes},
     tokens::Pose,
 };
@@ -27,7 +27,7 @@ pub fn step_event(
         .iter()
         .zip(agent_ids)
         .map(|(modes, &agent_id)| {
-            let mut modes: Vec<&amp_model::engine::ModeStep> = modes.iter().collect();
+            let mut modes: Vec<&ModeStep> = modes.iter().collect();
             if options.step_modes == StepModes::Top {
                 modes.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.mode.cmp(&b.mode)));
                 modes.truncate(options.num_trajectories);

@@ -114,10 +114,10 @@ impl From<SceneError> for ServeError {
 impl From<ServeError> for tonic::Status {
     fn from(error: ServeError) -> Self {
         let mut status = tonic::Status::new(error.grpc_code(), error.to_string());
-        if let Some(seconds) = error.retry_after()
-            && let Ok(value) = seconds.to_string().parse()
-        {
-            status.metadata_mut().insert("retry-after", value);
+        if let Some(seconds) = error.retry_after() {
+            status
+                .metadata_mut()
+                .insert("retry-after", tonic::metadata::MetadataValue::from(seconds));
         }
         status
     }

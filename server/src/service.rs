@@ -3,7 +3,7 @@
 
 use std::{
     sync::{
-        Arc, Mutex,
+        Mutex,
         atomic::{AtomicBool, Ordering},
     },
     time::{Duration, Instant},
@@ -139,15 +139,15 @@ impl Service {
     ) -> Result<Events, ServeError> {
         let received = Instant::now();
         let (scene, options) = parse_request(request, &self.limits)?;
-        let map = match &scene.map {
-            SceneMap::Inline(map) => Arc::new(EncodedMap::new(map, &self.model)),
+        let tokens = match &scene.map {
+            SceneMap::Inline(map) => SceneTokens::new(&scene, map, &self.model),
             SceneMap::Stored(id) => {
                 let found = self.maps.lock().ok().and_then(|mut maps| maps.get(id));
                 observability::map_cache(found.is_some());
-                found.ok_or_else(|| ServeError::UnknownMap(id.clone()))?
+                let map = found.ok_or_else(|| ServeError::UnknownMap(id.clone()))?;
+                SceneTokens::with_encoded_map(&scene, &map, &self.model)
             }
         };
-        let tokens = SceneTokens::with_encoded_map(&scene, &map, &self.model);
         let agent_ids = scene.focal_agents().map(|a| a.id).collect();
         let (events, receiver) = mpsc::unbounded_channel();
         let deadline = timeout.or(self.default_timeout).map(|t| received + t);

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use amp_client::{Client, ClientConfig, RetryPolicy, StreamEvent, requests_from_file};
 use amp_proto::amp::v1 as pb;
-use common::{difference, request, seeded_server, server};
+use common::{by_map_id, difference, grpc_endpoint, request, seeded_server, server};
 use futures::StreamExt;
 
 fn config(endpoints: &[String]) -> ClientConfig {
@@ -22,10 +22,6 @@ fn config(endpoints: &[String]) -> ClientConfig {
         },
         ..ClientConfig::new(endpoints.iter().cloned())
     }
-}
-
-fn endpoint(server: &amp_server::RunningServer) -> String {
-    format!("http://{}", server.grpc_addr)
 }
 
 /// Whether two predictions are the same (modes kept and states within 1e-9 m); unlike
@@ -60,7 +56,9 @@ async fn collect(stream: amp_client::PredictionStream) -> (usize, pb::Prediction
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn unary_and_stream_agree_and_real_scenarios_are_predicted() {
     let (server, _dir) = server(&[]).await;
-    let client = Client::connect(config(&[endpoint(&server)])).await.unwrap();
+    let client = Client::connect(config(&[grpc_endpoint(&server)]))
+        .await
+        .unwrap();
     let request = request(3, 2);
     let unary = client.predict(request.clone()).await.unwrap();
     let (steps, streamed) = collect(client.predict_stream(request).await.unwrap()).await;
@@ -96,13 +94,11 @@ async fn unary_and_stream_agree_and_real_scenarios_are_predicted() {
 async fn retries_find_a_restarted_server_and_put_its_map_again() {
     let (first, _dir) = server(&[]).await;
     let address = first.grpc_addr.to_string();
-    let client = Client::connect(config(&[endpoint(&first)])).await.unwrap();
+    let client = Client::connect(config(&[grpc_endpoint(&first)]))
+        .await
+        .unwrap();
     let mut by_id = request(4, 2);
-    let scene = by_id.scene.as_mut().unwrap();
-    let Some(pb::scene::MapSource::Map(map)) = scene.map_source.take() else {
-        panic!("generated scenes carry their map");
-    };
-    scene.map_source = Some(pb::scene::MapSource::MapId("city-1".into()));
+    let map = by_map_id(&mut by_id, "city-1");
     client.put_map("city-1", map).await.unwrap();
     let before = client.predict(by_id.clone()).await.unwrap();
     first.shutdown().await.unwrap();
@@ -135,7 +131,7 @@ async fn calls_are_balanced_over_two_servers() {
     let (b, _db) = seeded_server(8, "127.0.0.1:0", &[]).await;
     let request = request(5, 1);
     let alone = |server: &amp_server::RunningServer| {
-        let (endpoint, request) = (endpoint(server), request.clone());
+        let (endpoint, request) = (grpc_endpoint(server), request.clone());
         async move {
             let client = Client::connect(config(&[endpoint])).await.unwrap();
             client.predict(request).await.unwrap()
@@ -144,7 +140,7 @@ async fn calls_are_balanced_over_two_servers() {
     let (alone_a, alone_b) = (alone(&a).await, alone(&b).await);
     assert!(!same(&alone_a, &alone_b), "the servers differ");
 
-    let both = Client::connect(config(&[endpoint(&a), endpoint(&b)]))
+    let both = Client::connect(config(&[grpc_endpoint(&a), grpc_endpoint(&b)]))
         .await
         .unwrap();
     let (mut from_a, mut from_b) = (0, 0);
@@ -178,7 +174,7 @@ async fn a_full_queue_is_retried_after_retry_after_and_every_call_completes() {
             initial_backoff: Duration::from_millis(10),
             max_backoff: Duration::from_secs(1),
         },
-        ..ClientConfig::new([endpoint(&server)])
+        ..ClientConfig::new([grpc_endpoint(&server)])
     })
     .await
     .unwrap();
@@ -187,7 +183,7 @@ async fn a_full_queue_is_retried_after_retry_after_and_every_call_completes() {
             max_attempts: 1,
             ..RetryPolicy::default()
         },
-        ..ClientConfig::new([endpoint(&server)])
+        ..ClientConfig::new([grpc_endpoint(&server)])
     })
     .await
     .unwrap();

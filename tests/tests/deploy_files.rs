@@ -157,11 +157,7 @@ async fn the_dashboard_charts_only_metrics_the_server_exports() {
     let mut grpc = common::grpc(&server).await;
     // A prediction by stored map, so the map cache's series exist too.
     let mut request = common::request(1, 2);
-    let scene = request.scene.as_mut().unwrap();
-    let Some(pb::scene::MapSource::Map(map)) = scene.map_source.take() else {
-        panic!("generated scenes carry their map");
-    };
-    scene.map_source = Some(pb::scene::MapSource::MapId("dash".into()));
+    let map = common::by_map_id(&mut request, "dash");
     grpc.put_map(pb::PutMapRequest {
         map_id: "dash".into(),
         map: Some(map),

@@ -65,16 +65,12 @@ fn grpcurl_dir() -> PathBuf {
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()).join("lib")
 }
 
-/// Runs one README command with the server's real ports; returns its stdout.
-fn run(command: &str, http: &str, grpc: &str) -> String {
+/// Runs one README command with the server's real ports and `path` as PATH; returns its
+/// stdout.
+fn run(command: &str, http: &str, grpc: &str, path: &str) -> String {
     let command = command
         .replace("localhost:8080", http)
         .replace("localhost:50051", grpc);
-    let path = format!(
-        "{}:{}",
-        grpcurl_dir().display(),
-        std::env::var("PATH").unwrap_or_default()
-    );
     let out = Command::new("sh")
         .args(["-c", &command])
         .current_dir(repository_root())
@@ -118,7 +114,15 @@ async fn the_readme_curl_and_grpcurl_commands_work_as_written() {
     let commands = readme_commands();
     assert_eq!(commands.len(), 4, "{commands:?}");
     let outputs: Vec<String> = tokio::task::spawn_blocking(move || {
-        commands.iter().map(|c| run(c, &http, &grpc)).collect()
+        let path = format!(
+            "{}:{}",
+            grpcurl_dir().display(),
+            std::env::var("PATH").unwrap_or_default()
+        );
+        commands
+            .iter()
+            .map(|c| run(c, &http, &grpc, &path))
+            .collect()
     })
     .await
     .unwrap();

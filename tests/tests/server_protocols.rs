@@ -12,10 +12,10 @@ use common::{difference, grpc, http_url, request, server, sse_events};
 
 async fn http_predict(
     http: &reqwest::Client,
-    url: &str,
+    server: &amp_server::RunningServer,
     body: &pb::PredictRequest,
 ) -> pb::Prediction {
-    let response = http.post(url).json(body).send().await.unwrap();
+    let response = post_json(http, server, "/v1/predict", body).await;
     assert_eq!(response.status(), 200, "{}", response.text().await.unwrap());
     response.json().await.unwrap()
 }
@@ -31,6 +31,14 @@ async fn post_json<T: serde::Serialize>(
         .send()
         .await
         .unwrap()
+}
+
+async fn get(
+    http: &reqwest::Client,
+    server: &amp_server::RunningServer,
+    path: &str,
+) -> reqwest::Response {
+    http.get(http_url(server, path)).send().await.unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -71,7 +79,7 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
     let streamed = last.unwrap();
 
     // HTTP JSON and SSE.
-    let json = http_predict(&http, &http_url(&server, "/v1/predict"), &req).await;
+    let json = http_predict(&http, &server, &req).await;
     let sse = post_json(&http, &server, "/v1/predict/stream", &req).await;
     assert_eq!(sse.status(), 200);
     assert!(
@@ -213,61 +221,23 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
     assert_eq!(status.code(), tonic::Code::DeadlineExceeded);
 
     // Still healthy and still right.
-    assert_eq!(
-        http.get(http_url(&server, "/health"))
-            .send()
-            .await
-            .unwrap()
-            .status(),
-        200
-    );
-    assert_eq!(
-        http.get(http_url(&server, "/ready"))
-            .send()
-            .await
-            .unwrap()
-            .status(),
-        200
-    );
+    assert_eq!(get(&http, &server, "/health").await.status(), 200);
+    assert_eq!(get(&http, &server, "/ready").await.status(), 200);
     let again = client.predict(req.clone()).await.unwrap().into_inner();
     assert!(difference(&unary, &again) < 1e-9);
 
     // Model info, OpenAPI, docs, metrics.
-    let info: pb::ModelInfo = http
-        .get(http_url(&server, "/v1/model"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let info: pb::ModelInfo = get(&http, &server, "/v1/model").await.json().await.unwrap();
     assert_eq!(info.modes, 16);
-    let openapi: serde_json::Value = http
-        .get(http_url(&server, "/openapi.json"))
-        .send()
+    let openapi: serde_json::Value = get(&http, &server, "/openapi.json")
         .await
-        .unwrap()
         .json()
         .await
         .unwrap();
     assert!(openapi["paths"]["/v1/predict/stream"]["post"].is_object());
-    let docs = http
-        .get(http_url(&server, "/docs"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let docs = get(&http, &server, "/docs").await.text().await.unwrap();
     assert!(docs.contains("/v1/maps/{id}"));
-    let metrics = http
-        .get(http_url(&server, "/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = get(&http, &server, "/metrics").await.text().await.unwrap();
     assert!(metrics.contains("amp_step_seconds_bucket"), "{metrics}");
     assert!(metrics.contains("amp_map_cache_total"));
 

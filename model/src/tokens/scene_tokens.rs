@@ -195,28 +195,39 @@ impl EncodedMap {
             .sum()
     }
 
-    /// The `max_map_tokens` tokens nearest the focal agents, nearest first.
+    /// The `max_map_tokens` tokens nearest the focal agents, nearest first. Ranks indices and
+    /// clones only the kept tokens: an uploaded city map holds thousands.
     fn nearest(&self, focal: &[Pose], config: &AmpConfig) -> Vec<MapToken> {
-        let mut tokens: Vec<MapToken> = self
+        let mut ranked: Vec<(f64, usize)> = self
             .chunks
             .iter()
-            .map(|(token, chunk)| MapToken {
-                distance: chunk
+            .enumerate()
+            .map(|(i, (_, chunk))| {
+                let distance = chunk
                     .iter()
                     .map(|p| focal_distance(focal, p[0], p[1]))
-                    .fold(f64::INFINITY, f64::min),
-                ..token.clone()
+                    .fold(f64::INFINITY, f64::min);
+                (distance, i)
             })
             .collect();
-        let order = |a: &MapToken, b: &MapToken| {
-            by_distance_then_features((a.distance, &a.features), (b.distance, &b.features))
+        let order = |a: &(f64, usize), b: &(f64, usize)| {
+            by_distance_then_features(
+                (a.0, &self.chunks[a.1].0.features),
+                (b.0, &self.chunks[b.1].0.features),
+            )
         };
-        if tokens.len() > config.max_map_tokens {
-            tokens.select_nth_unstable_by(config.max_map_tokens - 1, order);
-            tokens.truncate(config.max_map_tokens);
+        if ranked.len() > config.max_map_tokens {
+            ranked.select_nth_unstable_by(config.max_map_tokens - 1, order);
+            ranked.truncate(config.max_map_tokens);
         }
-        tokens.sort_by(order);
-        tokens
+        ranked.sort_by(order);
+        ranked
+            .into_iter()
+            .map(|(distance, i)| MapToken {
+                distance,
+                ..self.chunks[i].0.clone()
+            })
+            .collect()
     }
 }
 

@@ -6,7 +6,12 @@ use amp_proto::amp::v1::{self as pb, motion_predictor_server::MotionPredictor};
 use futures::Stream;
 use tonic::{Request, Response, Status};
 
-use crate::{error::ServeError, observability, scheduler::JobEvent, service::Service};
+use crate::{
+    error::ServeError,
+    observability,
+    scheduler::JobEvent,
+    service::{Events, Service},
+};
 
 /// The gRPC service.
 #[derive(Debug, Clone)]
@@ -18,6 +23,13 @@ impl GrpcApi {
     /// Serves `service`.
     pub fn new(service: Arc<Service>) -> Self {
         Self { service }
+    }
+
+    /// Queues a prediction under the call's deadline; a refusal is counted and mapped.
+    fn submit(&self, request: &Request<pb::PredictRequest>) -> Result<Events, Status> {
+        self.service
+            .predict(request.get_ref(), grpc_timeout(request))
+            .map_err(refused)
     }
 }
 
@@ -56,12 +68,7 @@ impl MotionPredictor for GrpcApi {
         &self,
         request: Request<pb::PredictRequest>,
     ) -> Result<Response<pb::Prediction>, Status> {
-        let timeout = grpc_timeout(&request);
-        let events = self
-            .service
-            .predict(request.get_ref(), timeout)
-            .map_err(refused)?;
-        let prediction = events.prediction().await.map_err(refused)?;
+        let prediction = self.submit(&request)?.prediction().await.map_err(refused)?;
         observability::request("grpc", "ok");
         Ok(Response::new(prediction))
     }
@@ -73,13 +80,8 @@ impl MotionPredictor for GrpcApi {
         request: Request<pb::PredictRequest>,
     ) -> Result<Response<Self::PredictStreamStream>, Status> {
         use pb::predict_stream_response::Event;
-        let timeout = grpc_timeout(&request);
-        let events = self
-            .service
-            .predict(request.get_ref(), timeout)
-            .map_err(refused)?;
-        let stream = futures::stream::unfold(Some(events), |events| async move {
-            let mut events = events?;
+        let events = self.submit(&request)?;
+        let stream = futures::stream::unfold(events, |mut events| async move {
             let item = match events.next().await? {
                 JobEvent::Step(step) => Ok(pb::PredictStreamResponse {
                     event: Some(Event::Step(step)),
@@ -92,7 +94,7 @@ impl MotionPredictor for GrpcApi {
                 }
                 JobEvent::Failed(error) => Err(refused(error)),
             };
-            Some((item, Some(events)))
+            Some((item, events))
         });
         Ok(Response::new(Box::pin(stream)))
     }

@@ -11,6 +11,7 @@ use std::{
 use amp_model::{
     engine::{Engine, SceneState},
     network::model::AmpNetwork,
+    tokens::STEP_SECONDS,
 };
 use amp_proto::amp::v1 as pb;
 use burn::prelude::Device;
@@ -39,7 +40,7 @@ pub(super) fn run(
 ) {
     let engine = Engine::new(network, device);
     let modes = network.config().modes;
-    let seconds_per_token = network.config().steps_per_token as f32 * 0.1;
+    let seconds_per_token = (STEP_SECONDS * network.config().steps_per_token as f64) as f32;
     let nms_distance = network.config().nms_distance as f32;
     let mut active: Vec<Active> = Vec::new();
     let mut held: Option<Job> = None;
@@ -47,10 +48,7 @@ pub(super) fn run(
         let now = Instant::now();
         active.retain(|a| keep(a, now, nms_distance));
         let mut admitted: Vec<Job> = Vec::new();
-        let mut sequences: usize = active
-            .iter()
-            .map(|a| a.job.tokens.focal.len() * modes)
-            .sum();
+        let mut sequences: usize = active.iter().map(|a| a.state.sequences()).sum();
         while admitted.len() < config.max_prefill_scenes {
             let idle = active.is_empty() && admitted.is_empty();
             let next = match held.take() {
@@ -81,8 +79,9 @@ pub(super) fn run(
                 observability::request_finished("cancelled", job.received);
                 continue;
             }
-            if job.is_expired(Instant::now()) {
-                job.expire(Instant::now());
+            let now = Instant::now();
+            if job.is_expired(now) {
+                job.expire(now);
                 continue;
             }
             let need = job.tokens.focal.len() * modes;
@@ -100,10 +99,7 @@ pub(super) fn run(
         }
         observability::active(
             active.len(),
-            active
-                .iter()
-                .map(|a| a.job.tokens.focal.len() * modes)
-                .sum(),
+            active.iter().map(|a| a.state.sequences()).sum(),
         );
         if active.is_empty() {
             if held.is_none()

@@ -73,10 +73,25 @@ pub(crate) fn request(seed: u64, focal: usize) -> pb::PredictRequest {
     }
 }
 
+/// The server's gRPC endpoint as a URL.
+pub(crate) fn grpc_endpoint(server: &RunningServer) -> String {
+    format!("http://{}", server.grpc_addr)
+}
+
+/// Takes the inline map out of `request` and names it `id` instead; returns the map.
+pub(crate) fn by_map_id(request: &mut pb::PredictRequest, id: &str) -> pb::Map {
+    let scene = request.scene.as_mut().expect("requests carry a scene");
+    let Some(pb::scene::MapSource::Map(map)) = scene.map_source.take() else {
+        panic!("generated scenes carry their map");
+    };
+    scene.map_source = Some(pb::scene::MapSource::MapId(id.to_owned()));
+    map
+}
+
 pub(crate) async fn grpc(
     server: &RunningServer,
 ) -> MotionPredictorClient<tonic::transport::Channel> {
-    MotionPredictorClient::connect(format!("http://{}", server.grpc_addr))
+    MotionPredictorClient::connect(grpc_endpoint(server))
         .await
         .unwrap()
 }

@@ -91,11 +91,17 @@ async fn main() -> std::process::ExitCode {
 }
 
 async fn run(cli: Cli) -> anyhow::Result<()> {
-    let connection = &cli.connection;
+    // A load test measures the server as it answers; people's calls ride out a restart.
+    let retries = if matches!(cli.command, Command::Load(_)) {
+        0
+    } else {
+        4
+    };
+    let client = cli.connection.client(retries).await?;
     match &cli.command {
-        Command::Predict(args) => calls::predict(&connection.client(4).await?, args).await,
-        Command::PutMap(args) => calls::put_map(&connection.client(4).await?, args).await,
-        Command::Info(args) => calls::info(&connection.client(4).await?, args).await,
-        Command::Load(args) => load::run(&connection.client(0).await?, args).await,
+        Command::Predict(args) => calls::predict(&client, args).await,
+        Command::PutMap(args) => calls::put_map(&client, args).await,
+        Command::Info(args) => calls::info(&client, args).await,
+        Command::Load(args) => load::run(&client, args).await,
     }
 }

@@ -38,8 +38,8 @@ impl Stop {
 /// What every run shares: the client, the scenes (taken in turn), and the finished outcomes.
 #[derive(Clone, Debug)]
 pub(crate) struct Load {
-    pub(crate) client: Client,
-    pub(crate) requests: Arc<Vec<api::PredictRequest>>,
+    client: Client,
+    requests: Arc<Vec<api::PredictRequest>>,
     outcomes: Arc<Mutex<Vec<Outcome>>>,
     sent: Arc<AtomicUsize>,
 }

@@ -10,7 +10,8 @@ mod sweep;
 
 use std::{path::PathBuf, time::Duration};
 
-use amp_client::{Client, requests_from_file};
+use amp_client::{Client, request_from_scenario};
+use amp_model::womd::read_scenarios;
 use anyhow::{Context, bail};
 
 use drive::{Load, Stop};
@@ -87,11 +88,14 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs) -> anyhow::Result<()> 
     if args.concurrency == Some(0) {
         bail!("--concurrency must be at least 1");
     }
-    let requests: Vec<_> = requests_from_file(&args.scenarios, None)
-        .with_context(|| format!("reading scenes from {}", args.scenarios.display()))?
-        .into_iter()
+    let scenarios = read_scenarios(&args.scenarios)
+        .with_context(|| format!("reading scenes from {}", args.scenarios.display()))?;
+    // Only the scenarios that are sent are converted.
+    let requests = scenarios
+        .iter()
         .step_by(usize::try_from(args.every).unwrap_or(usize::MAX))
-        .collect();
+        .map(|scenario| request_from_scenario(scenario, None))
+        .collect::<Result<Vec<_>, _>>()?;
     if requests.is_empty() {
         bail!("{} holds no scenarios", args.scenarios.display());
     }
@@ -111,24 +115,12 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs) -> anyhow::Result<()> 
     let report = match args.rate {
         Some(rate) => {
             let (outcomes, elapsed) = load.open(rate, stop, args.seed).await;
-            let shape = Shape {
-                mode: "open",
-                rate: Some(rate),
-                concurrency: None,
-                latency_target,
-            };
-            Report::new(&shape, &outcomes, elapsed)
+            Report::new(&Shape::open(rate, latency_target), &outcomes, elapsed)
         }
         None => {
             let callers = args.concurrency.unwrap_or(1);
             let (outcomes, elapsed) = load.closed(callers, stop).await;
-            let shape = Shape {
-                mode: "closed",
-                rate: None,
-                concurrency: Some(callers),
-                latency_target,
-            };
-            Report::new(&shape, &outcomes, elapsed)
+            Report::new(&Shape::closed(callers, latency_target), &outcomes, elapsed)
         }
     };
     if args.json {

@@ -82,6 +82,28 @@ pub(crate) struct Shape {
     pub(crate) latency_target: Duration,
 }
 
+impl Shape {
+    /// Poisson arrivals at `rate` requests per second.
+    pub(crate) fn open(rate: f64, latency_target: Duration) -> Self {
+        Self {
+            mode: "open",
+            rate: Some(rate),
+            concurrency: None,
+            latency_target,
+        }
+    }
+
+    /// `callers` callers, each waiting for its answer.
+    pub(crate) fn closed(callers: usize, latency_target: Duration) -> Self {
+        Self {
+            mode: "closed",
+            rate: None,
+            concurrency: Some(callers),
+            latency_target,
+        }
+    }
+}
+
 impl Report {
     /// Summarises `outcomes` of a run that took `elapsed`.
     pub(crate) fn new(shape: &Shape, outcomes: &[Outcome], elapsed: Duration) -> Self {
@@ -188,12 +210,7 @@ mod tests {
             ok(900),
             Outcome::Failed("ResourceExhausted".into()),
         ];
-        let shape = Shape {
-            mode: "open",
-            rate: Some(2.0),
-            concurrency: None,
-            latency_target: ms(500),
-        };
+        let shape = Shape::open(2.0, ms(500));
         let report = Report::new(&shape, &outcomes, Duration::from_secs(2));
         assert_eq!((report.sent, report.ok, report.failed), (5, 3, 2));
         assert_eq!(report.errors["ResourceExhausted"], 2);

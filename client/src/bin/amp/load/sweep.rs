@@ -24,12 +24,7 @@ pub(crate) async fn run(
     if let Some(bad) = fractions.iter().find(|f| !(f.is_finite() && **f > 0.0)) {
         bail!("--sweep fractions must be positive, got {bad}");
     }
-    let closed = Shape {
-        mode: "closed",
-        rate: None,
-        concurrency: Some(callers),
-        latency_target,
-    };
+    let closed = Shape::closed(callers, latency_target);
     let (outcomes, elapsed) = load.closed(callers, stop).await;
     let saturation = Report::new(&closed, &outcomes, elapsed);
     eprintln!(
@@ -45,12 +40,7 @@ pub(crate) async fn run(
     let mut reports = vec![saturation];
     for (i, fraction) in fractions.iter().enumerate() {
         let rate = fraction * reports[0].throughput_rps;
-        let shape = Shape {
-            mode: "open",
-            rate: Some(rate),
-            concurrency: None,
-            latency_target,
-        };
+        let shape = Shape::open(rate, latency_target);
         let (outcomes, elapsed) = load.open(rate, stop, seed.wrapping_add(i as u64)).await;
         let report = Report::new(&shape, &outcomes, elapsed);
         eprintln!("{fraction:.2} x saturation: {}", report.text().trim_end());
