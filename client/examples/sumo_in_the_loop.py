@@ -5,7 +5,7 @@ for the futures of up to 8 moving ones. Each prediction is scored online against
 then does (minADE / minFDE over the 6 trajectories at 8 s, next to a constant-velocity
 guess), and every call's round-trip time is kept.
 
-    cargo run --release -p amp-model -- sumo-city --out runs/city --seed 3
+    cargo run --release --bin amp-model -- sumo-city --out runs/city --seed 3
     cargo run --release -p amp-server &
     python3 client/examples/sumo_in_the_loop.py --city runs/city --server http://localhost:8080
 

@@ -30,7 +30,7 @@ pub enum ClientError {
     },
     /// A scenario could not be read or turned into a request.
     #[error(transparent)]
-    Scenario(#[from] amp_model::womd::WomdError),
+    Scenario(#[from] amp_womd::WomdError),
 }
 
 impl ClientError {

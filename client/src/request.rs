@@ -2,11 +2,9 @@
 
 use std::path::Path;
 
-use amp_model::{
-    scene::{PolylineChunking, Scene},
-    womd::{pb, read_scenarios, scenario_to_scene},
-};
 use amp_proto::amp::v1 as api;
+use amp_scene::{PolylineChunking, Scene};
+use amp_womd::{pb, read_scenarios, scenario_to_scene};
 
 use crate::error::ClientError;
 

@@ -2,7 +2,7 @@
 
 use std::time::{Duration, SystemTime};
 
-use amp_model::seeded::{Uniform, mix};
+use amp_support::seeded::{Uniform, mix};
 use tonic::{Code, Status};
 
 use crate::config::RetryPolicy;

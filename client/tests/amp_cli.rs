@@ -3,8 +3,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-#[path = "../../tests/tests/common/mod.rs"]
-mod common;
+use amp_test_kit::server as kit;
 
 use std::{path::PathBuf, process::Command};
 
@@ -65,8 +64,8 @@ async fn blocking(endpoint: &str, args: &[&str]) -> (bool, String, String) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn predict_info_and_put_map_work_and_errors_are_precise() {
-    let (server, _dir) = common::server(&[]).await;
-    let endpoint = common::grpc_endpoint(&server);
+    let (server, _dir) = kit::server(&[]).await;
+    let endpoint = kit::grpc_endpoint(&server);
     let file = scenarios().display().to_string();
 
     let (ok, out, err) = blocking(&endpoint, &["info", "--json"]).await;
@@ -74,7 +73,7 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
     let info: pb::ModelInfo = serde_json::from_str(&out).unwrap();
     assert_eq!(
         info.modes as usize,
-        amp_model::config::AmpConfig::tiny().modes
+        amp_scene::config::AmpConfig::tiny().modes
     );
 
     let (ok, out, err) = blocking(&endpoint, &third("predict", &file, &["--json"])).await;
@@ -120,7 +119,7 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
     assert!(ok, "{err}");
     let by_id: pb::Prediction = serde_json::from_str(out.trim()).unwrap();
     assert!(
-        common::difference(&unary, &by_id) < 1e-9,
+        kit::difference(&unary, &by_id) < 1e-9,
         "a stored map predicts like the inline one"
     );
 
@@ -152,8 +151,8 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
-    let (server, _dir) = common::server(&[]).await;
-    let endpoint = common::grpc_endpoint(&server);
+    let (server, _dir) = kit::server(&[]).await;
+    let endpoint = kit::grpc_endpoint(&server);
     let file = scenarios().display().to_string();
     let (ok, out, err) = blocking(
         &endpoint,

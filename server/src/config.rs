@@ -3,7 +3,7 @@
 
 use std::{net::SocketAddr, path::PathBuf};
 
-use amp_model::{config::AmpConfig, scene::MAX_FOCAL_AGENTS};
+use amp_scene::{MAX_FOCAL_AGENTS, config::AmpConfig};
 
 /// The model the repository ships, trained here on SUMO data (see the README).
 pub const SHIPPED_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/weights/small.ampw");

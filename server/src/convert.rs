@@ -1,11 +1,10 @@
 //! Engine outputs as `amp.v1` messages.
 
-use amp_model::{
-    engine::{AgentTrajectories, ModeStep, StepOutput},
-    scene::{PredictOptions, StepModes},
-    tokens::Pose,
-};
+use amp_network::engine::{AgentTrajectories, ModeStep, StepOutput};
 use amp_proto::amp::v1 as pb;
+
+use crate::scheduler::Timing;
+use amp_scene::{PredictOptions, StepModes, tokens::Pose};
 
 fn pose(p: &Pose) -> pb::Pose {
     pb::Pose {
@@ -58,7 +57,7 @@ pub fn prediction(
     scene_id: &str,
     agents: &[AgentTrajectories],
     agent_ids: &[i32],
-    timing: pb::Timing,
+    timing: Timing,
 ) -> pb::Prediction {
     pb::Prediction {
         scene_id: scene_id.to_owned(),
@@ -78,6 +77,11 @@ pub fn prediction(
                     .collect(),
             })
             .collect(),
-        timing: Some(timing),
+        timing: Some(pb::Timing {
+            queue_ms: timing.queue_ms,
+            context_ms: timing.context_ms,
+            decode_ms: timing.decode_ms,
+            total_ms: timing.total_ms,
+        }),
     }
 }

@@ -1,8 +1,8 @@
-//! The one error of the serving layer, and how each protocol spells it: the gRPC status code
-//! and the HTTP status are decided here and nowhere else.
+//! The one error of the serving layer, free of any protocol. Each front end spells an
+//! [`ErrorKind`] in its own file: the gRPC code in `api/grpc.rs`, the HTTP status in
+//! `api/http.rs` (which the OpenAPI document is generated from).
 
-use amp_model::scene::SceneError;
-use axum::http::StatusCode;
+use amp_scene::SceneError;
 
 /// Why a request did not get its prediction.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -39,40 +39,16 @@ pub enum ServeError {
 }
 
 impl ServeError {
-    /// The gRPC status code.
-    pub fn grpc_code(&self) -> tonic::Code {
+    /// What kind of failure it is, for the front ends to map.
+    pub fn kind(&self) -> ErrorKind {
         match self {
-            Self::Invalid(_) | Self::Malformed(_) => tonic::Code::InvalidArgument,
-            Self::QueueFull { .. } => tonic::Code::ResourceExhausted,
-            Self::DeadlineExceeded { .. } => tonic::Code::DeadlineExceeded,
-            Self::UnknownMap(_) => tonic::Code::NotFound,
-            Self::Internal(_) => tonic::Code::Internal,
-            Self::Unavailable(_) => tonic::Code::Unavailable,
-        }
-    }
-
-    /// The gRPC code's canonical name, as HTTP error bodies spell it.
-    pub fn code_name(&self) -> &'static str {
-        match self {
-            Self::Invalid(_) | Self::Malformed(_) => "INVALID_ARGUMENT",
-            Self::QueueFull { .. } => "RESOURCE_EXHAUSTED",
-            Self::DeadlineExceeded { .. } => "DEADLINE_EXCEEDED",
-            Self::UnknownMap(_) => "NOT_FOUND",
-            Self::Internal(_) => "INTERNAL",
-            Self::Unavailable(_) => "UNAVAILABLE",
-        }
-    }
-
-    /// The HTTP status.
-    pub fn http_status(&self) -> StatusCode {
-        match self {
-            Self::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
-            Self::Malformed(_) => StatusCode::BAD_REQUEST,
-            Self::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
-            Self::DeadlineExceeded { .. } => StatusCode::GATEWAY_TIMEOUT,
-            Self::UnknownMap(_) => StatusCode::NOT_FOUND,
-            Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
-            Self::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            Self::Invalid(_) => ErrorKind::Invalid,
+            Self::Malformed(_) => ErrorKind::Malformed,
+            Self::QueueFull { .. } => ErrorKind::QueueFull,
+            Self::DeadlineExceeded { .. } => ErrorKind::DeadlineExceeded,
+            Self::UnknownMap(_) => ErrorKind::UnknownMap,
+            Self::Internal(_) => ErrorKind::Internal,
+            Self::Unavailable(_) => ErrorKind::Unavailable,
         }
     }
 
@@ -91,16 +67,61 @@ impl ServeError {
             _ => None,
         }
     }
+}
+
+/// The kinds of [`ServeError`], without their details: what the protocols map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ErrorKind {
+    /// A validation rule is broken.
+    Invalid,
+    /// The body is not a message of the expected type.
+    Malformed,
+    /// The queue is full.
+    QueueFull,
+    /// The deadline passed.
+    DeadlineExceeded,
+    /// The map id is not stored.
+    UnknownMap,
+    /// The model failed.
+    Internal,
+    /// Not ready, or draining.
+    Unavailable,
+}
+
+impl ErrorKind {
+    /// Every kind, for documents generated from the mappings.
+    pub const ALL: [Self; 7] = [
+        Self::Invalid,
+        Self::Malformed,
+        Self::QueueFull,
+        Self::DeadlineExceeded,
+        Self::UnknownMap,
+        Self::Internal,
+        Self::Unavailable,
+    ];
+
+    /// The canonical error code's name (the `google.rpc.Code` names gRPC uses), which HTTP
+    /// error bodies carry as well so that clients of both protocols branch on one value.
+    pub fn code_name(self) -> &'static str {
+        match self {
+            Self::Invalid | Self::Malformed => "INVALID_ARGUMENT",
+            Self::QueueFull => "RESOURCE_EXHAUSTED",
+            Self::DeadlineExceeded => "DEADLINE_EXCEEDED",
+            Self::UnknownMap => "NOT_FOUND",
+            Self::Internal => "INTERNAL",
+            Self::Unavailable => "UNAVAILABLE",
+        }
+    }
 
     /// A short outcome label for metrics.
-    pub fn outcome(&self) -> &'static str {
+    pub fn outcome(self) -> &'static str {
         match self {
-            Self::Invalid(_) | Self::Malformed(_) => "invalid",
-            Self::QueueFull { .. } => "queue_full",
-            Self::DeadlineExceeded { .. } => "deadline",
-            Self::UnknownMap(_) => "unknown_map",
-            Self::Internal(_) => "internal",
-            Self::Unavailable(_) => "unavailable",
+            Self::Invalid | Self::Malformed => "invalid",
+            Self::QueueFull => "queue_full",
+            Self::DeadlineExceeded => "deadline",
+            Self::UnknownMap => "unknown_map",
+            Self::Internal => "internal",
+            Self::Unavailable => "unavailable",
         }
     }
 }
@@ -108,17 +129,5 @@ impl ServeError {
 impl From<SceneError> for ServeError {
     fn from(error: SceneError) -> Self {
         Self::Invalid(error)
-    }
-}
-
-impl From<ServeError> for tonic::Status {
-    fn from(error: ServeError) -> Self {
-        let mut status = tonic::Status::new(error.grpc_code(), error.to_string());
-        if let Some(seconds) = error.retry_after() {
-            status
-                .metadata_mut()
-                .insert("retry-after", tonic::metadata::MetadataValue::from(seconds));
-        }
-        status
     }
 }

@@ -6,7 +6,8 @@
 //! - [`api`]: gRPC (tonic, health, reflection) and HTTP (axum, SSE, OpenAPI).
 //! - [`maps`]: uploaded maps, pre-encoded, in an LRU.
 //! - [`convert`]: engine outputs as `amp.v1` messages.
-//! - [`error`]: the serving error and its gRPC and HTTP spelling.
+//! - [`error`]: the serving error, free of protocols (each front end maps its kind).
+//! - [`lifecycle`]: the one phase value readiness, admission and shutdown read.
 //! - [`observability`]: Prometheus metrics and logs.
 //!
 //! [`start`] brings a server up (model loaded, warm-up prediction run, both ports bound) and
@@ -17,6 +18,7 @@ pub mod api;
 pub mod config;
 pub mod convert;
 pub mod error;
+pub mod lifecycle;
 pub mod maps;
 pub mod observability;
 pub mod scheduler;
@@ -24,14 +26,15 @@ pub mod service;
 
 use std::{net::SocketAddr, sync::Arc, time::Duration};
 
-use amp_model::weights;
+use amp_network::weights;
 use amp_proto::amp::v1::motion_predictor_server::MotionPredictorServer;
 use anyhow::Context;
 use burn::{module::Module, prelude::Device};
-use tokio::{net::TcpListener, sync::watch, task::JoinHandle};
+use tokio::{net::TcpListener, task::JoinHandle};
 use tokio_stream::wrappers::TcpListenerStream;
 
 use config::{DeviceKind, ServerConfig};
+use lifecycle::{Lifecycle, Phase};
 use scheduler::{Scheduler, SchedulerConfig};
 use service::Service;
 
@@ -43,7 +46,7 @@ pub struct RunningServer {
     /// Where HTTP listens.
     pub http_addr: SocketAddr,
     service: Arc<Service>,
-    stop: watch::Sender<bool>,
+    lifecycle: Lifecycle,
     servers: Vec<JoinHandle<anyhow::Result<()>>>,
     health: tonic_health::server::HealthReporter,
     drain_timeout: Duration,
@@ -63,6 +66,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let model = network.config().clone();
     config.validate(&model).map_err(anyhow::Error::msg)?;
     let parameters = network.num_params() as u64;
+    let lifecycle = Lifecycle::default();
     let scheduler = Scheduler::start(
         network,
         device,
@@ -72,16 +76,17 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             max_prefill_scenes: config.max_prefill_scenes,
             retry_after_s: config.retry_after_s,
         },
+        lifecycle.clone(),
     )?;
     let service = Arc::new(Service::new(
         scheduler,
+        lifecycle.clone(),
         model,
         parameters,
         config.map_cache_mib * 1024 * 1024,
         config.default_timeout_ms.map(Duration::from_millis),
     ));
     let metrics = observability::metrics_handle();
-    let (stop, stopped) = watch::channel(false);
     let grpc = TcpListener::bind(config.grpc_addr)
         .await
         .with_context(|| format!("binding gRPC on {}", config.grpc_addr))?;
@@ -101,31 +106,32 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let predictor = MotionPredictorServer::new(api::grpc::GrpcApi::new(service.clone()))
         .max_decoding_message_size(config.max_request_bytes)
         .max_encoding_message_size(usize::MAX);
-    let signal = |mut stopped: watch::Receiver<bool>| async move {
-        let _ = stopped.wait_for(|s| *s).await;
-    };
+    let stopped = |lifecycle: Lifecycle| async move { lifecycle.reached(Phase::Stopped).await };
     let grpc_server = tokio::spawn({
-        let stopped = stopped.clone();
+        let lifecycle = lifecycle.clone();
         async move {
             tonic::transport::Server::builder()
                 .add_service(health_service)
                 .add_service(reflection_v1)
                 .add_service(reflection_v1alpha)
                 .add_service(predictor)
-                .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), signal(stopped))
+                .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), stopped(lifecycle))
                 .await
                 .context("gRPC server")
         }
     });
     let router = api::http::router(service.clone(), metrics, config.max_request_bytes);
-    let http_server = tokio::spawn(async move {
-        axum::serve(http, router)
-            .with_graceful_shutdown(signal(stopped))
-            .await
-            .context("HTTP server")
+    let http_server = tokio::spawn({
+        let lifecycle = lifecycle.clone();
+        async move {
+            axum::serve(http, router)
+                .with_graceful_shutdown(stopped(lifecycle))
+                .await
+                .context("HTTP server")
+        }
     });
     service.warm_up().await.context("the warm-up prediction")?;
-    service.set_ready(true);
+    lifecycle.advance(Phase::Ready);
     health
         .set_serving::<MotionPredictorServer<api::grpc::GrpcApi>>()
         .await;
@@ -134,7 +140,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         grpc_addr,
         http_addr,
         service,
-        stop,
+        lifecycle,
         servers: vec![grpc_server, http_server],
         health,
         drain_timeout: Duration::from_secs_f64(config.drain_timeout_s),
@@ -146,7 +152,7 @@ impl RunningServer {
     /// drain timeout), then both listeners closed.
     pub async fn shutdown(self) -> anyhow::Result<()> {
         tracing::info!("draining");
-        self.service.close();
+        self.lifecycle.advance(Phase::Draining);
         self.health
             .set_not_serving::<MotionPredictorServer<api::grpc::GrpcApi>>()
             .await;
@@ -158,7 +164,7 @@ impl RunningServer {
         {
             tracing::warn!("drain timeout: requests still in flight are cut off");
         }
-        let _ = self.stop.send(true);
+        self.lifecycle.advance(Phase::Stopped);
         for server in self.servers {
             match tokio::time::timeout(Duration::from_secs(5), server).await {
                 Ok(Ok(result)) => result?,

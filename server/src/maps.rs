@@ -3,7 +3,7 @@
 
 use std::{collections::HashMap, sync::Arc};
 
-use amp_model::tokens::EncodedMap;
+use amp_scene::tokens::EncodedMap;
 
 /// The cache.
 #[derive(Debug)]
@@ -80,10 +80,7 @@ impl MapStore {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use amp_model::{
-        config::AmpConfig,
-        scene::{Map, Polyline, PolylineType},
-    };
+    use amp_scene::{Map, Polyline, PolylineType, config::AmpConfig};
 
     fn map(points: usize) -> EncodedMap {
         let polyline = Polyline {

@@ -2,23 +2,23 @@
 //! and hand back the stream of the job's events.
 
 use std::{
-    sync::{
-        Mutex,
-        atomic::{AtomicBool, Ordering},
-    },
+    sync::Mutex,
     time::{Duration, Instant},
 };
 
-use amp_model::{
-    config::AmpConfig,
-    scene::{SceneLimits, SceneMap, parse_map, parse_map_id, parse_request},
-    tokens::{EncodedMap, SceneTokens},
-};
 use amp_proto::amp::v1 as pb;
+use amp_scene::{
+    PredictOptions, SceneLimits, SceneMap,
+    config::AmpConfig,
+    parse_map, parse_map_id, parse_request,
+    tokens::{EncodedMap, STEP_SECONDS, SceneTokens},
+};
 use tokio::sync::mpsc;
 
 use crate::{
+    convert,
     error::ServeError,
+    lifecycle::Lifecycle,
     maps::MapStore,
     observability,
     scheduler::{Job, JobEvent, Scheduler},
@@ -32,21 +32,37 @@ pub struct Service {
     model: AmpConfig,
     parameters: u64,
     limits: SceneLimits,
-    ready: AtomicBool,
+    lifecycle: Lifecycle,
     default_timeout: Option<Duration>,
 }
 
-/// A queued request's events, cut off at its deadline.
+/// What a request is told, as `amp.v1` messages.
+#[derive(Debug, Clone)]
+pub enum PredictEvent {
+    /// One decoded step.
+    Step(pb::StepEvent),
+    /// The final prediction; nothing follows.
+    Done(pb::Prediction),
+    /// The request failed; nothing follows.
+    Failed(ServeError),
+}
+
+/// A queued request's events, cut off at its deadline and turned into protobuf messages here,
+/// on the caller's task rather than on the inference thread.
 #[derive(Debug)]
 pub struct Events {
     receiver: mpsc::UnboundedReceiver<JobEvent>,
     deadline: Option<Instant>,
     received: Instant,
+    scene_id: String,
+    agent_ids: Vec<i32>,
+    options: PredictOptions,
+    seconds_per_token: f32,
 }
 
 impl Events {
     /// The next event; after `Done` or `Failed`, `None`.
-    pub async fn next(&mut self) -> Option<JobEvent> {
+    pub async fn next(&mut self) -> Option<PredictEvent> {
         let event = match self.deadline {
             None => self.receiver.recv().await,
             Some(deadline) => {
@@ -58,19 +74,36 @@ impl Events {
                 }
             }
         };
-        if matches!(event, Some(JobEvent::Done(_) | JobEvent::Failed(_))) {
-            self.receiver.close();
-        }
-        event
+        Some(match event? {
+            JobEvent::Step(step) => PredictEvent::Step(convert::step_event(
+                &step,
+                &self.agent_ids,
+                &self.options,
+                self.seconds_per_token,
+            )),
+            JobEvent::Done { agents, timing } => {
+                self.receiver.close();
+                PredictEvent::Done(convert::prediction(
+                    &self.scene_id,
+                    &agents,
+                    &self.agent_ids,
+                    timing,
+                ))
+            }
+            JobEvent::Failed(error) => {
+                self.receiver.close();
+                PredictEvent::Failed(error)
+            }
+        })
     }
 
     /// Skips the steps and waits for the final prediction.
     pub async fn prediction(mut self) -> Result<pb::Prediction, ServeError> {
         loop {
             match self.next().await {
-                Some(JobEvent::Step(_)) => continue,
-                Some(JobEvent::Done(prediction)) => return Ok(prediction),
-                Some(JobEvent::Failed(error)) => return Err(error),
+                Some(PredictEvent::Step(_)) => continue,
+                Some(PredictEvent::Done(prediction)) => return Ok(prediction),
+                Some(PredictEvent::Failed(error)) => return Err(error),
                 None => {
                     return Err(ServeError::Internal(
                         "the inference thread dropped the request".into(),
@@ -82,9 +115,10 @@ impl Events {
 }
 
 impl Service {
-    /// A service over a started scheduler.
+    /// A service over a started scheduler, in the server's `lifecycle`.
     pub fn new(
         scheduler: Scheduler,
+        lifecycle: Lifecycle,
         model: AmpConfig,
         parameters: u64,
         map_cache_bytes: usize,
@@ -96,7 +130,7 @@ impl Service {
             model,
             parameters,
             limits: SceneLimits::default(),
-            ready: AtomicBool::new(false),
+            lifecycle,
             default_timeout,
         }
     }
@@ -107,7 +141,7 @@ impl Service {
         request: &pb::PredictRequest,
         timeout: Option<Duration>,
     ) -> Result<Events, ServeError> {
-        if !self.is_ready() {
+        if !self.lifecycle.is_ready() {
             return Err(ServeError::Unavailable(
                 "the server is not ready (warming up or shutting down)",
             ));
@@ -117,9 +151,9 @@ impl Service {
 
     /// Runs one prediction of a generated scene through the whole path, before readiness.
     pub async fn warm_up(&self) -> Result<(), ServeError> {
-        let scene = amp_model::synthetic::womd_like_scene(
+        let scene = amp_scene::synthetic::womd_like_scene(
             1,
-            amp_model::synthetic::SceneSize {
+            amp_scene::synthetic::SceneSize {
                 focal: 2,
                 others: 8,
                 polylines: 32,
@@ -148,15 +182,15 @@ impl Service {
                 SceneTokens::with_encoded_map(&scene, &map, &self.model)
             }
         };
-        let agent_ids = scene.focal_agents().map(|a| a.id).collect();
+        let agent_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
         let (events, receiver) = mpsc::unbounded_channel();
         let deadline = timeout.or(self.default_timeout).map(|t| received + t);
         let span = tracing::info_span!("predict", scene_id = %scene.id);
         self.scheduler.submit(Job {
-            scene_id: scene.id,
+            scene_id: scene.id.clone(),
             tokens,
-            agent_ids,
             options,
+            sequences: agent_ids.len() * self.model.modes,
             received,
             deadline,
             events,
@@ -166,6 +200,10 @@ impl Service {
             receiver,
             deadline,
             received,
+            scene_id: scene.id,
+            agent_ids,
+            options,
+            seconds_per_token: (STEP_SECONDS * self.model.steps_per_token as f64) as f32,
         })
     }
 
@@ -173,7 +211,7 @@ impl Service {
     pub fn put_map(&self, request: &pb::PutMapRequest) -> Result<pb::PutMapResponse, ServeError> {
         let id = parse_map_id(&request.map_id, "map_id")?;
         let map = request.map.as_ref().ok_or_else(|| {
-            ServeError::Invalid(amp_model::scene::SceneError {
+            ServeError::Invalid(amp_scene::SceneError {
                 field: "map".into(),
                 problem: "is required".into(),
             })
@@ -186,7 +224,7 @@ impl Service {
             .lock()
             .map_err(|_| ServeError::Internal("map cache poisoned".into()))?;
         if !maps.insert(id.clone(), encoded) {
-            return Err(ServeError::Invalid(amp_model::scene::SceneError {
+            return Err(ServeError::Invalid(amp_scene::SceneError {
                 field: "map".into(),
                 problem: "is larger than the whole map cache (--map-cache-mib)".into(),
             }));
@@ -208,11 +246,11 @@ impl Service {
             name: format!("AMP {}", self.model.name),
             config: serde_json::to_string(&self.model).unwrap_or_default(),
             parameters: self.parameters,
-            history_steps: amp_model::scene::HISTORY_STEPS as u32,
+            history_steps: amp_scene::HISTORY_STEPS as u32,
             max_horizon_tokens: self.model.future_tokens as u32,
             steps_per_token: self.model.steps_per_token as u32,
             modes: self.model.modes as u32,
-            max_trajectories: amp_model::scene::MAX_TRAJECTORIES as u32,
+            max_trajectories: amp_scene::MAX_TRAJECTORIES as u32,
             limits: Some(pb::SceneLimits {
                 max_agents: l.max_agents as u32,
                 max_focal_agents: l.max_focal_agents as u32,
@@ -228,18 +266,7 @@ impl Service {
 
     /// Whether new work is accepted.
     pub fn is_ready(&self) -> bool {
-        self.ready.load(Ordering::SeqCst)
-    }
-
-    /// Marks the service ready (after warm-up) or not (draining).
-    pub fn set_ready(&self, ready: bool) {
-        self.ready.store(ready, Ordering::SeqCst);
-    }
-
-    /// Stops accepting work; in-flight requests complete.
-    pub fn close(&self) {
-        self.set_ready(false);
-        self.scheduler.close();
+        self.lifecycle.is_ready()
     }
 
     /// Blocks until every admitted request is done.

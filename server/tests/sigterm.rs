@@ -9,13 +9,12 @@ use std::{
     time::Duration,
 };
 
-use amp_model::{
-    config::AmpConfig,
-    network::{detokenizer::Anchors, model::AmpNetwork},
-    synthetic::{SceneSize, womd_like_scene},
-    weights,
-};
+use amp_network::{AmpNetwork, Anchors, weights};
 use amp_proto::amp::v1::{self as pb, motion_predictor_client::MotionPredictorClient};
+use amp_scene::{
+    config::AmpConfig,
+    synthetic::{SceneSize, womd_like_scene},
+};
 use burn::prelude::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

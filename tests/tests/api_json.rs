@@ -6,11 +6,9 @@
 
 use std::path::PathBuf;
 
-use amp_model::{
-    scene::{PolylineChunking, SceneLimits, StepModes, parse_request},
-    womd::{read_scenarios, scenario_to_scene},
-};
 use amp_proto::amp::v1 as pb;
+use amp_scene::{PolylineChunking, SceneLimits, StepModes, parse_request};
+use amp_womd::{read_scenarios, scenario_to_scene};
 use prost::Message;
 use serde_json::json;
 

@@ -4,13 +4,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-mod common;
-
 use std::time::Duration;
 
 use amp_client::{Client, ClientConfig, RetryPolicy, StreamEvent, requests_from_file};
 use amp_proto::amp::v1 as pb;
-use common::{by_map_id, difference, grpc_endpoint, request, seeded_server, server};
+use amp_test_kit::server::{by_map_id, difference, grpc_endpoint, request, seeded_server, server};
 use futures::StreamExt;
 
 fn config(endpoints: &[String]) -> ClientConfig {
@@ -75,7 +73,7 @@ async fn unary_and_stream_agree_and_real_scenarios_are_predicted() {
     assert_eq!(predicted, focal, "every track to predict, in order");
 
     let info = client.model_info().await.unwrap();
-    let tiny = amp_model::config::AmpConfig::tiny();
+    let tiny = amp_scene::config::AmpConfig::tiny();
     assert_eq!(
         (info.modes as usize, info.max_horizon_tokens as usize),
         (tiny.modes, tiny.future_tokens)

@@ -5,7 +5,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-mod common;
+use amp_test_kit::server as kit;
 
 use std::{path::PathBuf, process::Command};
 
@@ -153,11 +153,11 @@ fn dashboard_metrics() -> Vec<String> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_charts_only_metrics_the_server_exports() {
-    let (server, _dir) = common::server(&[]).await;
-    let mut grpc = common::grpc(&server).await;
+    let (server, _dir) = kit::server(&[]).await;
+    let mut grpc = kit::grpc(&server).await;
     // A prediction by stored map, so the map cache's series exist too.
-    let mut request = common::request(1, 2);
-    let map = common::by_map_id(&mut request, "dash");
+    let mut request = kit::request(1, 2);
+    let map = kit::by_map_id(&mut request, "dash");
     grpc.put_map(pb::PutMapRequest {
         map_id: "dash".into(),
         map: Some(map),
@@ -165,7 +165,7 @@ async fn the_dashboard_charts_only_metrics_the_server_exports() {
     .await
     .unwrap();
     grpc.predict(request).await.unwrap();
-    let text = reqwest::get(common::http_url(&server, "/metrics"))
+    let text = reqwest::get(kit::http_url(&server, "/metrics"))
         .await
         .unwrap()
         .text()

@@ -4,11 +4,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-mod common;
-
 use std::time::{Duration, Instant};
 
-use common::{difference, grpc, http_url, metric, request, server};
+use amp_test_kit::server::{difference, grpc, http_url, metric, request, server};
 
 async fn metrics(http: &reqwest::Client, server: &amp_server::RunningServer) -> String {
     http.get(http_url(server, "/metrics"))

@@ -5,12 +5,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-mod common;
+use amp_test_kit::server as kit;
 
 use std::{path::PathBuf, process::Command};
 
 use amp_proto::amp::v1 as pb;
-use common::server;
+use amp_test_kit::server::server;
 use serde_json::Value;
 
 fn repository_root() -> PathBuf {
@@ -130,12 +130,12 @@ async fn the_readme_curl_and_grpcurl_commands_work_as_written() {
     let unary: pb::Prediction = serde_json::from_str(&outputs[0]).unwrap();
     assert_full_prediction(&unary);
 
-    let events = common::sse_events(&outputs[1]);
+    let events = kit::sse_events(&outputs[1]);
     let steps = events.iter().filter(|(e, _)| e == "step").count();
     assert_eq!(steps, 16, "one SSE event per decoded token");
     assert_eq!(events.last().unwrap().0, "prediction");
     let streamed: pb::Prediction = serde_json::from_str(&events.last().unwrap().1).unwrap();
-    assert!(common::difference(&unary, &streamed) < 1e-9);
+    assert!(kit::difference(&unary, &streamed) < 1e-9);
 
     let services: Vec<&str> = outputs[2].lines().collect();
     for expected in [
@@ -151,6 +151,6 @@ async fn the_readme_curl_and_grpcurl_commands_work_as_written() {
     assert!(messages[..16].iter().all(|m| m.get("step").is_some()));
     let by_grpcurl: pb::Prediction =
         serde_json::from_value(messages[16].get("prediction").unwrap().clone()).unwrap();
-    assert!(common::difference(&unary, &by_grpcurl) < 1e-9);
+    assert!(kit::difference(&unary, &by_grpcurl) < 1e-9);
     server.shutdown().await.unwrap();
 }

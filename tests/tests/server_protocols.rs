@@ -3,12 +3,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-mod common;
-
 use std::time::{Duration, Instant};
 
 use amp_proto::amp::v1::{self as pb, predict_stream_response::Event, scene::MapSource};
-use common::{difference, grpc, http_url, request, server, sse_events};
+use amp_test_kit::server::{difference, grpc, http_url, request, server, sse_events};
 
 async fn http_predict(
     http: &reqwest::Client,

@@ -1,15 +1,15 @@
-//! The simulator in the loop end to end: a SUMO city written by `amp_model::sumo::write_city`,
+//! The simulator in the loop end to end: a SUMO city written by `amp_train::sumo::write_city`,
 //! a real server, and `client/examples/sumo_in_the_loop.py` driving SUMO through TraCI and
 //! calling the server every 0.5 s simulated; its report must show calls without errors and
 //! predictions scored against what SUMO then did.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-mod common;
+use amp_test_kit::server as kit;
 
 use std::{path::PathBuf, process::Command};
 
-use amp_model::sumo::{SumoOptions, scenes::Cutting, write_city};
+use amp_train::sumo::{SumoOptions, scenes::Cutting, write_city};
 use serde_json::Value;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -36,7 +36,7 @@ async fn the_simulator_example_predicts_and_scores_a_sumo_city_online() {
         map.polylines.len()
     );
 
-    let (server, _dir) = common::server(&[]).await;
+    let (server, _dir) = kit::server(&[]).await;
     let script =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../client/examples/sumo_in_the_loop.py");
     let args = vec![

@@ -7,10 +7,9 @@ use futures::Stream;
 use tonic::{Request, Response, Status};
 
 use crate::{
-    error::ServeError,
+    error::{ErrorKind, ServeError},
     observability,
-    scheduler::JobEvent,
-    service::{Events, Service},
+    service::{Events, PredictEvent, Service},
 };
 
 /// The gRPC service.
@@ -55,8 +54,32 @@ fn header_timeout<T>(request: &Request<T>) -> Option<Duration> {
     })
 }
 
+/// The gRPC status code of each kind of error.
+pub fn code(kind: ErrorKind) -> tonic::Code {
+    match kind {
+        ErrorKind::Invalid | ErrorKind::Malformed => tonic::Code::InvalidArgument,
+        ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
+        ErrorKind::DeadlineExceeded => tonic::Code::DeadlineExceeded,
+        ErrorKind::UnknownMap => tonic::Code::NotFound,
+        ErrorKind::Internal => tonic::Code::Internal,
+        ErrorKind::Unavailable => tonic::Code::Unavailable,
+    }
+}
+
+impl From<ServeError> for Status {
+    fn from(error: ServeError) -> Self {
+        let mut status = Status::new(code(error.kind()), error.to_string());
+        if let Some(seconds) = error.retry_after() {
+            status
+                .metadata_mut()
+                .insert("retry-after", tonic::metadata::MetadataValue::from(seconds));
+        }
+        status
+    }
+}
+
 fn refused(error: ServeError) -> Status {
-    observability::request("grpc", error.outcome());
+    observability::request("grpc", error.kind().outcome());
     error.into()
 }
 
@@ -83,16 +106,16 @@ impl MotionPredictor for GrpcApi {
         let events = self.submit(&request)?;
         let stream = futures::stream::unfold(events, |mut events| async move {
             let item = match events.next().await? {
-                JobEvent::Step(step) => Ok(pb::PredictStreamResponse {
+                PredictEvent::Step(step) => Ok(pb::PredictStreamResponse {
                     event: Some(Event::Step(step)),
                 }),
-                JobEvent::Done(prediction) => {
+                PredictEvent::Done(prediction) => {
                     observability::request("grpc", "ok");
                     Ok(pb::PredictStreamResponse {
                         event: Some(Event::Prediction(prediction)),
                     })
                 }
-                JobEvent::Failed(error) => Err(refused(error)),
+                PredictEvent::Failed(error) => Err(refused(error)),
             };
             Some((item, events))
         });

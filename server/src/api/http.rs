@@ -4,8 +4,8 @@
 //! Routes: `POST /v1/predict`, `POST /v1/predict/stream`, `PUT`/`DELETE /v1/maps/{id}`,
 //! `GET /v1/model`, `GET /health`, `GET /ready`, `GET /metrics`, `GET /openapi.json`,
 //! `GET /docs`. A deadline comes as `X-Timeout-Ms`. Errors are
-//! `{"error": {"code", "status", "message", "field"}}` with the status of
-//! [`ServeError::http_status`] (and `Retry-After` on 429).
+//! `{"error": {"code", "status", "message", "field"}}` with the status of [`status`] (and
+//! `Retry-After` on 429).
 
 use std::{convert::Infallible, sync::Arc, time::Duration};
 
@@ -26,7 +26,11 @@ use prost::Message;
 use serde::de::DeserializeOwned;
 
 use super::openapi;
-use crate::{error::ServeError, observability, scheduler::JobEvent, service::Service};
+use crate::{
+    error::{ErrorKind, ServeError},
+    observability,
+    service::{PredictEvent, Service},
+};
 
 #[derive(Clone)]
 struct AppState {
@@ -54,10 +58,38 @@ pub fn router(
         .with_state(AppState { service, metrics })
 }
 
+/// The HTTP status of each kind of error.
+pub fn status(kind: ErrorKind) -> StatusCode {
+    match kind {
+        ErrorKind::Invalid => StatusCode::UNPROCESSABLE_ENTITY,
+        ErrorKind::Malformed => StatusCode::BAD_REQUEST,
+        ErrorKind::QueueFull => StatusCode::TOO_MANY_REQUESTS,
+        ErrorKind::DeadlineExceeded => StatusCode::GATEWAY_TIMEOUT,
+        ErrorKind::UnknownMap => StatusCode::NOT_FOUND,
+        ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
+        ErrorKind::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
+    }
+}
+
+/// What each kind of error means to an HTTP caller (the OpenAPI descriptions).
+pub(super) fn meaning(kind: ErrorKind) -> &'static str {
+    match kind {
+        ErrorKind::Invalid => {
+            "validation failed: error.field names the field and error.message the limit"
+        }
+        ErrorKind::Malformed => "malformed JSON or protobuf",
+        ErrorKind::QueueFull => "queue full; see Retry-After",
+        ErrorKind::DeadlineExceeded => "deadline (X-Timeout-Ms) exceeded",
+        ErrorKind::UnknownMap => "unknown map_id",
+        ErrorKind::Internal => "the model failed on this request's batch",
+        ErrorKind::Unavailable => "not ready or shutting down",
+    }
+}
+
 impl IntoResponse for ServeError {
     fn into_response(self) -> Response {
-        observability::request("http", self.outcome());
-        let status = self.http_status();
+        observability::request("http", self.kind().outcome());
+        let status = status(self.kind());
         let mut response = (status, Json(error_body(&self))).into_response();
         if let Some(seconds) = self.retry_after() {
             response
@@ -72,8 +104,8 @@ impl IntoResponse for ServeError {
 fn error_body(error: &ServeError) -> serde_json::Value {
     serde_json::json!({
         "error": {
-            "code": error.code_name(),
-            "status": error.http_status().as_u16(),
+            "code": error.kind().code_name(),
+            "status": status(error.kind()).as_u16(),
             "message": error.to_string(),
             "field": error.field(),
         }
@@ -137,16 +169,16 @@ async fn predict_stream(
     let stream = futures::stream::unfold(Some(events), |events| async move {
         let mut events = events?;
         let (event, more) = match events.next().await? {
-            JobEvent::Step(step) => (Event::default().event("step").json_data(step), true),
-            JobEvent::Done(prediction) => {
+            PredictEvent::Step(step) => (Event::default().event("step").json_data(step), true),
+            PredictEvent::Done(prediction) => {
                 observability::request("http", "ok");
                 (
                     Event::default().event("prediction").json_data(prediction),
                     false,
                 )
             }
-            JobEvent::Failed(error) => {
-                observability::request("http", error.outcome());
+            PredictEvent::Failed(error) => {
+                observability::request("http", error.kind().outcome());
                 (
                     Event::default()
                         .event("error")
@@ -195,7 +227,7 @@ async fn ready(State(app): State<AppState>) -> (StatusCode, &'static str) {
     if app.service.is_ready() {
         (StatusCode::OK, "ready")
     } else {
-        (StatusCode::SERVICE_UNAVAILABLE, "not ready")
+        (status(ErrorKind::Unavailable), "not ready")
     }
 }
 

@@ -3,16 +3,36 @@
 
 use serde_json::{Value, json};
 
+use super::http::{meaning, status};
+use crate::error::ErrorKind;
+
+/// What the HTTP layer answers by itself to a body over `--max-request-bytes`.
+const BODY_TOO_LARGE: (u16, &str) = (413, "body larger than --max-request-bytes");
+
+/// The error responses of a route: each kind through the HTTP mapping, plus the body limit's
+/// for routes that take a body.
+fn errors(kinds: &[ErrorKind], takes_body: bool) -> Vec<(u16, &'static str)> {
+    let mut out: Vec<(u16, &'static str)> = kinds
+        .iter()
+        .map(|&kind| (status(kind).as_u16(), meaning(kind)))
+        .collect();
+    if takes_body {
+        out.push(BODY_TOO_LARGE);
+    }
+    out.sort_unstable();
+    out
+}
+
 fn operation(
     summary: &str,
     request: Option<&str>,
     response: &str,
-    errors: &[(&str, &str)],
+    errors: &[(u16, &str)],
 ) -> Value {
     let mut responses = serde_json::Map::new();
     responses.insert("200".into(), json!({"description": response}));
     for (code, why) in errors {
-        responses.insert((*code).into(), json!({"description": why, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}));
+        responses.insert(code.to_string(), json!({"description": why, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}));
     }
     let mut op = json!({"summary": summary, "responses": responses});
     if let Some(body) = request {
@@ -27,18 +47,9 @@ fn operation(
 
 /// The OpenAPI 3.1 document.
 pub(super) fn document() -> Value {
-    let predict_errors = [
-        ("400", "malformed JSON or protobuf"),
-        ("404", "unknown map_id"),
-        ("413", "body larger than --max-request-bytes"),
-        (
-            "422",
-            "validation failed: error.field names the field and error.message the limit",
-        ),
-        ("429", "queue full; see Retry-After"),
-        ("503", "not ready or shutting down"),
-        ("504", "deadline (X-Timeout-Ms) exceeded"),
-    ];
+    let predict_errors = errors(&ErrorKind::ALL, true);
+    let put_map_errors = errors(&[ErrorKind::Malformed, ErrorKind::Invalid], true);
+    let ready_errors = errors(&[ErrorKind::Unavailable], false);
     json!({
         "openapi": "3.1.0",
         "info": {
@@ -50,12 +61,12 @@ pub(super) fn document() -> Value {
             "/v1/predict": {"post": operation("Predict a scene (amp.v1.PredictRequest -> amp.v1.Prediction)", Some("amp.v1.PredictRequest"), "amp.v1.Prediction", &predict_errors)},
             "/v1/predict/stream": {"post": operation("Predict a scene, streaming each decoded step as a Server-Sent Event `step` (amp.v1.StepEvent), then `prediction`, or `error`", Some("amp.v1.PredictRequest"), "text/event-stream", &predict_errors)},
             "/v1/maps/{id}": {
-                "put": operation("Upload a map once (amp.v1.Map); scenes then name it with map_id", Some("amp.v1.Map"), "amp.v1.PutMapResponse", &[("400", "malformed body"), ("422", "validation failed")]),
+                "put": operation("Upload a map once (amp.v1.Map); scenes then name it with map_id", Some("amp.v1.Map"), "amp.v1.PutMapResponse", &put_map_errors),
                 "delete": operation("Forget a map", None, "amp.v1.DeleteMapResponse (404 if it was not there)", &[])
             },
             "/v1/model": {"get": operation("What is served (amp.v1.ModelInfo)", None, "amp.v1.ModelInfo", &[])},
             "/health": {"get": operation("Liveness", None, "ok", &[])},
-            "/ready": {"get": operation("Readiness: 200 once the model is loaded and warmed up, 503 while draining", None, "ready", &[("503", "not ready")])},
+            "/ready": {"get": operation("Readiness: 200 once the model is loaded and warmed up, 503 while draining", None, "ready", &ready_errors)},
             "/metrics": {"get": operation("Prometheus metrics", None, "text exposition format", &[])},
             "/openapi.json": {"get": operation("This document", None, "OpenAPI 3.1", &[])},
             "/docs": {"get": operation("This document as a page", None, "HTML", &[])}

@@ -1,186 +1,135 @@
-//! The inference thread's loop.
+//! The inference thread's loop: retire, admit, prefill, step. The decisions are made by
+//! [`super::admission::admit`] and [`super::retirement::retire`]; this file runs the engine and
+//! sends each job its events.
 
-use std::{
-    sync::{
-        atomic::Ordering,
-        mpsc::{Receiver, RecvTimeoutError, TryRecvError},
-    },
-    time::{Duration, Instant},
-};
+use std::time::{Duration, Instant};
 
-use amp_model::{
+use amp_network::{
+    AmpNetwork,
     engine::{Engine, SceneState},
-    network::model::AmpNetwork,
-    tokens::STEP_SECONDS,
 };
-use amp_proto::amp::v1 as pb;
 use burn::prelude::Device;
 
-use super::{Job, JobEvent, SchedulerConfig, Shared};
-use crate::{convert, error::ServeError, observability};
+use super::{
+    Job, JobEvent, SchedulerConfig, Timing,
+    admission::{Budget, admit},
+    queue::JobQueue,
+    retirement::{Active, Outcome, retire, settle},
+};
+use crate::{error::ServeError, lifecycle::Lifecycle, observability};
 
 /// How long an idle thread waits for work before checking whether it should exit.
 const IDLE_POLL: Duration = Duration::from_millis(50);
 
-/// A scene in flight.
-struct Active {
-    job: Job,
-    state: SceneState,
-    admitted: Instant,
-    prefill_ms: f64,
-    last_step: Instant,
-}
+type Scene = Active<SceneState>;
 
+/// Runs until the server drains and nothing is left.
 pub(super) fn run(
     network: &AmpNetwork,
     device: Device,
     config: &SchedulerConfig,
-    queue: &Receiver<Job>,
-    shared: &Shared,
+    queue: &JobQueue,
+    lifecycle: &Lifecycle,
 ) {
+    let _stopped = Stopped(queue);
     let engine = Engine::new(network, device);
-    let modes = network.config().modes;
-    let seconds_per_token = (STEP_SECONDS * network.config().steps_per_token as f64) as f32;
     let nms_distance = network.config().nms_distance as f32;
-    let mut active: Vec<Active> = Vec::new();
-    let mut held: Option<Job> = None;
+    let budget = Budget {
+        max_active_sequences: config.max_active_sequences,
+        max_prefill_scenes: config.max_prefill_scenes,
+    };
+    let mut active: Vec<Scene> = Vec::new();
     loop {
         let now = Instant::now();
-        active.retain(|a| keep(a, now, nms_distance));
-        let mut admitted: Vec<Job> = Vec::new();
-        let mut sequences: usize = active.iter().map(|a| a.state.sequences()).sum();
-        while admitted.len() < config.max_prefill_scenes {
-            let idle = active.is_empty() && admitted.is_empty();
-            let next = match held.take() {
-                Some(job) => Some(job),
-                None => {
-                    let received = if idle {
-                        match queue.recv_timeout(IDLE_POLL) {
-                            Ok(job) => Some(job),
-                            Err(RecvTimeoutError::Timeout) => None,
-                            Err(RecvTimeoutError::Disconnected) => return,
-                        }
-                    } else {
-                        match queue.try_recv() {
-                            Ok(job) => Some(job),
-                            Err(TryRecvError::Empty) => None,
-                            Err(TryRecvError::Disconnected) => return,
-                        }
-                    };
-                    if received.is_some() {
-                        shared.queued.fetch_sub(1, Ordering::SeqCst);
-                        observability::queue_size(shared.queued.load(Ordering::SeqCst));
-                    }
-                    received
-                }
-            };
-            let Some(job) = next else { break };
-            if job.is_cancelled() {
-                observability::request_finished("cancelled", job.received);
-                continue;
+        for (scene, outcome) in retire(&mut active, now) {
+            if outcome == Outcome::Finished {
+                answer(&scene, nms_distance, now);
             }
-            let now = Instant::now();
-            if job.is_expired(now) {
-                job.expire(now);
-                continue;
-            }
-            let need = job.tokens.focal.len() * modes;
-            if sequences + need > config.max_active_sequences
-                && !(active.is_empty() && admitted.is_empty())
-            {
-                held = Some(job);
-                break;
-            }
-            sequences += need;
-            admitted.push(job);
+            settle(&scene.job, outcome, now);
         }
-        if !admitted.is_empty() {
-            prefill(&engine, admitted, &mut active, seconds_per_token);
+        let sequences: usize = active.iter().map(|a| a.state.sequences()).sum();
+        let idle = active.is_empty().then_some(IDLE_POLL);
+        let admission = queue.take(idle, |waiting| {
+            admit(waiting, sequences, budget, Instant::now())
+        });
+        for (job, outcome) in &admission.dropped {
+            settle(job, *outcome, Instant::now());
+        }
+        if !admission.admitted.is_empty() {
+            prefill(&engine, admission.admitted, &mut active);
         }
         observability::active(
             active.len(),
             active.iter().map(|a| a.state.sequences()).sum(),
         );
         if active.is_empty() {
-            if held.is_none()
-                && shared.closing.load(Ordering::SeqCst)
-                && shared.queued.load(Ordering::SeqCst) == 0
-            {
-                return;
+            if queue.may_exit(lifecycle) {
+                break;
             }
             continue;
         }
-        step(&engine, &mut active, seconds_per_token);
+        step(&engine, &mut active);
     }
 }
 
-/// Whether an active scene stays: finished ones are answered, gone or late ones dropped.
-fn keep(active: &Active, now: Instant, nms_distance: f32) -> bool {
-    if active.job.is_cancelled() {
-        observability::request_finished("cancelled", active.job.received);
-        return false;
+/// Refuses what still waits when the thread ends, by draining or by a panic, so that no
+/// client waits for a thread that is gone.
+struct Stopped<'a>(&'a JobQueue);
+
+impl Drop for Stopped<'_> {
+    fn drop(&mut self) {
+        for job in self.0.stop() {
+            job.send(JobEvent::Failed(ServeError::Unavailable(
+                "the inference thread has stopped",
+            )));
+        }
     }
-    if active.job.is_expired(now) {
-        active.job.expire(now);
-        observability::request_finished("deadline", active.job.received);
-        return false;
-    }
-    if active.state.is_finished() {
-        let options = &active.job.options;
-        let agents = active.state.finish(options.num_trajectories, nms_distance);
-        let total_ms = now.duration_since(active.job.received).as_secs_f64() * 1000.0;
-        let queue_ms = active
-            .admitted
-            .duration_since(active.job.received)
-            .as_secs_f64()
-            * 1000.0;
-        let timing = pb::Timing {
+}
+
+/// Sends a finished scene its kept trajectories.
+fn answer(scene: &Scene, nms_distance: f32, now: Instant) {
+    let job = &scene.job;
+    let agents = scene
+        .state
+        .finish(job.options.num_trajectories, nms_distance);
+    let ms = |from: Instant, to: Instant| to.duration_since(from).as_secs_f64() * 1000.0;
+    let total_ms = ms(job.received, now);
+    let queue_ms = ms(job.received, scene.admitted);
+    job.send(JobEvent::Done {
+        agents,
+        timing: Timing {
             queue_ms,
-            context_ms: active.prefill_ms,
-            decode_ms: total_ms - queue_ms - active.prefill_ms,
+            context_ms: scene.prefill_ms,
+            decode_ms: total_ms - queue_ms - scene.prefill_ms,
             total_ms,
-        };
-        active.job.send(JobEvent::Done(convert::prediction(
-            &active.job.scene_id,
-            &agents,
-            &active.job.agent_ids,
-            timing,
-        )));
-        observability::request_finished("ok", active.job.received);
-        return false;
-    }
-    true
+        },
+    });
 }
 
-fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Active>, seconds_per_token: f32) {
+fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>) {
     let span = tracing::info_span!("prefill", scenes = jobs.len());
     for job in &jobs {
         span.follows_from(job.span.id());
     }
     let _entered = span.enter();
     let started = Instant::now();
-    let requests: Vec<(&amp_model::tokens::SceneTokens, usize)> = jobs
+    let requests: Vec<(&amp_scene::tokens::SceneTokens, usize)> = jobs
         .iter()
         .map(|j| (&j.tokens, j.options.horizon_tokens))
         .collect();
     match engine.prefill(&requests) {
         Ok(states) => {
-            let ms = started.elapsed().as_secs_f64() * 1000.0;
+            let prefill_ms = started.elapsed().as_secs_f64() * 1000.0;
             observability::step_duration("prefill", started, jobs.len());
             let now = Instant::now();
             for (job, (state, first)) in jobs.into_iter().zip(states) {
-                job.send(JobEvent::Step(convert::step_event(
-                    &first,
-                    &job.agent_ids,
-                    &job.options,
-                    seconds_per_token,
-                )));
+                job.send(JobEvent::Step(first));
                 observability::first_step(job.received, now);
                 active.push(Active {
                     job,
                     state,
                     admitted: started,
-                    prefill_ms: ms,
+                    prefill_ms,
                     last_step: now,
                 });
             }
@@ -189,8 +138,8 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Active>, second
     }
 }
 
-fn step(engine: &Engine<'_>, active: &mut Vec<Active>, seconds_per_token: f32) {
-    let mut running: Vec<&mut Active> = active
+fn step(engine: &Engine<'_>, active: &mut Vec<Scene>) {
+    let mut running: Vec<&mut Scene> = active
         .iter_mut()
         .filter(|a| !a.state.is_finished())
         .collect();
@@ -221,12 +170,7 @@ fn step(engine: &Engine<'_>, active: &mut Vec<Active>, seconds_per_token: f32) {
             observability::step_duration("decode", started, scenes);
             let now = Instant::now();
             for ((job, last), output) in jobs.into_iter().zip(outputs) {
-                job.send(JobEvent::Step(convert::step_event(
-                    &output,
-                    &job.agent_ids,
-                    &job.options,
-                    seconds_per_token,
-                )));
+                job.send(JobEvent::Step(output));
                 observability::inter_step(*last, now);
                 *last = now;
             }
@@ -242,10 +186,11 @@ fn step(engine: &Engine<'_>, active: &mut Vec<Active>, seconds_per_token: f32) {
     }
 }
 
+/// Fails the jobs of a batch the model failed on; the thread goes on with the others.
 fn fail<'a>(jobs: impl Iterator<Item = &'a Job>, message: &str) {
     for job in jobs {
         tracing::error!(scene_id = %job.scene_id, "model failure: {message}");
         job.send(JobEvent::Failed(ServeError::Internal(message.to_owned())));
-        observability::request_finished("internal", job.received);
+        settle(job, Outcome::Failed, Instant::now());
     }
 }

@@ -2,34 +2,53 @@
 
 use std::time::Instant;
 
-use amp_model::{scene::PredictOptions, tokens::SceneTokens};
-use amp_proto::amp::v1 as pb;
+use amp_network::engine::{AgentTrajectories, StepOutput};
+use amp_scene::{PredictOptions, tokens::SceneTokens};
 use tokio::sync::mpsc;
 
 use crate::error::ServeError;
 
-/// What the inference thread tells a request.
-#[derive(Debug, Clone)]
+/// What the inference thread tells a request, in the engine's types: turning them into
+/// protobuf messages is the front ends' work, off the inference thread.
+#[derive(Debug)]
 pub enum JobEvent {
     /// One decoded step, as soon as it exists.
-    Step(pb::StepEvent),
-    /// The final prediction; nothing follows.
-    Done(pb::Prediction),
+    Step(StepOutput),
+    /// The kept trajectories per focal agent; nothing follows.
+    Done {
+        /// Per focal agent, in the tokens' focal order.
+        agents: Vec<AgentTrajectories>,
+        /// Where the request's time went.
+        timing: Timing,
+    },
     /// The request failed; nothing follows.
     Failed(ServeError),
+}
+
+/// Where a request's time went, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Waiting in the queue.
+    pub queue_ms: f64,
+    /// Its prefill (context encoding and observed tokens), shared with its batch.
+    pub context_ms: f64,
+    /// Decoding, from the end of the prefill to the last step.
+    pub decode_ms: f64,
+    /// Arrival to answer.
+    pub total_ms: f64,
 }
 
 /// One scene to predict.
 #[derive(Debug)]
 pub struct Job {
-    /// The caller's scene id, echoed back.
+    /// The caller's scene id, for logs.
     pub scene_id: String,
     /// The scene's tokens.
     pub tokens: SceneTokens,
-    /// Focal agent ids, in the tokens' focal order.
-    pub agent_ids: Vec<i32>,
     /// Validated options.
     pub options: PredictOptions,
+    /// Sequences it decodes once admitted (focal agents x modes).
+    pub sequences: usize,
     /// When the request arrived.
     pub received: Instant,
     /// When it must be done by, if ever.
@@ -62,5 +81,49 @@ impl Job {
         self.send(JobEvent::Failed(ServeError::DeadlineExceeded {
             elapsed_ms: now.duration_since(self.received).as_millis() as u64,
         }));
+    }
+}
+
+/// Jobs for the scheduler's unit tests: real tokens of a small generated scene.
+#[cfg(test)]
+pub(crate) mod testing {
+    use amp_scene::{
+        SceneMap,
+        config::AmpConfig,
+        synthetic::{SceneSize, womd_like_scene},
+    };
+
+    use super::*;
+
+    /// A job named `id` that counts as `sequences` sequences, and its event receiver.
+    pub(crate) fn job(
+        id: &str,
+        sequences: usize,
+        deadline: Option<Instant>,
+    ) -> (Job, mpsc::UnboundedReceiver<JobEvent>) {
+        let scene = womd_like_scene(
+            1,
+            SceneSize {
+                focal: 1,
+                others: 2,
+                polylines: 4,
+            },
+        );
+        let SceneMap::Inline(map) = &scene.map else {
+            unreachable!("generated scenes carry their map")
+        };
+        let tokens = SceneTokens::new(&scene, map, &AmpConfig::tiny());
+        let (events, receiver) = mpsc::unbounded_channel();
+        let job = Job {
+            scene_id: id.to_owned(),
+            tokens,
+            options: PredictOptions::default(),
+            sequences,
+            received: Instant::now(),
+            deadline,
+            events,
+            span: tracing::Span::none(),
+        };
+        (job, receiver)
     }
 }

@@ -5,25 +5,29 @@
 //! scenes prefilled per iteration), prefills them in one batched call, runs one decode step for
 //! every active scene in one batched call, sends each scene its step, and retires finished,
 //! cancelled and expired scenes. Nothing is preempted once admitted. A full queue refuses at
-//! once; a closed scheduler refuses new work and the thread exits when what it holds is done.
+//! once; once the server's lifecycle is draining, new work is refused and the thread exits
+//! when what it holds is done.
+//!
+//! The decisions are plain functions over plain data, tested without a model or a thread:
+//! `admission` (which waiting jobs join the batch) and `retirement` (which scenes leave it,
+//! and how every request's outcome is recorded). The thread sends engine types; the protobuf
+//! messages are made at the edge, in [`crate::service::Events`].
 
+mod admission;
 mod inference;
 pub mod job;
+mod queue;
+mod retirement;
 
-use std::{
-    sync::{
-        Arc,
-        atomic::{AtomicBool, AtomicUsize, Ordering},
-        mpsc::{self, SyncSender, TrySendError},
-    },
-    thread::JoinHandle,
-};
+use std::{sync::Arc, thread::JoinHandle};
 
-use amp_model::network::model::AmpNetwork;
+use amp_network::AmpNetwork;
 use burn::prelude::Device;
 
-use crate::{error::ServeError, observability};
-pub use job::{Job, JobEvent};
+use crate::{error::ServeError, lifecycle::Lifecycle};
+pub use job::{Job, JobEvent, Timing};
+use queue::JobQueue;
+use retirement::Outcome;
 
 /// Budgets of the scheduler.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,72 +42,40 @@ pub struct SchedulerConfig {
     pub retry_after_s: u64,
 }
 
-/// State the request handlers and the inference thread share.
-#[derive(Debug, Default)]
-struct Shared {
-    queued: AtomicUsize,
-    closing: AtomicBool,
-}
-
 /// The handle request handlers submit through.
 #[derive(Debug)]
 pub struct Scheduler {
-    queue: SyncSender<Job>,
-    shared: Arc<Shared>,
-    config: SchedulerConfig,
+    queue: Arc<JobQueue>,
+    lifecycle: Lifecycle,
     thread: std::sync::Mutex<Option<JoinHandle<()>>>,
 }
 
 impl Scheduler {
-    /// Starts the inference thread with `network` on `device`.
+    /// Starts the inference thread with `network` on `device`; it runs until `lifecycle` is
+    /// draining and everything it was given is done.
     pub fn start(
         network: AmpNetwork,
         device: Device,
         config: SchedulerConfig,
+        lifecycle: Lifecycle,
     ) -> std::io::Result<Self> {
-        let (queue, receiver) = mpsc::sync_channel(config.queue_capacity);
-        let shared = Arc::new(Shared::default());
-        let thread_shared = shared.clone();
+        let queue = Arc::new(JobQueue::new(config.queue_capacity, config.retry_after_s));
         let thread = std::thread::Builder::new()
             .name("amp-inference".into())
-            .spawn(move || inference::run(&network, device, &config, &receiver, &thread_shared))?;
+            .spawn({
+                let (queue, lifecycle) = (queue.clone(), lifecycle.clone());
+                move || inference::run(&network, device, &config, &queue, &lifecycle)
+            })?;
         Ok(Self {
             queue,
-            shared,
-            config,
+            lifecycle,
             thread: std::sync::Mutex::new(Some(thread)),
         })
     }
 
-    /// Queues a job, or refuses it at once.
+    /// Queues a job, or refuses it at once (full queue, draining, or no thread).
     pub fn submit(&self, job: Job) -> Result<(), ServeError> {
-        if self.shared.closing.load(Ordering::SeqCst) {
-            return Err(ServeError::Unavailable("the server is shutting down"));
-        }
-        self.shared.queued.fetch_add(1, Ordering::SeqCst);
-        match self.queue.try_send(job) {
-            Ok(()) => {
-                observability::queue_size(self.shared.queued.load(Ordering::SeqCst));
-                Ok(())
-            }
-            Err(error) => {
-                self.shared.queued.fetch_sub(1, Ordering::SeqCst);
-                Err(match error {
-                    TrySendError::Full(_) => ServeError::QueueFull {
-                        capacity: self.config.queue_capacity,
-                        retry_after_s: self.config.retry_after_s,
-                    },
-                    TrySendError::Disconnected(_) => {
-                        ServeError::Unavailable("the inference thread has stopped")
-                    }
-                })
-            }
-        }
-    }
-
-    /// Refuses new work from now on; what is queued or active still completes.
-    pub fn close(&self) {
-        self.shared.closing.store(true, Ordering::SeqCst);
+        self.queue.push(job, &self.lifecycle)
     }
 
     /// Waits (blocking) until the inference thread has finished everything it held.

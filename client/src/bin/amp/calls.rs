@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use amp_client::{Client, StreamEvent, request_from_scenario};
-use amp_model::womd::{pb, read_scenarios};
 use amp_proto::amp::v1 as api;
+use amp_womd::{pb, read_scenarios};
 use anyhow::{Context, bail};
 use futures::StreamExt;
 

@@ -12,8 +12,8 @@ use std::{
 };
 
 use amp_client::{Client, StreamEvent};
-use amp_model::seeded::Uniform;
 use amp_proto::amp::v1 as api;
+use amp_support::seeded::Uniform;
 use futures::StreamExt;
 use tokio::task::JoinSet;
 

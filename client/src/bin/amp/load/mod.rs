@@ -11,7 +11,7 @@ mod sweep;
 use std::{path::PathBuf, time::Duration};
 
 use amp_client::{Client, request_from_scenario};
-use amp_model::womd::read_scenarios;
+use amp_womd::read_scenarios;
 use anyhow::{Context, bail};
 
 use drive::{Load, Stop};

@@ -4,7 +4,7 @@
 
 use std::{fmt::Write as _, path::Path, time::Duration};
 
-use amp_model::plot::{Chart, Series};
+use amp_support::plot::{Chart, Series};
 use anyhow::{Context, bail};
 
 use super::{

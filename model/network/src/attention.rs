@@ -1,0 +1,156 @@
+//! Attention with relative pose encodings concatenated into queries, keys and values (eqs. 3-6),
+//! over neighbours gathered through an index table.
+//!
+//! `W [tok; pos] = W_t tok + W_p pos`: the token parts are projected once per token (keys and
+//! values before the gather), so only the small pose part costs work per pair. Queries attend to
+//! a ragged set of neighbours given as `[queries, k]` indices into one key table shared by every
+//! scene of a batch, with a mask for the unused slots; no scene is padded to another's size.
+
+use burn::{
+    nn::{Linear, LinearConfig},
+    prelude::*,
+    tensor::{Bool, Int, activation::softmax},
+};
+
+/// Shape of a [`RelativeAttention`].
+#[derive(Config, Debug)]
+pub(crate) struct RelativeAttentionConfig {
+    /// Token width.
+    pub d_model: usize,
+    /// Width of the relative pose encodings.
+    pub d_pose: usize,
+    /// Attention heads.
+    pub heads: usize,
+}
+
+/// Multi-head attention whose query, key and value each carry the pair's relative pose.
+#[derive(Module, Debug)]
+pub(crate) struct RelativeAttention {
+    query: Linear,
+    query_pose: Linear,
+    key: Linear,
+    key_pose: Linear,
+    value: Linear,
+    value_pose: Linear,
+    output: Linear,
+    heads: usize,
+}
+
+/// Who each query attends to.
+#[derive(Clone, Debug)]
+pub struct Neighbors {
+    /// `[queries, k]` rows of the key table; unused slots may hold any valid row.
+    pub index: Tensor<2, Int>,
+    /// `[queries, k]`: true for a real neighbour.
+    pub mask: Tensor<2, Bool>,
+    /// `[queries, k, d_pose]`: `Pos(i; j)`, the neighbour seen from the query.
+    pub pose_query: Tensor<3>,
+    /// `[queries, k, d_pose]`: `Pos(j; i)`, the query seen from the neighbour.
+    pub pose_key: Tensor<3>,
+}
+
+/// Rotary position embedding angles: the temporal position of each query and each neighbour.
+#[derive(Clone, Debug)]
+pub struct Rotary {
+    /// `[queries, k]`, token index of the query (repeated along k).
+    pub query_position: Tensor<2>,
+    /// `[queries, k]`, token index of each neighbour.
+    pub key_position: Tensor<2>,
+}
+
+impl RelativeAttentionConfig {
+    /// Builds the attention on `device`.
+    pub(crate) fn init(&self, device: &Device) -> RelativeAttention {
+        let token = || LinearConfig::new(self.d_model, self.d_model).init(device);
+        let pose = || {
+            LinearConfig::new(self.d_pose, self.d_model)
+                .with_bias(false)
+                .init(device)
+        };
+        RelativeAttention {
+            query: token(),
+            query_pose: pose(),
+            key: token(),
+            key_pose: pose(),
+            value: token(),
+            value_pose: pose(),
+            output: token(),
+            heads: self.heads,
+        }
+    }
+}
+
+impl RelativeAttention {
+    /// # Shapes
+    /// - `queries`: `[n, d_model]`; `query_bias` (the temporal embedding TPE): `[n, d_model]`
+    /// - `keys`: `[m, d_model]`, the table `neighbors.index` points into
+    /// - returns `[n, d_model]`; a query with no real neighbour gets the output bias only
+    pub(crate) fn forward(
+        &self,
+        queries: Tensor<2>,
+        query_bias: Option<Tensor<2>>,
+        keys: Tensor<2>,
+        neighbors: &Neighbors,
+        rotary: Option<&Rotary>,
+    ) -> Tensor<2> {
+        let [n, k] = neighbors.index.dims();
+        let d = queries.dims()[1];
+        let head = d / self.heads;
+        let mut q = self.query.forward(queries);
+        if let Some(bias) = query_bias {
+            q = q + bias;
+        }
+        let q = q.unsqueeze_dim::<3>(1) + self.query_pose.forward(neighbors.pose_query.clone());
+        let rows = neighbors.index.clone().reshape([n * k]);
+        let gather = |table: Tensor<2>| table.select(0, rows.clone()).reshape([n, k, d]);
+        let key = gather(self.key.forward(keys.clone()))
+            + self.key_pose.forward(neighbors.pose_key.clone());
+        let value =
+            gather(self.value.forward(keys)) + self.value_pose.forward(neighbors.pose_key.clone());
+
+        let (mut q, mut key) = (
+            q.reshape([n, k, self.heads, head]),
+            key.reshape([n, k, self.heads, head]),
+        );
+        if let Some(rotary) = rotary {
+            q = rotate(q, rotary.query_position.clone());
+            key = rotate(key, rotary.key_position.clone());
+        }
+        let logits = (q * key).sum_dim(3).squeeze_dim::<3>(3) / (head as f64).sqrt();
+        let mask = neighbors
+            .mask
+            .clone()
+            .unsqueeze_dim::<3>(2)
+            .expand([n, k, self.heads]);
+        let weights = softmax(logits.mask_fill(mask.clone().bool_not(), -1e9), 1) * mask.float();
+        let mixed =
+            (weights.unsqueeze_dim::<4>(3) * value.reshape([n, k, self.heads, head])).sum_dim(1);
+        self.output.forward(mixed.reshape([n, d]))
+    }
+}
+
+/// RoPE within each head: the two halves of a head's dimensions form the rotated pairs, each
+/// pair turned by `position * 10000^(-2i/head)`.
+fn rotate(x: Tensor<4>, position: Tensor<2>) -> Tensor<4> {
+    let [n, k, heads, head] = x.dims();
+    let half = head / 2;
+    let device = x.device();
+    let inverse: Vec<f32> = (0..half)
+        .map(|i| 10000f32.powf(-(2.0 * i as f32) / head as f32))
+        .collect();
+    let inverse =
+        Tensor::<1>::from_data(TensorData::new(inverse, [half]), &device).reshape([1, 1, 1, half]);
+    let angle = position.reshape([n, k, 1, 1]) * inverse;
+    let (cos, sin) = (angle.clone().cos(), angle.sin());
+    let (a, b) = (
+        x.clone().slice_dim(3, 0..half),
+        x.slice_dim(3, half..2 * half),
+    );
+    let turned = [
+        a.clone() * cos.clone() - b.clone() * sin.clone(),
+        a * sin + b * cos,
+    ];
+    let out = Tensor::cat(turned.to_vec(), 3);
+    debug_assert_eq!(out.dims(), [n, k, heads, 2 * half]);
+    out
+}

@@ -1,0 +1,46 @@
+//! The inference engine (paper section 3.7), shaped for a batching scheduler: explicit scene
+//! state in, per-scene step outputs out, no hidden globals.
+//!
+//! - [`Engine::prefill`] encodes each admitted scene's context once, runs its observed tokens
+//!   through the decoder, and decodes the first future token with every goal mode: from here on
+//!   each focal agent carries one sequence per mode.
+//! - [`Engine::step`] advances every active sequence of any number of scenes by one future
+//!   token in one batched forward. Each decoder layer's input features of earlier tokens are
+//!   cached (the paper's KV-cache); an agent's observed tokens are cached once and shared by all
+//!   its sequences.
+//! - [`SceneState::finish`] picks a finished scene's returned trajectories by NMS, with the
+//!   probabilities of the first future token's mode scores renormalised over the kept modes.
+//!
+//! Scenes of different sizes and at different steps share one forward through index tables;
+//! nothing is padded to a common size, and a scene's outputs do not depend on its batch mates.
+
+mod fuse;
+mod prefill;
+mod state;
+mod step;
+
+pub use state::{AgentTrajectories, ModeStep, SceneState, StepOutput, Trajectory};
+
+/// The one error of the engine: a tensor that could not be read back from the device (a
+/// backend fault, never an input problem: inputs are validated before they reach the engine).
+#[derive(Debug, thiserror::Error)]
+#[error("reading a tensor back from the device: {0}")]
+pub struct EngineError(String);
+
+use burn::prelude::*;
+
+use crate::model::AmpNetwork;
+
+/// Drives an [`AmpNetwork`] one future token at a time.
+#[derive(Debug)]
+pub struct Engine<'a> {
+    network: &'a AmpNetwork,
+    device: Device,
+}
+
+impl<'a> Engine<'a> {
+    /// An engine running `network` on `device`.
+    pub fn new(network: &'a AmpNetwork, device: Device) -> Self {
+        Self { network, device }
+    }
+}

@@ -1,0 +1,194 @@
+//! What the engine keeps per scene between steps, and what each step hands back.
+
+use burn::prelude::*;
+
+use crate::queries::{Key, SceneContext};
+use amp_scene::{
+    tokens::{FocalAgent, Pose},
+    trajectory::nms,
+};
+
+/// One decoder layer's cached inputs for a scene.
+#[derive(Clone, Debug)]
+pub(super) struct LayerCache {
+    /// `[focal agents * history_tokens, hidden]`: the observed tokens, once per agent.
+    pub observed: Tensor<2>,
+    /// Per decoded future token, `[focal agents * modes, hidden]`, one row per sequence.
+    pub future: Vec<Tensor<2>>,
+}
+
+/// One sequence: a focal agent under one goal mode.
+#[derive(Clone, Debug)]
+pub(super) struct Sequence {
+    /// Fused predicted states so far, scene frame.
+    pub states: Vec<Pose>,
+    /// The long-term prediction of each decoded token, scene frame, `future_steps` each.
+    pub long: Vec<Vec<Pose>>,
+    /// The frames of its future tokens so far (the keys of its temporal attention).
+    pub token_poses: Vec<Pose>,
+    /// The logit of its own mode at the first future token, where all modes are scored
+    /// against the same observed history. Later tokens are not asked again: each sequence
+    /// has by then seen its own predictions, and the classifier (trained on ground-truth
+    /// inputs only) scores the mode it is following as near-certain whatever its quality.
+    /// On 87 validation vehicles, NMS by the last token's scores kept 6 trajectories whose
+    /// best ended 45.3 m from the truth at 8 s; by the first token's, 7.4 m, from the same 64.
+    pub logit: f32,
+}
+
+/// Everything the engine knows of one scene in flight.
+#[derive(Clone, Debug)]
+pub struct SceneState {
+    pub(super) context: SceneContext,
+    pub(super) focal: Vec<FocalAgent>,
+    /// Per agent, the keys (local observed rows) of its valid observed tokens.
+    pub(super) observed: Vec<Vec<Key>>,
+    pub(super) cache: Vec<LayerCache>,
+    /// Agent-major, mode-minor.
+    pub(super) sequences: Vec<Sequence>,
+    pub(super) modes: usize,
+    pub(super) horizon: usize,
+}
+
+/// One mode of one agent at one step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModeStep {
+    /// The goal mode.
+    pub mode: usize,
+    /// Its probability among the agent's modes (fixed at the first future token).
+    pub score: f32,
+    /// The chunk's states, scene frame, 10 Hz.
+    pub states: Vec<Pose>,
+}
+
+/// What one step produced for one scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepOutput {
+    /// Index of the chunk (0 = the first 0.5 s).
+    pub chunk: usize,
+    /// Per focal agent (request order), every mode in mode order.
+    pub agents: Vec<Vec<ModeStep>>,
+}
+
+/// A returned trajectory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// The goal mode it came from.
+    pub mode: usize,
+    /// Probability renormalised over the returned trajectories.
+    pub probability: f32,
+    /// Scene frame, 10 Hz, `horizon * steps_per_token` states.
+    pub states: Vec<Pose>,
+}
+
+/// The final prediction of one focal agent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AgentTrajectories {
+    /// Best first.
+    pub trajectories: Vec<Trajectory>,
+}
+
+impl SceneState {
+    /// Chunks decoded so far.
+    pub fn produced(&self) -> usize {
+        self.sequences.first().map_or(0, |s| s.long.len())
+    }
+
+    /// Whether every requested chunk is decoded.
+    pub fn is_finished(&self) -> bool {
+        self.produced() >= self.horizon
+    }
+
+    /// Chunks this scene asked for.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// Active sequences (focal agents times modes).
+    pub fn sequences(&self) -> usize {
+        self.sequences.len()
+    }
+
+    /// Rows of the observed cache of layer `layer`: one per focal agent and observed token,
+    /// never one per mode (the prefix is shared).
+    pub fn observed_cache_rows(&self, layer: usize) -> usize {
+        self.cache.get(layer).map_or(0, |c| c.observed.dims()[0])
+    }
+
+    /// Rows of the future cache of layer `layer`, over all cached tokens.
+    pub fn future_cache_rows(&self, layer: usize) -> usize {
+        self.cache
+            .get(layer)
+            .map_or(0, |c| c.future.iter().map(|t| t.dims()[0]).sum())
+    }
+
+    /// The long-term prediction (scene frame) that agent `agent`'s mode `mode` made at chunk
+    /// `chunk`: at chunk 0 the paper's one-shot ("independent") trajectory.
+    pub fn long_prediction(&self, agent: usize, mode: usize, chunk: usize) -> Option<&[Pose]> {
+        let sequence = self.sequences.get(agent * self.modes + mode)?;
+        sequence.long.get(chunk).map(Vec::as_slice)
+    }
+
+    /// The final trajectories: `count` per agent by NMS over the end points with the
+    /// first token's scores, `distance` metres apart.
+    pub fn finish(&self, count: usize, distance: f32) -> Vec<AgentTrajectories> {
+        self.focal
+            .iter()
+            .enumerate()
+            .map(|(a, _)| {
+                let sequences = &self.sequences[a * self.modes..(a + 1) * self.modes];
+                let ends: Vec<[f32; 2]> = sequences
+                    .iter()
+                    .map(|s| {
+                        s.states
+                            .last()
+                            .map_or([0.0, 0.0], |p| [p.x as f32, p.y as f32])
+                    })
+                    .collect();
+                let scores = softmax(sequences.iter().map(|s| s.logit));
+                let trajectories = nms(&ends, &scores, distance, count)
+                    .into_iter()
+                    .map(|kept| Trajectory {
+                        mode: kept.mode,
+                        probability: kept.probability,
+                        states: sequences[kept.mode].states.clone(),
+                    })
+                    .collect();
+                AgentTrajectories { trajectories }
+            })
+            .collect()
+    }
+
+    /// The step output of the latest chunk.
+    pub(super) fn step_output(&self, steps_per_token: usize) -> StepOutput {
+        let chunk = self.produced().saturating_sub(1);
+        let agents = self
+            .focal
+            .iter()
+            .enumerate()
+            .map(|(a, _)| {
+                let sequences = &self.sequences[a * self.modes..(a + 1) * self.modes];
+                let scores = softmax(sequences.iter().map(|s| s.logit));
+                sequences
+                    .iter()
+                    .zip(scores)
+                    .enumerate()
+                    .map(|(mode, (s, score))| ModeStep {
+                        mode,
+                        score,
+                        states: s.states[chunk * steps_per_token..].to_vec(),
+                    })
+                    .collect()
+            })
+            .collect();
+        StepOutput { chunk, agents }
+    }
+}
+
+/// Softmax of a few logits, in f64 for stability.
+fn softmax(logits: impl Iterator<Item = f32>) -> Vec<f32> {
+    let logits: Vec<f64> = logits.map(f64::from).collect();
+    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let exp: Vec<f64> = logits.iter().map(|l| (l - max).exp()).collect();
+    let total: f64 = exp.iter().sum();
+    exp.iter().map(|e| (e / total) as f32).collect()
+}

@@ -1,0 +1,180 @@
+//! One decoding step for every active sequence of any number of scenes.
+
+use burn::prelude::*;
+
+use super::{
+    Engine, EngineError,
+    fuse::{fuse_chunk, row_states},
+    prefill::values,
+    state::{SceneState, StepOutput},
+};
+use crate::{
+    detokenizer::Anchors,
+    int_tensor,
+    queries::{Key, QueryLists, context_table},
+};
+use amp_scene::tokens::Pose;
+
+impl Engine<'_> {
+    /// Decodes one more chunk for every unfinished scene in `scenes`, each sequence fed its own
+    /// fused prediction. Returns one output per scene that advanced, in order.
+    pub fn step(&self, scenes: &mut [&mut SceneState]) -> Result<Vec<StepOutput>, EngineError> {
+        self.advance(scenes, None)
+    }
+
+    /// Like [`Engine::step`], but every sequence is fed the given chunk instead of its own
+    /// prediction (`given[scene][sequence]`, `steps_per_token` poses each): teacher forcing
+    /// through the incremental path, to check it against the training forward.
+    pub fn step_with(
+        &self,
+        scenes: &mut [&mut SceneState],
+        given: &[Vec<Vec<Pose>>],
+    ) -> Result<Vec<StepOutput>, EngineError> {
+        self.advance(scenes, Some(given))
+    }
+
+    fn advance(
+        &self,
+        scenes: &mut [&mut SceneState],
+        given: Option<&[Vec<Vec<Pose>>]>,
+    ) -> Result<Vec<StepOutput>, EngineError> {
+        let network = self.network;
+        let config = network.config();
+        let device = &self.device;
+        let steps = config.steps_per_token;
+        if let Some(given) = given {
+            for (scene, chunks) in scenes.iter_mut().zip(given) {
+                let chunk = scene.produced() - 1;
+                for (sequence, poses) in scene.sequences.iter_mut().zip(chunks) {
+                    sequence.states.truncate(chunk * steps);
+                    sequence.states.extend_from_slice(poses);
+                }
+            }
+        }
+        let active: Vec<usize> = (0..scenes.len())
+            .filter(|&s| !scenes[s].is_finished())
+            .collect();
+        if active.is_empty() {
+            return Ok(Vec::new());
+        }
+        let contexts: Vec<_> = active.iter().map(|&s| &scenes[s].context).collect();
+        let (table, context_offsets) = context_table(&contexts, device, config.hidden);
+
+        // The temporal key table of every layer: each scene's observed then future caches, then
+        // the new tokens themselves.
+        let mut cache_offsets = Vec::with_capacity(active.len());
+        let mut cached = 0;
+        for &s in &active {
+            let scene = &scenes[s];
+            let observed = scene.cache.first().map_or(0, |c| c.observed.dims()[0]);
+            let future: Vec<usize> = (0..scene.produced() - 1)
+                .scan(cached + observed, |at, _| {
+                    let start = *at;
+                    *at += scene.sequences.len();
+                    Some(start)
+                })
+                .collect();
+            cache_offsets.push((cached, future));
+            cached += observed + scene.sequences.len() * (scene.produced() - 1);
+        }
+
+        let mut lists = QueryLists::new(config);
+        let mut states = Vec::new();
+        let mut mask = Vec::new();
+        let mut frames = Vec::new();
+        let mut types = Vec::new();
+        let mut modes = Vec::new();
+        for (i, &s) in active.iter().enumerate() {
+            let scene = &scenes[s];
+            let chunk = scene.produced();
+            let token = config.history_tokens + chunk - 1;
+            let (observed_offset, future_offsets) = &cache_offsets[i];
+            for (q, sequence) in scene.sequences.iter().enumerate() {
+                let agent = q / scene.modes;
+                let focal = &scene.focal[agent];
+                let last = &sequence.states[(chunk - 1) * steps..chunk * steps];
+                let previous = if chunk == 1 {
+                    focal.current
+                } else {
+                    sequence.states[(chunk - 1) * steps - 1]
+                };
+                let (pose, token_states, token_mask) = focal.future_token(previous, last);
+                let mut keys: Vec<Key> = scene.observed[agent]
+                    .iter()
+                    .map(|k| Key {
+                        row: observed_offset + k.row,
+                        ..*k
+                    })
+                    .collect();
+                for (u, &at) in future_offsets.iter().enumerate() {
+                    keys.push(Key {
+                        row: at + q,
+                        pose: sequence.token_poses[u],
+                        token: config.history_tokens + u,
+                    });
+                }
+                keys.push(Key {
+                    row: cached + lists.len(),
+                    pose,
+                    token,
+                });
+                lists.push(pose, token, &scene.context, context_offsets[i], &keys, None);
+                states.extend(token_states);
+                mask.extend(token_mask);
+                frames.push(pose);
+                types.push(Anchors::type_row(focal.kind).unwrap_or(0));
+                modes.push(q % scene.modes);
+            }
+        }
+
+        let x = network.agent_tokens(&states, &mask, device);
+        let neighbors = network.neighbors(&lists, device);
+        let layer_tables: Vec<Tensor<2>> = (0..config.decoder_layers)
+            .map(|l| {
+                let mut parts = Vec::new();
+                for &s in &active {
+                    let cache = &scenes[s].cache[l];
+                    parts.push(cache.observed.clone());
+                    parts.extend(cache.future.iter().cloned());
+                }
+                Tensor::cat(parts, 0)
+            })
+            .collect();
+        let out = network.decode(x, table, &neighbors, |l, x| {
+            Tensor::cat(vec![layer_tables[l].clone(), x.clone()], 0)
+        });
+        let decoded = network.detokenizer().decode(
+            out.features,
+            int_tensor(&types, device),
+            int_tensor(&modes, device),
+        );
+        let short = values(decoded.short)?;
+        let long = values(decoded.long)?;
+
+        let future = config.future_steps();
+        let mut outputs = Vec::with_capacity(active.len());
+        let mut row = 0;
+        for &s in &active {
+            let scene = &mut *scenes[s];
+            let count = scene.sequences.len();
+            for (l, inputs) in out.layer_inputs.iter().enumerate() {
+                scene.cache[l]
+                    .future
+                    .push(inputs.clone().slice_dim(0, row..row + count));
+            }
+            let chunk = scene.produced();
+            for (q, sequence) in scene.sequences.iter_mut().enumerate() {
+                let r = row + q;
+                let frame = frames[r];
+                let short_states = row_states(&short, r, steps, &frame);
+                sequence.long.push(row_states(&long, r, future, &frame));
+                sequence.token_poses.push(frame);
+                let fused = fuse_chunk(&short_states, &sequence.long, chunk, config.fuse_tau);
+                sequence.states.extend(fused);
+            }
+            row += count;
+            outputs.push(scene.step_output(steps));
+        }
+        Ok(outputs)
+    }
+}

@@ -1,0 +1,504 @@
+//! The whole network with random weights: teacher forcing and the inference engine, and the
+//! properties the model issue demands of them.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use amp_network::{AmpNetwork, Anchors, TeacherForced, TrainingScene};
+use amp_scene::{
+    PolylineChunking, Scene, SceneMap,
+    config::AmpConfig,
+    tokens::{Pose, SceneTokens},
+};
+use amp_test_kit::{
+    data,
+    scenes::{shuffle, tokens_of, transformed},
+    tensors::{max_difference, values},
+};
+use amp_womd::{read_scenarios, scenario_to_scene};
+use burn::prelude::*;
+
+fn real_scenes(count: usize) -> Vec<Scene> {
+    read_scenarios(&data("womd/real6/scenarios.tfrecord"))
+        .unwrap()
+        .iter()
+        .take(count)
+        .map(|s| scenario_to_scene(s, &PolylineChunking::default()).unwrap())
+        .collect()
+}
+
+/// A plausible future for every focal agent: its current velocity, turning slowly.
+fn futures(scene: &Scene, config: &AmpConfig) -> Vec<Vec<Pose>> {
+    scene
+        .focal_agents()
+        .map(|a| {
+            let s = a.current();
+            let (mut x, mut y, mut h) = (s.x, s.y, f64::from(s.heading));
+            let speed = f64::from(s.vx).hypot(f64::from(s.vy)).max(1.0);
+            (0..config.future_steps())
+                .map(|_| {
+                    h += 0.01;
+                    x += speed * 0.1 * h.cos();
+                    y += speed * 0.1 * h.sin();
+                    Pose::new(x, y, h)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn network(config: &AmpConfig, seed: u64) -> (AmpNetwork, Device) {
+    let device = Device::flex();
+    device.seed(seed);
+    (
+        AmpNetwork::new(config, &Anchors::spread(config), &device),
+        device,
+    )
+}
+
+fn forced(
+    net: &AmpNetwork,
+    tokens: &SceneTokens,
+    futures: &[Vec<Pose>],
+    device: &Device,
+) -> TeacherForced {
+    let rows = tokens.focal.len() * net.config().future_tokens;
+    let modes: Vec<usize> = (0..rows).map(|r| r % net.config().modes).collect();
+    net.teacher_forced(&[TrainingScene { tokens, futures }], &modes, device)
+}
+
+/// Per predicting row, its flattened long-term prediction.
+fn rows_of(t: &TeacherForced) -> Vec<Vec<f32>> {
+    let all = values(t.decoded.long.clone());
+    let per = all.len() / t.tokens.len();
+    all.chunks(per).map(<[f32]>::to_vec).collect()
+}
+
+#[test]
+fn a_later_token_never_changes_an_earlier_output() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 11);
+    let scene = &real_scenes(1)[0];
+    let tokens = tokens_of(scene, &config);
+    let truth = futures(scene, &config);
+    let base = forced(&net, &tokens, &truth, &device);
+    let mut changed = truth.clone();
+    for pose in &mut changed[0][25..30] {
+        pose.x += 7.0;
+        pose.heading -= 0.5;
+    }
+    let after = forced(&net, &tokens, &changed, &device);
+    let (base_rows, after_rows) = (rows_of(&base), rows_of(&after));
+    for (i, token) in base.tokens.iter().enumerate() {
+        let difference = max_difference(&base_rows[i], &after_rows[i]);
+        if token.agent == 0 && token.chunk > 5 {
+            if token.chunk == 6 {
+                assert!(
+                    difference > 1e-4,
+                    "chunk 6 of agent 0 should see the change"
+                );
+            }
+        } else {
+            assert!(
+                difference < 1e-5,
+                "agent {} chunk {} changed by {difference}",
+                token.agent,
+                token.chunk
+            );
+        }
+    }
+    assert_eq!(
+        base.mode_logits.dims(),
+        [tokens.focal.len() * config.future_tokens, config.modes]
+    );
+}
+
+use amp_network::engine::{AgentTrajectories, Engine, SceneState};
+
+/// Runs scenes through the engine to the full horizon; returns states and final predictions.
+fn predict(
+    net: &AmpNetwork,
+    device: &Device,
+    tokens: &[&SceneTokens],
+) -> Vec<(SceneState, Vec<AgentTrajectories>)> {
+    let engine = Engine::new(net, device.clone());
+    let horizon = net.config().future_tokens;
+    let admitted: Vec<(&SceneTokens, usize)> = tokens.iter().map(|t| (*t, horizon)).collect();
+    let mut states: Vec<SceneState> = engine
+        .prefill(&admitted)
+        .unwrap()
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect();
+    while states.iter().any(|s| !s.is_finished()) {
+        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
+        engine.step(&mut refs).unwrap();
+    }
+    states
+        .into_iter()
+        .map(|s| {
+            let done = s.finish(6, net.config().nms_distance as f32);
+            (s, done)
+        })
+        .collect()
+}
+
+fn flatten(predictions: &[AgentTrajectories]) -> Vec<f32> {
+    predictions
+        .iter()
+        .flat_map(|a| a.trajectories.iter())
+        .flat_map(|t| {
+            std::iter::once(t.probability)
+                .chain(t.states.iter().flat_map(|p| [p.x as f32, p.y as f32]))
+        })
+        .collect()
+}
+
+#[test]
+fn the_engine_reproduces_teacher_forcing_on_ground_truth() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 12);
+    let scene = &real_scenes(2)[1];
+    let tokens = tokens_of(scene, &config);
+    let truth = futures(scene, &config);
+    let mode = 5;
+    let rows = tokens.focal.len() * config.future_tokens;
+    let teacher = net.teacher_forced(
+        &[TrainingScene {
+            tokens: &tokens,
+            futures: &truth,
+        }],
+        &vec![mode; rows],
+        &device,
+    );
+    let teacher_long = rows_of(&teacher);
+
+    let engine = Engine::new(&net, device.clone());
+    let (mut state, _) = engine
+        .prefill(&[(&tokens, config.future_tokens)])
+        .unwrap()
+        .remove(0);
+    for chunk in 1..config.future_tokens {
+        let steps = config.steps_per_token;
+        let given: Vec<Vec<Pose>> = (0..state.sequences())
+            .map(|q| truth[q / config.modes][(chunk - 1) * steps..chunk * steps].to_vec())
+            .collect();
+        engine.step_with(&mut [&mut state], &[given]).unwrap();
+    }
+    let mut worst = 0.0f64;
+    for (r, token) in teacher.tokens.iter().enumerate() {
+        let engine_long = state
+            .long_prediction(token.agent, mode, token.chunk)
+            .unwrap();
+        for (j, p) in engine_long.iter().enumerate() {
+            let v = &teacher_long[r][j * 4..j * 4 + 4];
+            let [x, y] = token.pose.to_world(f64::from(v[0]), f64::from(v[1]));
+            worst = worst.max((x - p.x).abs()).max((y - p.y).abs());
+        }
+    }
+    assert!(
+        worst < 1e-3,
+        "engine and teacher forcing differ by {worst} m"
+    );
+}
+
+#[test]
+fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
+    use amp_scene::synthetic::{SceneSize, womd_like_scene};
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 13);
+    let mut scenes = real_scenes(6);
+    for (seed, focal) in [(1, 2), (2, 8)] {
+        scenes.push(womd_like_scene(
+            seed,
+            SceneSize {
+                focal,
+                others: 10 * focal,
+                polylines: 30 * focal,
+            },
+        ));
+    }
+    let tokens: Vec<SceneTokens> = scenes.iter().map(|s| tokens_of(s, &config)).collect();
+    let alone = predict(&net, &device, &[&tokens[1]]);
+
+    // Scene 1 joins 7 others of different sizes: two already some chunks ahead, the rest
+    // admitted with it, with different horizons.
+    let engine = Engine::new(&net, device.clone());
+    let mut ahead: Vec<SceneState> = engine
+        .prefill(&[(&tokens[0], 16), (&tokens[6], 12)])
+        .unwrap()
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect();
+    for _ in 0..3 {
+        let mut refs: Vec<&mut SceneState> = ahead.iter_mut().collect();
+        engine.step(&mut refs).unwrap();
+    }
+    let joining: Vec<(&SceneTokens, usize)> = vec![
+        (&tokens[2], 5),
+        (&tokens[1], 16),
+        (&tokens[3], 9),
+        (&tokens[4], 16),
+        (&tokens[5], 2),
+        (&tokens[7], 11),
+    ];
+    let mut states: Vec<SceneState> = engine
+        .prefill(&joining)
+        .unwrap()
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect();
+    states.extend(ahead);
+    while states.iter().any(|s| !s.is_finished()) {
+        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
+        engine.step(&mut refs).unwrap();
+    }
+    assert_eq!(states.len(), 8);
+    let batched = states[1].finish(6, config.nms_distance as f32);
+    let difference = max_difference(&flatten(&alone[0].1), &flatten(&batched));
+    assert!(
+        difference < 1e-5,
+        "batched predictions differ by {difference}"
+    );
+    assert_eq!(states[0].produced(), 5);
+    assert_eq!(states[4].produced(), 2);
+}
+
+#[test]
+fn observed_tokens_are_cached_once_per_agent_not_per_mode() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 14);
+    let scene = &real_scenes(1)[0];
+    let tokens = tokens_of(scene, &config);
+    let engine = Engine::new(&net, device.clone());
+    let (mut state, first) = engine.prefill(&[(&tokens, 4)]).unwrap().remove(0);
+    let agents = tokens.focal.len();
+    assert_eq!(first.agents.len(), agents);
+    assert_eq!(first.agents[0].len(), config.modes);
+    for _ in 0..3 {
+        engine.step(&mut [&mut state]).unwrap();
+    }
+    assert!(state.is_finished());
+    for layer in 0..config.decoder_layers {
+        assert_eq!(
+            state.observed_cache_rows(layer),
+            agents * config.history_tokens
+        );
+        assert_eq!(state.future_cache_rows(layer), agents * config.modes * 3);
+    }
+    let done = state.finish(6, config.nms_distance as f32);
+    for agent in &done {
+        assert_eq!(agent.trajectories.len(), 6);
+        assert!(
+            agent
+                .trajectories
+                .iter()
+                .all(|t| t.states.len() == 4 * config.steps_per_token)
+        );
+        let total: f32 = agent.trajectories.iter().map(|t| t.probability).sum();
+        assert!((total - 1.0).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn predictions_move_with_the_scene() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 15);
+    let scene = &real_scenes(1)[0];
+    let motion = Pose::new(812.0, -455.0, 2.6);
+    let moved = transformed(scene, motion);
+    let base = predict(&net, &device, &[&tokens_of(scene, &config)])
+        .remove(0)
+        .1;
+    let turned = predict(&net, &device, &[&tokens_of(&moved, &config)])
+        .remove(0)
+        .1;
+    let mut worst = 0.0f64;
+    for (a, b) in base.iter().zip(&turned) {
+        for (ta, tb) in a.trajectories.iter().zip(&b.trajectories) {
+            assert_eq!(ta.mode, tb.mode);
+            assert!((ta.probability - tb.probability).abs() < 1e-4);
+            for (pa, pb) in ta.states.iter().zip(&tb.states) {
+                let [x, y] = motion.to_world(pa.x, pa.y);
+                worst = worst.max((x - pb.x).abs()).max((y - pb.y).abs());
+            }
+        }
+    }
+    assert!(
+        worst < 1e-3,
+        "predictions off by {worst} m after a rigid motion"
+    );
+}
+
+#[test]
+fn predictions_do_not_depend_on_input_order() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 16);
+    let scene = &real_scenes(3)[2];
+    let mut shuffled = scene.clone();
+    let focal_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
+    shuffle(&mut shuffled.agents, 7);
+    shuffled.focal = focal_ids
+        .iter()
+        .map(|id| shuffled.agents.iter().position(|a| a.id == *id).unwrap())
+        .collect();
+    if let SceneMap::Inline(map) = &mut shuffled.map {
+        shuffle(&mut map.polylines, 8);
+    }
+    let base = predict(&net, &device, &[&tokens_of(scene, &config)])
+        .remove(0)
+        .1;
+    let again = predict(&net, &device, &[&tokens_of(&shuffled, &config)])
+        .remove(0)
+        .1;
+    let difference = max_difference(&flatten(&base), &flatten(&again));
+    assert!(
+        difference < 1e-5,
+        "shuffling the input changed predictions by {difference}"
+    );
+}
+
+#[test]
+fn flex_and_ndarray_agree() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 17);
+    let scene = &real_scenes(1)[0];
+    let tokens = tokens_of(scene, &config);
+    #[allow(deprecated)]
+    let ndarray = Device::ndarray();
+    let net_nd = net.clone().to_device(&ndarray);
+    let flex = predict(&net, &device, &[&tokens]).remove(0).1;
+    let nd = predict(&net_nd, &ndarray, &[&tokens]).remove(0).1;
+    let difference = max_difference(&flatten(&flex), &flatten(&nd));
+    assert!(difference < 1e-4, "devices differ by {difference}");
+}
+
+#[test]
+fn saved_weights_reload_bit_identical_and_damage_is_refused() {
+    use amp_network::weights::{self, WeightsError};
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 18);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tiny.ampw");
+    weights::save(&net, &path).unwrap();
+    let loaded = weights::load(&path, &device).unwrap();
+    assert_eq!(loaded.config(), net.config());
+    assert_eq!(
+        loaded.detokenizer().anchors().unwrap(),
+        net.detokenizer().anchors().unwrap()
+    );
+    let scene = &real_scenes(1)[0];
+    let tokens = tokens_of(scene, &config);
+    let before = flatten(&predict(&net, &device, &[&tokens]).remove(0).1);
+    let after = flatten(&predict(&loaded, &device, &[&tokens]).remove(0).1);
+    assert!(before == after, "reloaded weights predict differently");
+
+    let bytes = std::fs::read(&path).unwrap();
+    let load = |b: &[u8]| {
+        weights::from_bytes(b, "w.ampw", &device)
+            .map(|_| ())
+            .unwrap_err()
+    };
+    for cut in [0, 3, 9, 40, bytes.len() / 2, bytes.len() - 1] {
+        let err = load(&bytes[..cut]);
+        assert!(
+            matches!(
+                err,
+                WeightsError::Corrupt { .. } | WeightsError::Foreign { .. }
+            ),
+            "cut at {cut}: {err}"
+        );
+    }
+    let mut flipped = bytes.clone();
+    let last = flipped.len() - 10;
+    flipped[last] ^= 0x40;
+    assert!(load(&flipped).to_string().contains("payload CRC32C"));
+    assert!(matches!(
+        load(b"\x0a\x0b not weights at all"),
+        WeightsError::Foreign { .. }
+    ));
+    let mut newer = bytes.clone();
+    newer[4] = 9;
+    assert_eq!(
+        load(&newer).to_string(),
+        "w.ampw: weights format version 9; this build reads version 1"
+    );
+
+    // A header that claims another shape than the payload holds.
+    let small = serde_json::to_vec(&AmpConfig::small()).unwrap();
+    let config_len = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
+    let mut mismatched = bytes[..8].to_vec();
+    mismatched.extend_from_slice(&(small.len() as u32).to_le_bytes());
+    mismatched.extend_from_slice(&small);
+    mismatched.extend_from_slice(&bytes[12 + config_len..]);
+    let err = load(&mismatched);
+    assert!(matches!(err, WeightsError::Mismatch { .. }), "{err}");
+}
+
+#[test]
+fn a_scene_with_no_map_and_no_other_agents_still_predicts() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 19);
+    let mut scene = real_scenes(1).remove(0);
+    let focal: Vec<_> = scene.focal_agents().cloned().collect();
+    scene.agents = focal;
+    scene.focal = (0..scene.agents.len()).collect();
+    scene.map = SceneMap::Inline(Default::default());
+    let tokens = tokens_of(&scene, &config);
+    assert!(tokens.map.is_empty() && tokens.context_agents.is_empty());
+    let predictions = predict(&net, &device, &[&tokens]).remove(0).1;
+    let values = flatten(&predictions);
+    assert!(!values.is_empty() && values.iter().all(|v| v.is_finite()));
+}
+
+/// Modes are scored once, by the first future token: every later step streams the same
+/// scores, and the returned probabilities are those scores renormalised over the kept modes.
+/// (Re-scoring by each sequence's own last token made NMS keep arbitrary modes: the classifier
+/// rates whatever mode a sequence follows as near-certain.)
+#[test]
+fn modes_keep_the_first_tokens_scores_to_the_end() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 17);
+    let tokens = tokens_of(&real_scenes(2)[1], &config);
+    let engine = Engine::new(&net, device.clone());
+    let (mut state, first) = engine
+        .prefill(&[(&tokens, config.future_tokens)])
+        .unwrap()
+        .remove(0);
+    let scores = |step: &amp_network::engine::StepOutput| -> Vec<Vec<f32>> {
+        step.agents
+            .iter()
+            .map(|modes| modes.iter().map(|m| m.score).collect())
+            .collect()
+    };
+    let first_scores = scores(&first);
+    let mut last = first;
+    while !state.is_finished() {
+        last = engine.step(&mut [&mut state]).unwrap().remove(0);
+    }
+    assert_eq!(last.chunk, config.future_tokens - 1);
+    assert_eq!(
+        scores(&last),
+        first_scores,
+        "the streamed scores never change"
+    );
+    for (agent, kept) in state
+        .finish(6, config.nms_distance as f32)
+        .iter()
+        .enumerate()
+    {
+        let total: f32 = kept
+            .trajectories
+            .iter()
+            .map(|t| first_scores[agent][t.mode])
+            .sum();
+        for t in &kept.trajectories {
+            let expected = first_scores[agent][t.mode] / total;
+            assert!(
+                (t.probability - expected).abs() < 1e-5,
+                "agent {agent} mode {}: {} vs {expected}",
+                t.mode,
+                t.probability
+            );
+        }
+    }
+}

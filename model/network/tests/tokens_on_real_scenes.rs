@@ -1,0 +1,183 @@
+//! Tokenization of real WOMD scenes: the properties the network's equivariance and
+//! permutation invariance stand on.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use amp_scene::{
+    Map, PolylineChunking, Scene, SceneMap,
+    config::AmpConfig,
+    tokens::{AgentToken, MapToken, Pose, SceneTokens},
+};
+use amp_test_kit::{
+    data,
+    scenes::{shuffle, transformed},
+};
+use amp_womd::{read_scenarios, scenario_to_scene};
+
+fn real_scenes() -> Vec<Scene> {
+    [
+        "womd/motion_data_one_scenario.tfrecord",
+        "womd/real6/scenarios.tfrecord",
+    ]
+    .iter()
+    .flat_map(|f| read_scenarios(&data(f)).unwrap())
+    .map(|s| scenario_to_scene(&s, &PolylineChunking::default()).unwrap())
+    .collect()
+}
+
+fn inline_map(scene: &Scene) -> &Map {
+    match &scene.map {
+        SceneMap::Inline(map) => map,
+        SceneMap::Stored(_) => panic!("inline map expected"),
+    }
+}
+
+fn close(a: &[f32], b: &[f32], tolerance: f32) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(u, v)| (u - v).abs() <= tolerance)
+}
+
+fn relative_poses(poses: &[Pose]) -> Vec<f32> {
+    poses
+        .iter()
+        .flat_map(|a| poses.iter().flat_map(move |b| a.relative(b)))
+        .collect()
+}
+
+fn map_poses(tokens: &SceneTokens) -> Vec<Pose> {
+    tokens.map.iter().map(|t| t.pose).collect()
+}
+
+#[test]
+fn token_features_and_relative_poses_are_se2_invariant() {
+    let config = AmpConfig::small();
+    let motions = [
+        Pose::new(731.0, -402.5, 2.4),
+        Pose::new(-999.0, 12.0, -1.3),
+        Pose::new(0.0, 500.0, 3.1),
+    ];
+    for scene in real_scenes() {
+        let tokens = SceneTokens::new(&scene, inline_map(&scene), &config);
+        for motion in motions {
+            let moved_scene = transformed(&scene, motion);
+            let moved = SceneTokens::new(&moved_scene, inline_map(&moved_scene), &config);
+            assert_eq!(moved.map.len(), tokens.map.len(), "{}", scene.id);
+            for (i, (a, b)) in tokens.map.iter().zip(&moved.map).enumerate() {
+                assert!(
+                    close(&a.features, &b.features, 1e-3),
+                    "{}: map token {i} features changed: {} {} {:?} {:?}",
+                    scene.id,
+                    a.distance,
+                    b.distance,
+                    &a.features[..8],
+                    &b.features[..8]
+                );
+                assert!((a.distance - b.distance).abs() < 1e-6);
+            }
+            assert_eq!(moved.context_agents.len(), tokens.context_agents.len());
+            let pairs = tokens.context_agents.iter().zip(&moved.context_agents);
+            for (a, b) in pairs.chain(
+                tokens
+                    .focal_history
+                    .iter()
+                    .flatten()
+                    .flatten()
+                    .zip(moved.focal_history.iter().flatten().flatten()),
+            ) {
+                assert_eq!((a.agent, a.step, &a.mask), (b.agent, b.step, &b.mask));
+                assert!(
+                    close(&a.features, &b.features, 1e-3),
+                    "{}: agent token features changed",
+                    scene.id
+                );
+            }
+            let (r, rm) = (
+                relative_poses(&map_poses(&tokens)[..40]),
+                relative_poses(&map_poses(&moved)[..40]),
+            );
+            assert!(close(&r, &rm, 1e-3), "{}: relative poses changed", scene.id);
+        }
+    }
+}
+
+fn agent_ids(scene: &Scene, tokens: &[AgentToken]) -> Vec<(i32, usize)> {
+    tokens
+        .iter()
+        .map(|t| (scene.agents[t.agent].id, t.step))
+        .collect()
+}
+
+#[test]
+fn tokens_do_not_depend_on_the_order_of_agents_and_polylines() {
+    let config = AmpConfig::small();
+    for (n, scene) in real_scenes().into_iter().enumerate() {
+        let tokens = SceneTokens::new(&scene, inline_map(&scene), &config);
+        let mut shuffled = scene.clone();
+        let focal_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
+        shuffle(&mut shuffled.agents, n as u64 + 1);
+        shuffled.focal = focal_ids
+            .iter()
+            .map(|id| shuffled.agents.iter().position(|a| a.id == *id).unwrap())
+            .collect();
+        if let SceneMap::Inline(map) = &mut shuffled.map {
+            shuffle(&mut map.polylines, n as u64 + 100);
+        }
+        let again = SceneTokens::new(&shuffled, inline_map(&shuffled), &config);
+        assert!(
+            again.map == tokens.map,
+            "{}: map tokens depend on polyline order",
+            scene.id
+        );
+        assert_eq!(
+            agent_ids(&shuffled, &again.context_agents),
+            agent_ids(&scene, &tokens.context_agents)
+        );
+        let strip = |t: &AgentToken| (t.pose, t.features.clone(), t.mask.clone(), t.step);
+        let (a, b): (Vec<_>, Vec<_>) = (
+            tokens.context_agents.iter().map(strip).collect(),
+            again.context_agents.iter().map(strip).collect(),
+        );
+        assert!(a == b, "{}: context tokens depend on agent order", scene.id);
+    }
+}
+
+#[test]
+fn selection_keeps_the_nearest_within_budget() {
+    let config = AmpConfig {
+        max_map_tokens: 50,
+        max_context_agents: 5,
+        ..AmpConfig::small()
+    };
+    let all = AmpConfig {
+        max_map_tokens: usize::MAX,
+        max_context_agents: usize::MAX,
+        ..AmpConfig::small()
+    };
+    for scene in real_scenes() {
+        let kept = SceneTokens::new(&scene, inline_map(&scene), &config);
+        let every = SceneTokens::new(&scene, inline_map(&scene), &all);
+        assert_eq!(kept.map.len(), 50.min(every.map.len()));
+        assert!(
+            kept.map == every.map[..kept.map.len()],
+            "{}: the kept tokens are the nearest",
+            scene.id
+        );
+        assert!(kept.map.windows(2).all(|w| w[0].distance <= w[1].distance));
+        let agents: std::collections::BTreeSet<usize> =
+            kept.context_agents.iter().map(|t| t.agent).collect();
+        assert!(agents.len() <= 5);
+        assert!(agents.iter().all(|a| !scene.focal.contains(a)));
+        for history in &kept.focal_history {
+            assert_eq!(history.len(), config.history_tokens);
+            assert!(
+                history.last().unwrap().is_some(),
+                "{}: a focal agent lacks its current token",
+                scene.id
+            );
+        }
+        assert!(
+            kept.map
+                .iter()
+                .all(|t: &MapToken| (2..=config.map_points).contains(&t.points))
+        );
+    }
+}

@@ -1,0 +1,219 @@
+//! Every hyper-parameter of the AMP network, in one serialisable struct that travels with the
+//! weights. Three presets: `tiny` for tests, `small` (the shipped default) and `paper` (the
+//! paper's main model).
+
+use serde::{Deserialize, Serialize};
+
+/// The shape and behaviour of one AMP model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AmpConfig {
+    /// Preset name, for reports.
+    pub name: String,
+    /// Token width H.
+    pub hidden: usize,
+    /// Attention heads; `hidden` must be a multiple.
+    pub heads: usize,
+    /// Context encoder layers.
+    pub encoder_layers: usize,
+    /// Future decoder layers.
+    pub decoder_layers: usize,
+    /// Width of a relative pose encoding `Pos(i, j)`: the per-pair part of every attention,
+    /// kept small because it is computed for every pair.
+    pub pose_hidden: usize,
+    /// Fourier frequencies per relative pose component.
+    pub fourier_bands: usize,
+    /// Points per map token (a polyline chunk).
+    pub map_points: usize,
+    /// Map tokens kept per scene, nearest the focal agents first.
+    pub max_map_tokens: usize,
+    /// Non-focal agents kept as context per scene, nearest the focal agents first.
+    pub max_context_agents: usize,
+    /// Neighbours of each token in the context encoder's local self-attention.
+    pub encoder_neighbors: usize,
+    /// Map tokens each focal token attends to in the decoder.
+    pub decoder_map_neighbors: usize,
+    /// Non-focal tokens each focal token attends to in the decoder.
+    pub decoder_agent_neighbors: usize,
+    /// Long-term goal modes K_long (one sequence per mode at inference).
+    pub modes: usize,
+    /// Short-term goal anchors K_short.
+    pub short_modes: usize,
+    /// States per token T_token (10 Hz steps).
+    pub steps_per_token: usize,
+    /// Observed tokens per agent L_obs.
+    pub history_tokens: usize,
+    /// Future tokens per agent L_future.
+    pub future_tokens: usize,
+    /// Dropout rate in training.
+    pub dropout: f64,
+    /// Exponent of the fuse weights (eq. 10).
+    pub fuse_tau: f64,
+    /// End points closer than this (metres) are suppressed by NMS.
+    pub nms_distance: f64,
+}
+
+impl AmpConfig {
+    /// A model small enough for unit tests.
+    pub fn tiny() -> Self {
+        Self {
+            name: "tiny".into(),
+            hidden: 32,
+            heads: 2,
+            encoder_layers: 1,
+            decoder_layers: 1,
+            pose_hidden: 16,
+            fourier_bands: 4,
+            map_points: 20,
+            max_map_tokens: 64,
+            max_context_agents: 16,
+            encoder_neighbors: 8,
+            decoder_map_neighbors: 8,
+            decoder_agent_neighbors: 4,
+            modes: 16,
+            short_modes: 8,
+            ..Self::small()
+        }
+    }
+
+    /// The shipped default.
+    pub fn small() -> Self {
+        Self {
+            name: "small".into(),
+            hidden: 128,
+            heads: 4,
+            encoder_layers: 2,
+            decoder_layers: 2,
+            pose_hidden: 32,
+            fourier_bands: 8,
+            map_points: 20,
+            max_map_tokens: 256,
+            max_context_agents: 64,
+            encoder_neighbors: 16,
+            decoder_map_neighbors: 32,
+            decoder_agent_neighbors: 16,
+            modes: 64,
+            short_modes: 16,
+            steps_per_token: 5,
+            history_tokens: 2,
+            future_tokens: 16,
+            dropout: 0.1,
+            fuse_tau: 0.5,
+            nms_distance: 2.5,
+        }
+    }
+
+    /// The paper's main model: H = 512, 6 + 6 layers, 768 map tokens.
+    pub fn paper() -> Self {
+        Self {
+            name: "paper".into(),
+            hidden: 512,
+            heads: 8,
+            encoder_layers: 6,
+            decoder_layers: 6,
+            pose_hidden: 64,
+            fourier_bands: 16,
+            max_map_tokens: 768,
+            max_context_agents: 128,
+            short_modes: 64,
+            ..Self::small()
+        }
+    }
+
+    /// A preset by name.
+    pub fn preset(name: &str) -> Option<Self> {
+        match name {
+            "tiny" => Some(Self::tiny()),
+            "small" => Some(Self::small()),
+            "paper" => Some(Self::paper()),
+            _ => None,
+        }
+    }
+
+    /// Checks the relations between fields; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("hidden", self.hidden),
+            ("heads", self.heads),
+            ("encoder_layers", self.encoder_layers),
+            ("decoder_layers", self.decoder_layers),
+            ("pose_hidden", self.pose_hidden),
+            ("fourier_bands", self.fourier_bands),
+            ("max_map_tokens", self.max_map_tokens),
+            ("encoder_neighbors", self.encoder_neighbors),
+            ("decoder_map_neighbors", self.decoder_map_neighbors),
+            ("decoder_agent_neighbors", self.decoder_agent_neighbors),
+            ("modes", self.modes),
+            ("short_modes", self.short_modes),
+            ("steps_per_token", self.steps_per_token),
+            ("history_tokens", self.history_tokens),
+            ("future_tokens", self.future_tokens),
+        ];
+        if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(format!("{name} must be positive"));
+        }
+        if !self.hidden.is_multiple_of(self.heads) {
+            return Err(format!(
+                "hidden ({}) must be a multiple of heads ({})",
+                self.hidden, self.heads
+            ));
+        }
+        if self.map_points < 2 {
+            return Err(format!(
+                "map_points must be at least 2, got {}",
+                self.map_points
+            ));
+        }
+        let observed = self.history_tokens * self.steps_per_token;
+        if observed + 1 > crate::HISTORY_STEPS {
+            return Err(format!(
+                "history_tokens x steps_per_token ({observed}) must leave one of the {} observed states before the first token",
+                crate::HISTORY_STEPS
+            ));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(format!("dropout must be in [0, 1), got {}", self.dropout));
+        }
+        Ok(())
+    }
+
+    /// States of the full predicted future.
+    pub fn future_steps(&self) -> usize {
+        self.future_tokens * self.steps_per_token
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_valid_and_distinct() {
+        for name in ["tiny", "small", "paper"] {
+            let config = AmpConfig::preset(name).unwrap();
+            assert_eq!(config.name, name);
+            config.validate().unwrap();
+        }
+        assert_eq!(AmpConfig::small().future_steps(), 80);
+        assert_eq!(AmpConfig::paper().hidden, 512);
+        assert!(AmpConfig::preset("huge").is_none());
+    }
+
+    #[test]
+    fn inconsistent_configs_are_refused_by_field() {
+        let bad = AmpConfig {
+            heads: 3,
+            ..AmpConfig::small()
+        };
+        assert!(bad.validate().unwrap_err().contains("multiple of heads"));
+        let bad = AmpConfig {
+            history_tokens: 3,
+            ..AmpConfig::small()
+        };
+        assert!(bad.validate().unwrap_err().starts_with("history_tokens"));
+        let bad = AmpConfig {
+            modes: 0,
+            ..AmpConfig::small()
+        };
+        assert_eq!(bad.validate().unwrap_err(), "modes must be positive");
+    }
+}

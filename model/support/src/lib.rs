@@ -1,0 +1,8 @@
+//! Small helpers with users on both sides of the wire (data generation and training, the load
+//! generator), kept apart so that the client needs nothing else of the model.
+//!
+//! - [`seeded`]: seeded randomness for data generation, training and retry jitter.
+//! - [`plot`]: line charts as SVG (loss curves, load sweeps).
+
+pub mod plot;
+pub mod seeded;

@@ -1,0 +1,185 @@
+//! `amp-model eval --model M --scenarios F --out DIR`: the model's metrics next to the
+//! baselines', the one-shot comparison, a fuse ablation, and pictures of chosen scenes.
+
+use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
+
+use amp_network::weights;
+use amp_train::evaluation::{predict_scenarios, render::render_svg, to_submission};
+use amp_womd::{
+    baseline::Baseline,
+    metrics::{MetricsConfig, MetricsReport, comparison_table, compute_metrics},
+    read_scenarios,
+    submission::write_submission,
+};
+use anyhow::Context;
+use burn::prelude::Device;
+use serde::Serialize;
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct Args {
+    /// Weights file to evaluate.
+    #[arg(long)]
+    model: PathBuf,
+    /// Scenarios (WOMD TFRecord) to predict and score.
+    #[arg(long)]
+    scenarios: PathBuf,
+    /// Output directory: submissions, `metrics.json`, pictures.
+    #[arg(long)]
+    out: PathBuf,
+    /// Score every Nth scenario only (a subset spread over the whole file).
+    #[arg(long, default_value_t = 1)]
+    every: usize,
+    /// Score at most N scenarios (after `--every`).
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Scenes per engine batch.
+    #[arg(long, default_value_t = 4)]
+    batch: usize,
+    /// Further fuse exponents to score (the model's own is always scored).
+    #[arg(long, value_delimiter = ',')]
+    fuse_taus: Vec<f64>,
+    /// Render these scenario ids (default: the first two).
+    #[arg(long, value_delimiter = ',')]
+    render: Vec<String>,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    /// Mean over types at 8 s.
+    map_8s: Option<f64>,
+    min_fde_8s: Option<f64>,
+    min_ade_8s: Option<f64>,
+    miss_rate_8s: Option<f64>,
+}
+
+fn summary(report: &MetricsReport) -> Summary {
+    Summary {
+        map_8s: report.mean_over_types(15, |b| b.map),
+        min_fde_8s: report.mean_over_types(15, |b| b.min_fde),
+        min_ade_8s: report.mean_over_types(15, |b| b.min_ade),
+        miss_rate_8s: report.mean_over_types(15, |b| b.miss_rate),
+    }
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let device = Device::flex();
+    let network = weights::load(&args.model, &device)?;
+    let mut scenarios: Vec<_> = read_scenarios(&args.scenarios)?
+        .into_iter()
+        .step_by(args.every.max(1))
+        .collect();
+    if let Some(limit) = args.limit {
+        scenarios.truncate(limit);
+    }
+    let config = MetricsConfig::challenge();
+    let mut reports: BTreeMap<String, MetricsReport> = BTreeMap::new();
+    let mut seconds = BTreeMap::new();
+    let own_tau = network.config().fuse_tau;
+    let mut taus = vec![own_tau];
+    taus.extend(args.fuse_taus.iter().copied().filter(|t| *t != own_tau));
+    let mut first_predictions = None;
+    for tau in taus {
+        let network = network.clone().with_fuse_tau(tau);
+        let started = Instant::now();
+        let total = scenarios.len();
+        let predictions =
+            predict_scenarios(&network, &device, &scenarios, args.batch, &mut |done| {
+                let _ = write!(std::io::stderr(), "\rtau {tau}: {done}/{total} scenarios ");
+                let _ = std::io::stderr().flush();
+            })?;
+        eprintln!();
+        let elapsed = started.elapsed().as_secs_f64();
+        let name = format!("amp_tau{tau}");
+        seconds.insert(name.clone(), elapsed);
+        let fused = to_submission(&predictions, &name, false);
+        write_submission(&args.out.join(format!("{name}.binproto")), &fused)?;
+        reports.insert(name, compute_metrics(&config, &scenarios, &fused)?);
+        if first_predictions.is_none() {
+            let independent = to_submission(&predictions, "amp_independent", true);
+            write_submission(&args.out.join("amp_independent.binproto"), &independent)?;
+            reports.insert(
+                "amp_independent".into(),
+                compute_metrics(&config, &scenarios, &independent)?,
+            );
+            first_predictions = Some(predictions);
+        }
+    }
+    for baseline in Baseline::all() {
+        let submission = baseline.submission(&scenarios);
+        write_submission(
+            &args.out.join(format!("{}.binproto", baseline.name)),
+            &submission,
+        )?;
+        reports.insert(
+            baseline.name.into(),
+            compute_metrics(&config, &scenarios, &submission)?,
+        );
+    }
+    let own = format!("amp_tau{own_tau}");
+    let columns: Vec<(&str, &MetricsReport)> = [own.as_str(), "amp_independent", "ctr6", "cv_x6"]
+        .iter()
+        .filter_map(|name| reports.get(*name).map(|r| (*name, r)))
+        .collect();
+    println!("{} scenarios scored\n", scenarios.len());
+    print!("{}", comparison_table(&columns));
+    println!("\nmean over types at 8 s:");
+    let summaries: BTreeMap<&String, Summary> =
+        reports.iter().map(|(k, r)| (k, summary(r))).collect();
+    for (name, s) in &summaries {
+        println!(
+            "  {name:<18} mAP {:.4}  minFDE {:.3}  minADE {:.3}  MR {:.3}",
+            s.map_8s.unwrap_or(f64::NAN),
+            s.min_fde_8s.unwrap_or(f64::NAN),
+            s.min_ade_8s.unwrap_or(f64::NAN),
+            s.miss_rate_8s.unwrap_or(f64::NAN)
+        );
+    }
+    let wanted: Vec<String> = if args.render.is_empty() {
+        scenarios
+            .iter()
+            .take(2)
+            .map(|s| s.scenario_id().to_owned())
+            .collect()
+    } else {
+        args.render.clone()
+    };
+    if let Some(predictions) = &first_predictions {
+        for id in &wanted {
+            let found = scenarios
+                .iter()
+                .zip(predictions)
+                .find(|(s, _)| s.scenario_id() == id);
+            let Some((scenario, prediction)) = found else {
+                eprintln!("no scenario {id} to render");
+                continue;
+            };
+            let path = args.out.join(format!("scene-{id}.svg"));
+            std::fs::write(&path, render_svg(scenario, prediction))?;
+            eprintln!("rendered {}", path.display());
+        }
+    }
+    #[derive(Serialize)]
+    struct Output<'a> {
+        model: String,
+        scenarios: String,
+        num_scenarios: usize,
+        predict_seconds: &'a BTreeMap<String, f64>,
+        summaries: &'a BTreeMap<&'a String, Summary>,
+        reports: &'a BTreeMap<String, MetricsReport>,
+    }
+    let output = Output {
+        model: args.model.display().to_string(),
+        scenarios: args.scenarios.display().to_string(),
+        num_scenarios: scenarios.len(),
+        predict_seconds: &seconds,
+        summaries: &summaries,
+        reports: &reports,
+    };
+    std::fs::write(
+        args.out.join("metrics.json"),
+        serde_json::to_string_pretty(&output)?,
+    )?;
+    Ok(())
+}

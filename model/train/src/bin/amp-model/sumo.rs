@@ -1,0 +1,194 @@
+//! `amp-model sumo --out DIR --train-networks N --val-networks M --seed S`.
+
+use std::{collections::BTreeMap, path::PathBuf};
+
+use amp_train::sumo::{SumoOptions, scenes::Cutting, simulate_network, write_city};
+use amp_womd::{
+    metrics::{MetricsConfig, trajectory_label},
+    tfrecord,
+};
+use anyhow::Context;
+use prost::Message;
+use serde::Serialize;
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct Args {
+    /// Output directory: `train.tfrecord`, `val.tfrecord`, `manifest.json`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Random networks simulated for the training split.
+    #[arg(long, default_value_t = 8)]
+    train_networks: usize,
+    /// Random networks (never seen in training) for the validation split.
+    #[arg(long, default_value_t = 2)]
+    val_networks: usize,
+    /// Seed of everything.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[command(flatten)]
+    traffic: Traffic,
+    /// Seconds between two window starts.
+    #[arg(long, default_value_t = 3.0)]
+    stride: f64,
+    /// Scenes (ego vehicles at least 60 m apart) per window.
+    #[arg(long, default_value_t = 2)]
+    egos_per_window: usize,
+}
+
+/// How much traffic, and where SUMO is.
+#[derive(Debug, clap::Args)]
+struct Traffic {
+    /// Simulated seconds per network.
+    #[arg(long, default_value_t = 300.0)]
+    duration: f64,
+    /// Vehicle and bicycle departures per simulated minute.
+    #[arg(long, default_value_t = 90.0)]
+    vehicles_per_minute: f64,
+    /// Pedestrian departures per simulated minute.
+    #[arg(long, default_value_t = 45.0)]
+    persons_per_minute: f64,
+    /// Directory of the SUMO binaries (default: `$SUMO_HOME/bin`, else the `PATH`).
+    #[arg(long, env = "AMP_SUMO_BIN")]
+    sumo_bin: Option<PathBuf>,
+}
+
+impl Traffic {
+    fn options(&self, seed: u64, split: &str, cutting: Cutting) -> SumoOptions {
+        SumoOptions {
+            seed,
+            split: split.to_owned(),
+            duration: self.duration,
+            demand_per_minute: (self.vehicles_per_minute, self.persons_per_minute),
+            cutting,
+            bin_dir: self.sumo_bin.clone(),
+        }
+    }
+}
+
+/// `amp-model sumo-city --out DIR [--seed S] [--index I]`: one city for a simulator in the loop.
+#[derive(Debug, clap::Args)]
+pub(crate) struct CityArgs {
+    /// Output directory: `net.net.xml`, `types.add.xml`, `routes.rou.xml`, `map.json`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of the city (network `--index` of the `city` split).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Which network of the split.
+    #[arg(long, default_value_t = 0)]
+    index: usize,
+    #[command(flatten)]
+    traffic: Traffic,
+}
+
+pub(crate) fn run_city(args: &CityArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let options = args.traffic.options(args.seed, "city", Cutting::default());
+    let seed = write_city(&options, args.index, &args.out)?;
+    eprintln!(
+        "city {} (network seed {seed}) written to {}",
+        args.index,
+        args.out.display()
+    );
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct NetworkEntry {
+    split: String,
+    index: usize,
+    network_seed: u64,
+    netgenerate: Vec<String>,
+    scenes: usize,
+}
+
+#[derive(Serialize, Default)]
+struct SplitSummary {
+    scenes: usize,
+    tracks: usize,
+    tracks_to_predict: BTreeMap<String, usize>,
+    labels: BTreeMap<String, usize>,
+}
+
+#[derive(Serialize)]
+struct Manifest {
+    seed: u64,
+    duration_seconds: f64,
+    vehicles_per_minute: f64,
+    persons_per_minute: f64,
+    networks: Vec<NetworkEntry>,
+    splits: BTreeMap<String, SplitSummary>,
+    /// Per scenario: the label of each track to predict, by track id.
+    labels: BTreeMap<String, BTreeMap<i32, String>>,
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let cutting = Cutting {
+        stride_steps: (args.stride * 10.0).round().max(1.0) as usize,
+        egos_per_window: args.egos_per_window,
+        ..Cutting::default()
+    };
+    let metrics = MetricsConfig::challenge();
+    let mut manifest = Manifest {
+        seed: args.seed,
+        duration_seconds: args.traffic.duration,
+        vehicles_per_minute: args.traffic.vehicles_per_minute,
+        persons_per_minute: args.traffic.persons_per_minute,
+        networks: Vec::new(),
+        splits: BTreeMap::new(),
+        labels: BTreeMap::new(),
+    };
+    for (split, networks) in [("train", args.train_networks), ("val", args.val_networks)] {
+        let options = args.traffic.options(args.seed, split, cutting);
+        let mut records = Vec::new();
+        let summary = manifest.splits.entry(split.to_owned()).or_default();
+        for index in 0..networks {
+            let started = std::time::Instant::now();
+            let result = simulate_network(&options, index)?;
+            eprintln!(
+                "{split} network {index}: {} scenes in {:.1} s",
+                result.scenarios.len(),
+                started.elapsed().as_secs_f64()
+            );
+            for scenario in &result.scenarios {
+                summary.scenes += 1;
+                summary.tracks += scenario.tracks.len();
+                let mut labels = BTreeMap::new();
+                for required in &scenario.tracks_to_predict {
+                    let track = &scenario.tracks[required.track_index() as usize];
+                    let kind = track.object_type().as_str_name().to_owned();
+                    *summary.tracks_to_predict.entry(kind).or_default() += 1;
+                    let label = trajectory_label(&metrics, track).unwrap_or("unknown");
+                    *summary.labels.entry(label.to_owned()).or_default() += 1;
+                    labels.insert(track.id(), label.to_owned());
+                }
+                manifest
+                    .labels
+                    .insert(scenario.scenario_id().to_owned(), labels);
+                records.push(scenario.encode_to_vec());
+            }
+            manifest.networks.push(NetworkEntry {
+                split: split.to_owned(),
+                index,
+                network_seed: result.network_seed,
+                netgenerate: result.netgenerate,
+                scenes: result.scenarios.len(),
+            });
+        }
+        let path = args.out.join(format!("{split}.tfrecord"));
+        tfrecord::write_file(&path, records.iter().map(Vec::as_slice))
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!(
+            "{split}: {} scenes written to {}",
+            records.len(),
+            path.display()
+        );
+    }
+    let path = args.out.join("manifest.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&manifest)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

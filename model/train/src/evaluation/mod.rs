@@ -1,0 +1,22 @@
+//! Evaluating a model on WOMD scenarios: its predictions as challenge submissions (the fused
+//! autoregressive trajectories and, for the paper's comparison, the first token's one-shot
+//! long-term trajectories), and pictures of chosen scenes.
+//!
+//! - [`predict`]: running the engine over scenarios in batches.
+//! - [`render`]: a scene with its map, history, ground truth and predictions as SVG.
+
+pub mod predict;
+pub mod render;
+
+pub use predict::{ObjectPrediction, ScenarioPrediction, predict_scenarios, to_submission};
+
+/// An evaluation that could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A scenario could not be turned into a scene.
+    #[error(transparent)]
+    Womd(#[from] amp_womd::WomdError),
+    /// The engine failed.
+    #[error(transparent)]
+    Engine(#[from] amp_network::engine::EngineError),
+}

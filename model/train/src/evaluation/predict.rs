@@ -1,0 +1,185 @@
+//! The model's predictions for whole scenarios, decoded to the full 8 s horizon.
+
+use burn::prelude::*;
+
+use super::EvalError;
+use amp_network::{
+    AmpNetwork,
+    engine::{Engine, SceneState},
+};
+use amp_scene::{
+    Map, PolylineChunking, SceneMap,
+    tokens::{Pose, SceneTokens},
+    trajectory::nms,
+};
+use amp_womd::{
+    pb, scenario_to_scene,
+    submission::{motion_submission, sample_trajectory},
+};
+
+/// Trajectories returned per object, as the challenge scores.
+pub const TRAJECTORIES: usize = 6;
+
+/// One object's predictions: (probability, 10 Hz positions) best first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectPrediction {
+    /// The track id.
+    pub object_id: i32,
+    /// The fused autoregressive trajectories (what the server returns).
+    pub fused: Vec<(f32, Vec<[f32; 2]>)>,
+    /// The first token's long-term trajectories with the first token's scores: the one-shot
+    /// ("independent") prediction the paper compares against.
+    pub independent: Vec<(f32, Vec<[f32; 2]>)>,
+}
+
+/// One scenario's predictions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioPrediction {
+    /// The scenario id.
+    pub scenario_id: String,
+    /// Per track to predict, in `tracks_to_predict` order.
+    pub objects: Vec<ObjectPrediction>,
+}
+
+/// Predicts every track to predict of `scenarios`, `batch` scenes per engine call;
+/// `progress` is told how many scenarios are done.
+pub fn predict_scenarios(
+    network: &AmpNetwork,
+    device: &Device,
+    scenarios: &[pb::Scenario],
+    batch: usize,
+    progress: &mut dyn FnMut(usize),
+) -> Result<Vec<ScenarioPrediction>, EvalError> {
+    let config = network.config();
+    let chunking = PolylineChunking {
+        max_points: config.map_points,
+        ..PolylineChunking::default()
+    };
+    let engine = Engine::new(network, device.clone());
+    let mut out = Vec::with_capacity(scenarios.len());
+    for group in scenarios.chunks(batch.max(1)) {
+        let mut scenes = Vec::with_capacity(group.len());
+        for scenario in group {
+            let scene = scenario_to_scene(scenario, &chunking)?;
+            // A scenario's map is always inline; a stored one would mean no map.
+            let empty = Map::default();
+            let map = match &scene.map {
+                SceneMap::Inline(map) => map,
+                SceneMap::Stored(_) => &empty,
+            };
+            let tokens = SceneTokens::new(&scene, map, config);
+            let ids: Vec<i32> = scene.focal.iter().map(|&a| scene.agents[a].id).collect();
+            scenes.push((scenario.scenario_id().to_owned(), tokens, ids));
+        }
+        let requests: Vec<(&SceneTokens, usize)> = scenes
+            .iter()
+            .map(|s| (&s.1, config.future_tokens))
+            .collect();
+        let admitted = engine.prefill(&requests)?;
+        let first_scores: Vec<Vec<Vec<f32>>> = admitted
+            .iter()
+            .map(|(_, first)| {
+                first
+                    .agents
+                    .iter()
+                    .map(|modes| modes.iter().map(|m| m.score).collect())
+                    .collect()
+            })
+            .collect();
+        let mut states: Vec<SceneState> = admitted.into_iter().map(|(s, _)| s).collect();
+        loop {
+            let mut active: Vec<&mut SceneState> =
+                states.iter_mut().filter(|s| !s.is_finished()).collect();
+            if active.is_empty() {
+                break;
+            }
+            engine.step(&mut active)?;
+        }
+        for (((id, _, ids), state), scores) in scenes.iter().zip(&states).zip(&first_scores) {
+            let fused = state.finish(TRAJECTORIES, config.nms_distance as f32);
+            let objects = ids
+                .iter()
+                .enumerate()
+                .map(|(a, &object_id)| ObjectPrediction {
+                    object_id,
+                    fused: fused[a]
+                        .trajectories
+                        .iter()
+                        .map(|t| (t.probability, positions(&t.states)))
+                        .collect(),
+                    independent: independent(state, a, &scores[a], config.nms_distance as f32),
+                })
+                .collect();
+            out.push(ScenarioPrediction {
+                scenario_id: id.clone(),
+                objects,
+            });
+        }
+        progress(out.len());
+    }
+    Ok(out)
+}
+
+fn positions(states: &[Pose]) -> Vec<[f32; 2]> {
+    states.iter().map(|p| [p.x as f32, p.y as f32]).collect()
+}
+
+/// NMS over the first token's long-term predictions of every mode, with its scores.
+fn independent(
+    state: &SceneState,
+    agent: usize,
+    scores: &[f32],
+    distance: f32,
+) -> Vec<(f32, Vec<[f32; 2]>)> {
+    let longs: Vec<Vec<[f32; 2]>> = (0..scores.len())
+        .map(|m| {
+            state
+                .long_prediction(agent, m, 0)
+                .map(positions)
+                .unwrap_or_default()
+        })
+        .collect();
+    let ends: Vec<[f32; 2]> = longs
+        .iter()
+        .map(|l| l.last().copied().unwrap_or([0.0, 0.0]))
+        .collect();
+    nms(&ends, scores, distance, TRAJECTORIES)
+        .into_iter()
+        .map(|kept| (kept.probability, longs[kept.mode].clone()))
+        .collect()
+}
+
+/// The predictions as a challenge submission; `independent` picks the one-shot trajectories.
+pub fn to_submission(
+    predictions: &[ScenarioPrediction],
+    method: &str,
+    independent: bool,
+) -> pb::MotionChallengeSubmission {
+    let entries = predictions
+        .iter()
+        .map(|scenario| {
+            let objects = scenario
+                .objects
+                .iter()
+                .map(|o| pb::SingleObjectPrediction {
+                    object_id: Some(o.object_id),
+                    trajectories: (if independent {
+                        &o.independent
+                    } else {
+                        &o.fused
+                    })
+                    .iter()
+                    .filter_map(|(p, states)| {
+                        Some(pb::ScoredTrajectory {
+                            trajectory: Some(sample_trajectory(states)?),
+                            confidence: Some(*p),
+                        })
+                    })
+                    .collect(),
+                })
+                .collect();
+            (scenario.scenario_id.clone(), objects)
+        })
+        .collect();
+    motion_submission(method, entries)
+}

@@ -1,0 +1,88 @@
+//! `amp_train::sumo` end to end with the real SUMO tools (`pip install eclipse-sumo`, which
+//! `.ci/run` installs): the scenarios are WOMD scenarios the rest of the crate reads, and the
+//! same seed simulates the same scenes.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use amp_scene::{MAX_FOCAL_AGENTS, PolylineChunking};
+use amp_train::sumo::{SumoOptions, scenes::Cutting, simulate_network};
+use amp_womd::{
+    metrics::{MetricsConfig, trajectory_label},
+    pb, scenario_to_scene,
+};
+
+fn options(split: &str) -> SumoOptions {
+    SumoOptions {
+        seed: 3,
+        split: split.to_owned(),
+        duration: 70.0,
+        demand_per_minute: (90.0, 45.0),
+        cutting: Cutting {
+            stride_steps: 100,
+            ..Cutting::default()
+        },
+        bin_dir: None,
+    }
+}
+
+#[test]
+fn simulated_windows_are_womd_scenarios_and_reproducible() {
+    let first = simulate_network(&options("train"), 0).unwrap();
+    assert!(
+        first.scenarios.len() >= 2,
+        "{} scenes",
+        first.scenarios.len()
+    );
+    let metrics = MetricsConfig::challenge();
+    let mut kinds = std::collections::BTreeSet::new();
+    for scenario in &first.scenarios {
+        assert_eq!(scenario.current_time_index(), 10);
+        assert!(scenario.tracks.iter().all(|t| t.states.len() == 91));
+        let ego = &scenario.tracks[scenario.sdc_track_index() as usize];
+        assert!(
+            ego.states.iter().all(|s| s.valid()),
+            "the ego is valid throughout"
+        );
+        assert!(
+            !scenario.tracks_to_predict.is_empty()
+                && scenario.tracks_to_predict.len() <= MAX_FOCAL_AGENTS
+        );
+        for required in &scenario.tracks_to_predict {
+            let track = &scenario.tracks[required.track_index() as usize];
+            assert!(
+                track.states[10..].iter().all(|s| s.valid()),
+                "targets are valid now and after"
+            );
+            assert!(trajectory_label(&metrics, track).is_some());
+            kinds.insert(track.object_type());
+        }
+        for feature in &scenario.map_features {
+            assert_supported_feature(feature);
+        }
+        assert!(scenario.map_features.len() > 20);
+        let scene = scenario_to_scene(scenario, &PolylineChunking::default()).unwrap();
+        assert_eq!(scene.focal.len(), scenario.tracks_to_predict.len());
+    }
+    assert!(kinds.contains(&pb::track::ObjectType::TypeVehicle));
+
+    let again = simulate_network(&options("train"), 0).unwrap();
+    assert_eq!(again, first, "same seed, same scenarios");
+    let other = simulate_network(&options("val"), 0).unwrap();
+    assert_ne!(
+        other.network_seed, first.network_seed,
+        "validation uses other networks"
+    );
+    assert_ne!(other.scenarios, first.scenarios);
+}
+
+fn assert_supported_feature(feature: &pb::MapFeature) {
+    use pb::map_feature::FeatureData;
+    let points = match &feature.feature_data {
+        Some(FeatureData::Lane(l)) => l.polyline.len(),
+        Some(FeatureData::RoadLine(l)) => l.polyline.len(),
+        Some(FeatureData::RoadEdge(l)) => l.polyline.len(),
+        Some(FeatureData::Crosswalk(c)) => c.polygon.len(),
+        other => panic!("unexpected map feature {other:?}"),
+    };
+    assert!(points >= 2);
+}

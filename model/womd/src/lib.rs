@@ -1,0 +1,23 @@
+//! Waymo Open Motion Dataset I/O: the format the whole field trains and scores on.
+//!
+//! - [`tfrecord`]: the record framing of WOMD files, CRC-checked both ways.
+//! - [`scenario`]: decoding `Scenario` protos and turning one into a [`amp_scene::Scene`].
+//! - [`summary`]: the per-scenario counts that `amp-model inspect` prints.
+//! - [`submission`]: `MotionChallengeSubmission` files, the format predictions are scored in.
+//! - [`metrics`]: the official WOMD motion metrics (minADE, minFDE, miss rate, overlap rate,
+//!   mAP), reproduced to the official op's outputs.
+//! - [`baseline`]: constant-velocity and constant-turn-rate baselines, as submissions.
+
+pub mod baseline;
+mod error;
+pub mod metrics;
+pub mod scenario;
+pub mod submission;
+pub mod summary;
+pub mod tfrecord;
+
+pub use amp_proto::waymo::open_dataset as pb;
+pub use error::WomdError;
+pub use scenario::{
+    decode_scenario, map_from_features, read_scenarios, scenario_to_scene, tracks_to_predict,
+};

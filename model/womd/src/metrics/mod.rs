@@ -1,0 +1,152 @@
+//! The WOMD motion metrics, computed exactly as the official `motion_metrics` op does.
+//!
+//! For every object to predict and every scored horizon (3, 5 and 8 s in the challenge
+//! configuration): minADE and minFDE over the first six trajectories, the miss rate with
+//! speed-scaled lateral/longitudinal thresholds in the ground truth's heading frame, the overlap
+//! rate of the most confident trajectory with the other objects' logged boxes, and mAP over
+//! trajectory-type buckets. Results are broken down by object type; `-1` marks a breakdown
+//! with no objects. `../shared/data/womd/metrics/*/expected.json` are the official op's outputs
+//! and a test reproduces them.
+//!
+//! - [`config`]: the challenge configuration.
+//! - `ground_truth`: tracks as the op sees them (float32), displacements, trajectory types.
+//! - `polygon`: oriented box intersection for the overlap rate.
+//! - `precision`: precision-recall buckets and mAP.
+//! - [`report`]: the per-breakdown numbers and their JSON form.
+
+pub mod config;
+mod ground_truth;
+mod object;
+mod polygon;
+mod precision;
+pub mod report;
+
+use std::collections::{HashMap, HashSet};
+
+pub use config::{MetricsConfig, StepConfig};
+pub use report::{Breakdown, MetricsReport, comparison_table};
+
+use crate::pb;
+use ground_truth::GtTrack;
+use object::{ObjectPrediction, Stats};
+
+/// A submission that cannot be scored against its scenarios.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("scenario {scenario_id}: {problem}")]
+pub struct MetricsError {
+    /// The scenario whose predictions or ground truth are at fault.
+    pub scenario_id: String,
+    /// What is wrong, naming the object or field.
+    pub problem: String,
+}
+
+/// How a track moves from the current step to its last valid state, as the official metrics
+/// bucket it for mAP: `stationary`, `straight`, `straight_left`, `straight_right`, `left_turn`,
+/// `right_turn`, `left_u_turn`, `right_u_turn`; `None` without a valid current and later state.
+pub fn trajectory_label(config: &MetricsConfig, track: &pb::Track) -> Option<&'static str> {
+    ground_truth::classify(config, &GtTrack::of(track)).map(ground_truth::TrajectoryType::label)
+}
+
+/// Scores `submission` against `scenarios` (every predicted scenario must be among them;
+/// scenarios without predictions are not scored, as in the official op).
+pub fn compute_metrics(
+    config: &MetricsConfig,
+    scenarios: &[pb::Scenario],
+    submission: &pb::MotionChallengeSubmission,
+) -> Result<MetricsReport, MetricsError> {
+    let by_id: HashMap<&str, &pb::Scenario> =
+        scenarios.iter().map(|s| (s.scenario_id(), s)).collect();
+    let mut stats: HashMap<(i32, usize), Stats> = HashMap::new();
+    let mut scenario_ids = Vec::new();
+    for predictions in &submission.scenario_predictions {
+        let id = predictions.scenario_id();
+        let fail = |problem: String| MetricsError {
+            scenario_id: id.to_owned(),
+            problem,
+        };
+        let scenario = by_id
+            .get(id)
+            .ok_or_else(|| fail("is not among the scored scenarios".to_owned()))?;
+        let objects = scenario_objects(config, scenario, predictions).map_err(fail)?;
+        let others: Vec<GtTrack> = scenario
+            .tracks
+            .iter()
+            .filter(|t| {
+                t.states
+                    .get(config.track_history_samples)
+                    .is_some_and(|s| s.valid())
+            })
+            .map(GtTrack::of)
+            .collect();
+        for object in &objects {
+            for step in &config.step_configurations {
+                stats
+                    .entry((object.track.object_type, step.measurement_step))
+                    .or_default()
+                    .add(config, step, object, &others);
+            }
+        }
+        scenario_ids.push(id.to_owned());
+    }
+    Ok(MetricsReport::new(config, scenario_ids, &stats))
+}
+
+/// The objects to predict of one scenario with their predictions, checked against each other.
+fn scenario_objects(
+    config: &MetricsConfig,
+    scenario: &pb::Scenario,
+    predictions: &pb::ChallengeScenarioPredictions,
+) -> Result<Vec<ObjectPrediction>, String> {
+    use pb::challenge_scenario_predictions::PredictionSet;
+    let set = match &predictions.prediction_set {
+        Some(PredictionSet::SinglePredictions(set)) => set,
+        Some(PredictionSet::JointPrediction(_)) => {
+            return Err("joint (interaction) predictions are not scored".to_owned());
+        }
+        None => return Err("has no prediction set".to_owned()),
+    };
+    let mut required: HashMap<i32, GtTrack> = HashMap::new();
+    for (i, required_track) in scenario.tracks_to_predict.iter().enumerate() {
+        let index = required_track.track_index();
+        let track = usize::try_from(index)
+            .ok()
+            .and_then(|i| scenario.tracks.get(i))
+            .ok_or_else(|| {
+                format!(
+                    "tracks_to_predict[{i}].track_index {index} is outside the {} tracks",
+                    scenario.tracks.len()
+                )
+            })?;
+        if track.states.len() != config.track_states() {
+            return Err(format!(
+                "track {} has {} states, the metrics need {}",
+                track.id(),
+                track.states.len(),
+                config.track_states()
+            ));
+        }
+        required.insert(track.id(), GtTrack::of(track));
+    }
+    let mut seen = HashSet::new();
+    let mut objects = Vec::with_capacity(set.predictions.len());
+    for (p, prediction) in set.predictions.iter().enumerate() {
+        let object_id = prediction.object_id();
+        let track = required.get(&object_id).ok_or_else(|| {
+            format!("predictions[{p}] is for object {object_id}, which is not a track to predict")
+        })?;
+        seen.insert(object_id);
+        objects.push(ObjectPrediction::new(config, track.clone(), prediction, p)?);
+    }
+    let mut missing: Vec<i32> = required
+        .keys()
+        .filter(|id| !seen.contains(id))
+        .copied()
+        .collect();
+    missing.sort_unstable();
+    if !missing.is_empty() {
+        return Err(format!(
+            "no prediction for the tracks to predict {missing:?}"
+        ));
+    }
+    Ok(objects)
+}

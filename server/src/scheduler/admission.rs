@@ -1,0 +1,177 @@
+//! Which waiting jobs join the running batch this iteration: plain data in, plain data out,
+//! so the rule is tested without a model or a thread.
+
+use std::{collections::VecDeque, time::Instant};
+
+use super::{Job, Outcome};
+
+/// What one iteration may admit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Budget {
+    /// Sequences (focal agents x modes) decoded together at most.
+    pub(super) max_active_sequences: usize,
+    /// Scenes prefilled per iteration at most.
+    pub(super) max_prefill_scenes: usize,
+}
+
+/// The result of one admission.
+#[derive(Debug, Default)]
+pub(super) struct Admission {
+    /// Jobs to prefill now, oldest first.
+    pub(super) admitted: Vec<Job>,
+    /// Jobs that left the queue without running: their client is gone or their deadline passed.
+    pub(super) dropped: Vec<(Job, Outcome)>,
+    /// Whether the oldest remaining job waits for sequences to free up (it stays at the front:
+    /// nothing behind it overtakes it).
+    pub(super) held: bool,
+}
+
+/// Takes jobs from the front of `waiting` while the budget allows, `active_sequences` being
+/// what already decodes. A job larger than the whole budget is admitted alone when nothing
+/// else runs, so it is never starved.
+pub(super) fn admit(
+    waiting: &mut VecDeque<Job>,
+    active_sequences: usize,
+    budget: Budget,
+    now: Instant,
+) -> Admission {
+    let mut admission = Admission::default();
+    let mut sequences = active_sequences;
+    while admission.admitted.len() < budget.max_prefill_scenes {
+        let Some(job) = waiting.front() else { break };
+        let dropped = if job.is_cancelled() {
+            Some(Outcome::Cancelled)
+        } else if job.is_expired(now) {
+            Some(Outcome::Expired)
+        } else {
+            None
+        };
+        if dropped.is_none() {
+            let alone = sequences == 0 && admission.admitted.is_empty();
+            if sequences + job.sequences > budget.max_active_sequences && !alone {
+                admission.held = true;
+                break;
+            }
+            sequences += job.sequences;
+        }
+        let Some(job) = waiting.pop_front() else {
+            break;
+        };
+        match dropped {
+            Some(outcome) => admission.dropped.push((job, outcome)),
+            None => admission.admitted.push(job),
+        }
+    }
+    admission
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use super::*;
+    use crate::scheduler::job::testing::job;
+
+    const BUDGET: Budget = Budget {
+        max_active_sequences: 100,
+        max_prefill_scenes: 4,
+    };
+
+    fn ids(jobs: &[Job]) -> Vec<&str> {
+        jobs.iter().map(|j| j.scene_id.as_str()).collect()
+    }
+
+    #[test]
+    fn admits_oldest_first_within_the_sequence_budget() {
+        let now = Instant::now();
+        let (a, _ra) = job("a", 40, None);
+        let (b, _rb) = job("b", 40, None);
+        let (c, _rc) = job("c", 40, None);
+        let mut waiting = VecDeque::from([a, b, c]);
+        let admission = admit(&mut waiting, 0, BUDGET, now);
+        assert_eq!(ids(&admission.admitted), ["a", "b"]);
+        assert!(admission.held, "c does not fit beside a and b");
+        assert_eq!(
+            ids(waiting.make_contiguous()),
+            ["c"],
+            "c stays at the front"
+        );
+        let admission = admit(&mut waiting, 80, BUDGET, now);
+        assert!(admission.admitted.is_empty() && admission.held);
+        let admission = admit(&mut waiting, 60, BUDGET, now);
+        assert_eq!(ids(&admission.admitted), ["c"]);
+        assert!(!admission.held && waiting.is_empty());
+    }
+
+    #[test]
+    fn a_held_job_is_not_overtaken_by_smaller_ones() {
+        let (big, _r1) = job("big", 90, None);
+        let (small, _r2) = job("small", 10, None);
+        let mut waiting = VecDeque::from([big, small]);
+        let admission = admit(&mut waiting, 20, BUDGET, Instant::now());
+        assert!(admission.admitted.is_empty());
+        assert!(admission.held);
+        assert_eq!(ids(waiting.make_contiguous()), ["big", "small"]);
+    }
+
+    #[test]
+    fn at_most_max_prefill_scenes_per_iteration() {
+        let mut receivers = Vec::new();
+        let mut waiting = VecDeque::new();
+        for i in 0..6 {
+            let (j, r) = job(&format!("s{i}"), 1, None);
+            waiting.push_back(j);
+            receivers.push(r);
+        }
+        let admission = admit(&mut waiting, 0, BUDGET, Instant::now());
+        assert_eq!(ids(&admission.admitted), ["s0", "s1", "s2", "s3"]);
+        assert!(
+            !admission.held,
+            "the budget of sequences is not what stopped it"
+        );
+        assert_eq!(waiting.len(), 2);
+    }
+
+    #[test]
+    fn cancelled_and_expired_jobs_leave_the_queue_without_using_the_budget() {
+        let now = Instant::now();
+        let (gone, gone_receiver) = job("gone", 90, None);
+        drop(gone_receiver);
+        let (late, _r1) = job("late", 90, Some(now - Duration::from_millis(1)));
+        let (fine, _r2) = job("fine", 90, Some(now + Duration::from_secs(60)));
+        let mut waiting = VecDeque::from([gone, late, fine]);
+        let admission = admit(&mut waiting, 0, BUDGET, now);
+        let dropped: Vec<(&str, Outcome)> = admission
+            .dropped
+            .iter()
+            .map(|(j, o)| (j.scene_id.as_str(), *o))
+            .collect();
+        assert_eq!(
+            dropped,
+            [("gone", Outcome::Cancelled), ("late", Outcome::Expired)]
+        );
+        assert_eq!(ids(&admission.admitted), ["fine"]);
+        assert!(waiting.is_empty());
+    }
+
+    #[test]
+    fn a_job_larger_than_the_budget_runs_alone_when_nothing_is_active() {
+        let (huge, _r1) = job("huge", 500, None);
+        let (next, _r2) = job("next", 1, None);
+        let mut waiting = VecDeque::from([huge, next]);
+        let admission = admit(&mut waiting, 0, BUDGET, Instant::now());
+        assert_eq!(ids(&admission.admitted), ["huge"], "alone, never starved");
+        assert!(
+            admission.held,
+            "nothing joins it while it is over the budget"
+        );
+        let (huge, _r3) = job("huge", 500, None);
+        let mut waiting = VecDeque::from([huge]);
+        let admission = admit(&mut waiting, 1, BUDGET, Instant::now());
+        assert!(
+            admission.admitted.is_empty(),
+            "it waits while anything runs"
+        );
+        assert!(admission.held);
+    }
+}

@@ -1,0 +1,106 @@
+//! The bounded queue between the request handlers and the inference thread. Its length is
+//! counted in one place, the deque itself; a job the budget cannot take yet stays at its front.
+
+use std::{
+    collections::VecDeque,
+    sync::{Condvar, Mutex, MutexGuard},
+    time::Duration,
+};
+
+use super::Job;
+use crate::{
+    error::ServeError,
+    lifecycle::{Lifecycle, Phase},
+    observability,
+};
+
+#[derive(Debug, Default)]
+struct Waiting {
+    jobs: VecDeque<Job>,
+    /// The inference thread has exited: nothing would ever take a job.
+    stopped: bool,
+}
+
+/// Jobs waiting for admission, oldest first.
+#[derive(Debug)]
+pub(super) struct JobQueue {
+    waiting: Mutex<Waiting>,
+    arrived: Condvar,
+    capacity: usize,
+    retry_after_s: u64,
+}
+
+impl JobQueue {
+    pub(super) fn new(capacity: usize, retry_after_s: u64) -> Self {
+        Self {
+            waiting: Mutex::new(Waiting::default()),
+            arrived: Condvar::new(),
+            capacity,
+            retry_after_s,
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Waiting> {
+        // A panic elsewhere while holding the lock leaves a deque that is still consistent.
+        self.waiting.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Queues `job`, or refuses it at once. The phase is read under the queue's lock, so a job
+    /// is never queued after the thread decided to exit.
+    pub(super) fn push(&self, job: Job, lifecycle: &Lifecycle) -> Result<(), ServeError> {
+        let mut waiting = self.lock();
+        if lifecycle.phase() >= Phase::Draining {
+            return Err(ServeError::Unavailable("the server is shutting down"));
+        }
+        if waiting.stopped {
+            return Err(ServeError::Unavailable("the inference thread has stopped"));
+        }
+        if waiting.jobs.len() >= self.capacity {
+            return Err(ServeError::QueueFull {
+                capacity: self.capacity,
+                retry_after_s: self.retry_after_s,
+            });
+        }
+        waiting.jobs.push_back(job);
+        observability::queue_size(waiting.jobs.len());
+        self.arrived.notify_one();
+        Ok(())
+    }
+
+    /// Runs `take` on the waiting jobs, first waiting up to `idle` for one to arrive when there
+    /// is none and `idle` is given.
+    pub(super) fn take<T>(
+        &self,
+        idle: Option<Duration>,
+        take: impl FnOnce(&mut VecDeque<Job>) -> T,
+    ) -> T {
+        let mut waiting = self.lock();
+        if let Some(timeout) = idle.filter(|_| waiting.jobs.is_empty()) {
+            waiting = match self.arrived.wait_timeout(waiting, timeout) {
+                Ok((guard, _)) => guard,
+                Err(poisoned) => poisoned.into_inner().0,
+            };
+        }
+        let taken = take(&mut waiting.jobs);
+        observability::queue_size(waiting.jobs.len());
+        taken
+    }
+
+    /// Whether the thread may exit: draining and nothing left waiting. Once it says yes, no
+    /// job is queued any more.
+    pub(super) fn may_exit(&self, lifecycle: &Lifecycle) -> bool {
+        let mut waiting = self.lock();
+        let exit = lifecycle.phase() >= Phase::Draining && waiting.jobs.is_empty();
+        waiting.stopped |= exit;
+        exit
+    }
+
+    /// Marks the thread gone and hands back whatever still waited.
+    pub(super) fn stop(&self) -> Vec<Job> {
+        let mut waiting = self.lock();
+        waiting.stopped = true;
+        let left = waiting.jobs.drain(..).collect();
+        observability::queue_size(0);
+        left
+    }
+}

@@ -1,0 +1,12 @@
+//! What the tests of every crate share: the real data's paths, scene transformations, tensor
+//! comparisons and (with the `server` feature) a real server on loopback with a tiny model.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+pub mod data;
+pub mod scenes;
+#[cfg(feature = "server")]
+pub mod server;
+pub mod tensors;
+
+pub use data::data;
