@@ -3,7 +3,7 @@
 
 use std::{net::SocketAddr, path::PathBuf};
 
-use amp_scene::{MAX_FOCAL_AGENTS, config::AmpConfig};
+use amp_scene::{MAX_FOCAL_AGENTS, MAX_TRAJECTORIES, config::AmpConfig};
 
 /// The model the repository ships, trained here on SUMO data (see the README).
 pub const SHIPPED_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/weights/small.ampw");
@@ -24,6 +24,15 @@ pub enum LogFormat {
     Text,
     /// One JSON object per line, with the request's span fields.
     Json,
+}
+
+/// How many goal modes each request decodes per focal agent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DecodeModes {
+    /// For requests that do not say.
+    pub default: usize,
+    /// The most a request may ask for.
+    pub max: usize,
 }
 
 /// `amp-server`: serves an AMP model over gRPC and HTTP with continuous batching.
@@ -54,6 +63,15 @@ pub struct ServerConfig {
     /// long active streams wait for newcomers.
     #[arg(long, env = "AMP_MAX_PREFILL_SCENES", default_value_t = 8)]
     pub max_prefill_scenes: usize,
+    /// Goal modes decoded per focal agent when a request does not say: the highest-scoring
+    /// at the first future token. Fewer is faster; at least 6 (the trajectories returned)
+    /// [default: --max-decode-modes].
+    #[arg(long, env = "AMP_DECODE_MODES")]
+    pub decode_modes: Option<usize>,
+    /// The most goal modes a request may ask to decode (`options.decode_modes`)
+    /// [default: all the model's modes].
+    #[arg(long, env = "AMP_MAX_DECODE_MODES")]
+    pub max_decode_modes: Option<usize>,
     /// Memory for uploaded maps (pre-encoded, least recently used evicted), MiB.
     #[arg(long, env = "AMP_MAP_CACHE_MIB", default_value_t = 256)]
     pub map_cache_mib: usize,
@@ -82,6 +100,15 @@ impl ServerConfig {
             .unwrap_or_else(|| PathBuf::from(SHIPPED_MODEL))
     }
 
+    /// The goal modes requests decode, with the defaults filled in from `model`.
+    pub fn decode_modes(&self, model: &AmpConfig) -> DecodeModes {
+        let max = self.max_decode_modes.unwrap_or(model.modes);
+        DecodeModes {
+            default: self.decode_modes.unwrap_or(max),
+            max,
+        }
+    }
+
     /// Checks the flags against each other and the model; the message names the flag.
     pub fn validate(&self, model: &AmpConfig) -> Result<(), String> {
         let scene = MAX_FOCAL_AGENTS * model.modes;
@@ -89,6 +116,19 @@ impl ServerConfig {
             return Err(format!(
                 "--max-active-sequences must be at least {scene} (one scene of {MAX_FOCAL_AGENTS} focal agents x {} modes), got {}",
                 model.modes, self.max_active_sequences
+            ));
+        }
+        let modes = self.decode_modes(model);
+        if !(MAX_TRAJECTORIES..=model.modes).contains(&modes.max) {
+            return Err(format!(
+                "--max-decode-modes must be in {MAX_TRAJECTORIES}..={} (the model's modes), got {}",
+                model.modes, modes.max
+            ));
+        }
+        if !(MAX_TRAJECTORIES..=modes.max).contains(&modes.default) {
+            return Err(format!(
+                "--decode-modes must be in {MAX_TRAJECTORIES}..={} (--max-decode-modes), got {}",
+                modes.max, modes.default
             ));
         }
         for (flag, value) in [

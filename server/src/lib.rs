@@ -36,7 +36,7 @@ use tokio_stream::wrappers::TcpListenerStream;
 use config::{DeviceKind, ServerConfig};
 use lifecycle::{Lifecycle, Phase};
 use scheduler::{Scheduler, SchedulerConfig};
-use service::Service;
+use service::{Service, ServiceConfig};
 
 /// A server that is up and ready.
 #[derive(Debug)]
@@ -81,10 +81,13 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let service = Arc::new(Service::new(
         scheduler,
         lifecycle.clone(),
+        ServiceConfig {
+            map_cache_bytes: config.map_cache_mib * 1024 * 1024,
+            default_timeout: config.default_timeout_ms.map(Duration::from_millis),
+            decode_modes: config.decode_modes(&model),
+        },
         model,
         parameters,
-        config.map_cache_mib * 1024 * 1024,
-        config.default_timeout_ms.map(Duration::from_millis),
     ));
     let metrics = observability::metrics_handle();
     let grpc = TcpListener::bind(config.grpc_addr)

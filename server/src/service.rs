@@ -8,7 +8,7 @@ use std::{
 
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
-    PredictOptions, SceneLimits, SceneMap,
+    PredictOptions, SceneError, SceneLimits, SceneMap,
     config::AmpConfig,
     parse_map, parse_map_id, parse_request,
     tokens::{EncodedMap, STEP_SECONDS, SceneTokens},
@@ -16,6 +16,7 @@ use amp_scene::{
 use tokio::sync::mpsc;
 
 use crate::{
+    config::DecodeModes,
     convert,
     error::ServeError,
     lifecycle::Lifecycle,
@@ -23,6 +24,17 @@ use crate::{
     observability,
     scheduler::{Job, JobEvent, Scheduler},
 };
+
+/// What the serving core is set to, from the server's flags.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServiceConfig {
+    /// Memory for uploaded maps, bytes.
+    pub map_cache_bytes: usize,
+    /// Deadline for requests that bring none.
+    pub default_timeout: Option<Duration>,
+    /// Goal modes requests decode.
+    pub decode_modes: DecodeModes,
+}
 
 /// The serving core the gRPC and HTTP front ends share.
 #[derive(Debug)]
@@ -34,6 +46,7 @@ pub struct Service {
     limits: SceneLimits,
     lifecycle: Lifecycle,
     default_timeout: Option<Duration>,
+    decode_modes: DecodeModes,
 }
 
 /// What a request is told, as `amp.v1` messages.
@@ -115,23 +128,24 @@ impl Events {
 }
 
 impl Service {
-    /// A service over a started scheduler, in the server's `lifecycle`.
+    /// A service over a started scheduler, in the server's `lifecycle`, serving a model of
+    /// `model`'s shape with `parameters` parameters.
     pub fn new(
         scheduler: Scheduler,
         lifecycle: Lifecycle,
+        config: ServiceConfig,
         model: AmpConfig,
         parameters: u64,
-        map_cache_bytes: usize,
-        default_timeout: Option<Duration>,
     ) -> Self {
         Self {
             scheduler,
-            maps: Mutex::new(MapStore::new(map_cache_bytes)),
+            maps: Mutex::new(MapStore::new(config.map_cache_bytes)),
             model,
             parameters,
             limits: SceneLimits::default(),
             lifecycle,
-            default_timeout,
+            default_timeout: config.default_timeout,
+            decode_modes: config.decode_modes,
         }
     }
 
@@ -182,6 +196,7 @@ impl Service {
                 SceneTokens::with_encoded_map(&scene, &map, &self.model)
             }
         };
+        let decode_modes = self.decode_modes(&options)?;
         let agent_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
         let (events, receiver) = mpsc::unbounded_channel();
         let deadline = timeout.or(self.default_timeout).map(|t| received + t);
@@ -190,7 +205,8 @@ impl Service {
             scene_id: scene.id.clone(),
             tokens,
             options,
-            sequences: agent_ids.len() * self.model.modes,
+            decode_modes,
+            sequences: agent_ids.len() * decode_modes,
             received,
             deadline,
             events,
@@ -207,15 +223,29 @@ impl Service {
         })
     }
 
+    /// The goal modes a request decodes: what it asks for, within the server's cap, or the
+    /// server's default.
+    fn decode_modes(&self, options: &PredictOptions) -> Result<usize, ServeError> {
+        let modes = options.decode_modes.unwrap_or(self.decode_modes.default);
+        if modes > self.decode_modes.max {
+            return Err(ServeError::Invalid(SceneError::new(
+                "options.decode_modes",
+                format!(
+                    "must be at most {} (the server's --max-decode-modes), got {modes}",
+                    self.decode_modes.max
+                ),
+            )));
+        }
+        Ok(modes.max(options.num_trajectories))
+    }
+
     /// Validates, encodes and stores a map.
     pub fn put_map(&self, request: &pb::PutMapRequest) -> Result<pb::PutMapResponse, ServeError> {
         let id = parse_map_id(&request.map_id, "map_id")?;
-        let map = request.map.as_ref().ok_or_else(|| {
-            ServeError::Invalid(amp_scene::SceneError {
-                field: "map".into(),
-                problem: "is required".into(),
-            })
-        })?;
+        let map = request
+            .map
+            .as_ref()
+            .ok_or_else(|| ServeError::Invalid(SceneError::new("map", "is required")))?;
         let map = parse_map(map, "map", &self.limits)?;
         let encoded = EncodedMap::new(&map, &self.model);
         let tokens = encoded.tokens() as u32;
@@ -224,10 +254,10 @@ impl Service {
             .lock()
             .map_err(|_| ServeError::Internal("map cache poisoned".into()))?;
         if !maps.insert(id.clone(), encoded) {
-            return Err(ServeError::Invalid(amp_scene::SceneError {
-                field: "map".into(),
-                problem: "is larger than the whole map cache (--map-cache-mib)".into(),
-            }));
+            return Err(ServeError::Invalid(SceneError::new(
+                "map",
+                "is larger than the whole map cache (--map-cache-mib)",
+            )));
         }
         Ok(pb::PutMapResponse { map_id: id, tokens })
     }

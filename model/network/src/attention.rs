@@ -80,7 +80,44 @@ impl RelativeAttentionConfig {
     }
 }
 
+/// The token parts of a key table's keys and values (`W_t tok + b`), projected once: what
+/// the decoder caches per token instead of re-projecting every cached token at every step.
+#[derive(Clone, Debug)]
+pub(crate) struct KeyValues {
+    /// `[rows, d_model]`.
+    pub key: Tensor<2>,
+    /// `[rows, d_model]`.
+    pub value: Tensor<2>,
+}
+
+impl KeyValues {
+    /// Rows `range` of both tables.
+    pub(crate) fn rows(&self, range: std::ops::Range<usize>) -> Self {
+        Self {
+            key: self.key.clone().slice_dim(0, range.clone()),
+            value: self.value.clone().slice_dim(0, range),
+        }
+    }
+
+    /// The tables of `parts`, one after the other.
+    pub(crate) fn cat(parts: Vec<Self>) -> Self {
+        let (key, value) = parts.into_iter().map(|p| (p.key, p.value)).unzip();
+        Self {
+            key: Tensor::cat(key, 0),
+            value: Tensor::cat(value, 0),
+        }
+    }
+}
+
 impl RelativeAttention {
+    /// The token parts of keys and values of the table `keys` (`[m, d_model]`).
+    pub(crate) fn key_values(&self, keys: Tensor<2>) -> KeyValues {
+        KeyValues {
+            key: self.key.forward(keys.clone()),
+            value: self.value.forward(keys),
+        }
+    }
+
     /// # Shapes
     /// - `queries`: `[n, d_model]`; `query_bias` (the temporal embedding TPE): `[n, d_model]`
     /// - `keys`: `[m, d_model]`, the table `neighbors.index` points into
@@ -90,6 +127,19 @@ impl RelativeAttention {
         queries: Tensor<2>,
         query_bias: Option<Tensor<2>>,
         keys: Tensor<2>,
+        neighbors: &Neighbors,
+        rotary: Option<&Rotary>,
+    ) -> Tensor<2> {
+        let table = self.key_values(keys);
+        self.attend(queries, query_bias, &table, neighbors, rotary)
+    }
+
+    /// [`Self::forward`] over a table whose token parts are already projected.
+    pub(crate) fn attend(
+        &self,
+        queries: Tensor<2>,
+        query_bias: Option<Tensor<2>>,
+        table: &KeyValues,
         neighbors: &Neighbors,
         rotary: Option<&Rotary>,
     ) -> Tensor<2> {
@@ -103,10 +153,9 @@ impl RelativeAttention {
         let q = q.unsqueeze_dim::<3>(1) + self.query_pose.forward(neighbors.pose_query.clone());
         let rows = neighbors.index.clone().reshape([n * k]);
         let gather = |table: Tensor<2>| table.select(0, rows.clone()).reshape([n, k, d]);
-        let key = gather(self.key.forward(keys.clone()))
-            + self.key_pose.forward(neighbors.pose_key.clone());
+        let key = gather(table.key.clone()) + self.key_pose.forward(neighbors.pose_key.clone());
         let value =
-            gather(self.value.forward(keys)) + self.value_pose.forward(neighbors.pose_key.clone());
+            gather(table.value.clone()) + self.value_pose.forward(neighbors.pose_key.clone());
 
         let (mut q, mut key) = (
             q.reshape([n, k, self.heads, head]),

@@ -14,7 +14,7 @@ use burn::{
 };
 
 use super::{
-    attention::{Neighbors, RelativeAttention, RelativeAttentionConfig, Rotary},
+    attention::{KeyValues, Neighbors, RelativeAttention, RelativeAttentionConfig, Rotary},
     mlp::{Mlp, MlpConfig},
 };
 use amp_scene::config::AmpConfig;
@@ -36,6 +36,48 @@ pub struct DecoderNeighbors {
     /// For observed queries: their rows among the queries and their neighbours (rows of the
     /// query table itself). `None` when no query is observed.
     pub spatial: Option<(Tensor<1, burn::tensor::Int>, Neighbors)>,
+}
+
+/// One layer's projection of a context table: the token parts of its map and agent
+/// attentions' keys and values. A scene's context never changes while it decodes, so the
+/// engine projects it once, at admission.
+#[derive(Clone, Debug)]
+pub(crate) struct ContextKeyValues {
+    /// For the map cross-attention.
+    pub map: KeyValues,
+    /// For the non-focal agent cross-attention.
+    pub agents: KeyValues,
+}
+
+impl ContextKeyValues {
+    /// Rows `range` of the table.
+    pub(crate) fn rows(&self, range: std::ops::Range<usize>) -> Self {
+        Self {
+            map: self.map.rows(range.clone()),
+            agents: self.agents.rows(range),
+        }
+    }
+
+    /// One row of zeros in every table.
+    pub(crate) fn zeros(hidden: usize, device: &Device) -> Self {
+        let zeros = || KeyValues {
+            key: Tensor::zeros([1, hidden], device),
+            value: Tensor::zeros([1, hidden], device),
+        };
+        Self {
+            map: zeros(),
+            agents: zeros(),
+        }
+    }
+
+    /// The tables of `parts`, one after the other.
+    pub(crate) fn cat(parts: Vec<Self>) -> Self {
+        let (map, agents) = parts.into_iter().map(|p| (p.map, p.agents)).unzip();
+        Self {
+            map: KeyValues::cat(map),
+            agents: KeyValues::cat(agents),
+        }
+    }
 }
 
 /// One decoder layer.
@@ -67,30 +109,44 @@ impl DecoderLayer {
         }
     }
 
+    /// The layer's projection of a context table (`[rows, hidden]`).
+    pub(crate) fn context_key_values(&self, context: Tensor<2>) -> ContextKeyValues {
+        ContextKeyValues {
+            map: self.map_attention.key_values(context.clone()),
+            agents: self.agent_attention.key_values(context),
+        }
+    }
+
+    /// The temporal attention's projection of tokens (`[rows, hidden]`, this layer's input
+    /// features of them): what later tokens of the same sequences attend to.
+    pub(crate) fn temporal_key_values(&self, x: Tensor<2>) -> KeyValues {
+        self.temporal_attention.key_values(x)
+    }
+
     /// # Shapes
     /// - `x`: `[queries, hidden]`, this layer's input features of the queried tokens
-    /// - `context`: `[rows, hidden]`, the encoded context table
-    /// - `temporal_keys`: `[rows, hidden]`, this layer's input features of every token the
-    ///   temporal lists point to (the queries themselves included)
+    /// - `context`: the layer's projection of the context table
+    /// - `temporal`: the projection of every token the temporal lists point to (the queries
+    ///   themselves included)
     /// - returns `[queries, hidden]`
     pub(crate) fn forward(
         &self,
         x: Tensor<2>,
-        context: Tensor<2>,
-        temporal_keys: Tensor<2>,
+        context: &ContextKeyValues,
+        temporal: &KeyValues,
         neighbors: &DecoderNeighbors,
     ) -> Tensor<2> {
         let tpe = || Some(neighbors.temporal_embedding.clone());
-        let map =
-            self.map_attention
-                .forward(x.clone(), tpe(), context.clone(), &neighbors.map, None);
+        let map = self
+            .map_attention
+            .attend(x.clone(), tpe(), &context.map, &neighbors.map, None);
         let agents =
             self.agent_attention
-                .forward(x.clone(), tpe(), context, &neighbors.agents, None);
-        let temporal = self.temporal_attention.forward(
+                .attend(x.clone(), tpe(), &context.agents, &neighbors.agents, None);
+        let temporal = self.temporal_attention.attend(
             x.clone(),
             None,
-            temporal_keys,
+            temporal,
             &neighbors.temporal,
             Some(&neighbors.rotary),
         );

@@ -14,6 +14,8 @@ pub struct SceneShape {
     pub agent_tokens: usize,
     /// Focal agents.
     pub focal: usize,
+    /// Goal modes decoded per focal agent (at most the model's modes).
+    pub decode_modes: usize,
 }
 
 /// Operations of one scene.
@@ -59,11 +61,12 @@ impl Counter<'_> {
     }
 
     /// One attention call: query and output projections per query, key and value projections
-    /// of every table row, pose projections and the dot products per pair.
-    fn attention(&self, queries: usize, table: usize, k: usize) -> f64 {
+    /// of the `projected` table rows it projects itself (cached rows cost nothing), pose
+    /// projections and the dot products per pair.
+    fn attention(&self, queries: usize, projected: usize, k: usize) -> f64 {
         let (h, p) = (self.c.hidden as f64, self.c.pose_hidden as f64);
         queries as f64 * 2.0 * h * h
-            + table as f64 * 2.0 * h * h
+            + projected as f64 * 2.0 * h * h
             + (queries * k) as f64 * (3.0 * p * h + 2.0 * h)
     }
 
@@ -72,18 +75,14 @@ impl Counter<'_> {
         (tokens * points) as f64 * mlp(features, h, h, 3) + tokens as f64 * mlp(h, h, h, 2)
     }
 
-    fn decoder(
-        &self,
-        queries: usize,
-        context: usize,
-        temporal_table: usize,
-        temporal_k: usize,
-        spatial: usize,
-    ) -> f64 {
+    /// The decoder stack over `queries`, projecting `context` rows of the context table (the
+    /// engine does so once per scene, at admission) and the queries themselves for the temporal
+    /// attention.
+    fn decoder(&self, queries: usize, context: usize, temporal_k: usize, spatial: usize) -> f64 {
         let c = self.c;
         let per_layer = self.attention(queries, context, c.decoder_map_neighbors)
             + self.attention(queries, context, c.decoder_agent_neighbors)
-            + self.attention(queries, temporal_table, temporal_k)
+            + self.attention(queries, queries, temporal_k)
             + self.attention(spatial, queries, amp_scene::MAX_FOCAL_AGENTS)
             + queries as f64 * mlp(5 * c.hidden, 2 * c.hidden, c.hidden, 2);
         let pairs = queries * (c.decoder_map_neighbors + c.decoder_agent_neighbors + temporal_k)
@@ -126,29 +125,23 @@ pub fn scene_flops(config: &AmpConfig, shape: SceneShape, horizon: usize) -> Sce
         + count.pose_pairs(rows * config.encoder_neighbors)
         + shape.agent_tokens as f64 * (mlp(h, h, future, 2) + mlp(h + future, h, h, 2));
     let observed = shape.focal * config.history_tokens;
+    let sequences = shape.focal * shape.decode_modes.clamp(1, config.modes);
     let prefill = encoder
         + count.pointnet(
             observed,
             config.steps_per_token,
             amp_scene::tokens::AGENT_FEATURES,
         )
-        + count.decoder(observed, rows, observed, config.history_tokens, observed)
-        + count.detokenize(shape.focal * config.modes, shape.focal);
-    let sequences = shape.focal * config.modes;
+        + count.decoder(observed, rows, config.history_tokens, observed)
+        + count.detokenize(sequences, shape.focal);
     let steps: f64 = (1..horizon.min(config.future_tokens))
         .map(|chunk| {
-            let cached = observed + sequences * (chunk - 1);
             count.pointnet(
                 sequences,
                 config.steps_per_token,
                 amp_scene::tokens::AGENT_FEATURES,
-            ) + count.decoder(
-                sequences,
-                rows,
-                cached + sequences,
-                config.history_tokens + chunk,
-                0,
-            ) + count.detokenize(sequences, sequences)
+            ) + count.decoder(sequences, 0, config.history_tokens + chunk, 0)
+                + count.detokenize(sequences, 0)
         })
         .sum();
     SceneFlops {
@@ -167,6 +160,7 @@ mod tests {
             map_tokens: 256,
             agent_tokens: 128,
             focal: 8,
+            decode_modes: 64,
         };
         let small = scene_flops(&AmpConfig::small(), shape, 16);
         assert!(
@@ -174,11 +168,11 @@ mod tests {
             "decoding 8 x 64 sequences dominates"
         );
         let fewer = scene_flops(
-            &AmpConfig {
-                modes: 32,
-                ..AmpConfig::small()
+            &AmpConfig::small(),
+            SceneShape {
+                decode_modes: 32,
+                ..shape
             },
-            shape,
             16,
         );
         assert!(fewer.steps < small.steps * 0.6);

@@ -4,8 +4,9 @@
 use burn::{module::Param, nn::Initializer, prelude::*};
 
 use super::{
+    attention::KeyValues,
     context_batch::ContextBatch,
-    decoder::{DecoderLayer, DecoderNeighbors},
+    decoder::{ContextKeyValues, DecoderLayer, DecoderNeighbors},
     detokenizer::{Anchors, Detokenizer},
     encoder::ContextEncoder,
     int_tensor,
@@ -41,12 +42,12 @@ impl burn::module::ModuleVisitor for Materialize {
 
 /// The output of the decoder stack.
 #[derive(Clone, Debug)]
-pub struct DecoderOutput {
+pub(crate) struct DecoderOutput {
     /// `[queries, hidden]` after the last layer.
     pub features: Tensor<2>,
-    /// Each layer's input features of the queries: what the temporal attention of later
-    /// tokens reads (the paper's KV-cache, eq. 7).
-    pub layer_inputs: Vec<Tensor<2>>,
+    /// Per layer, the temporal attention's projection of the queries: what later tokens of
+    /// their sequences attend to (the paper's KV-cache, eq. 7), projected once.
+    pub temporal: Vec<KeyValues>,
 }
 
 impl AmpNetwork {
@@ -148,25 +149,35 @@ impl AmpNetwork {
         lists.to_device(&self.pose, self.temporal_embedding.val(), device)
     }
 
-    /// Runs the decoder stack over `queries`; `temporal_keys(layer, x)` gives the table the
-    /// temporal lists of that layer point into, given the queries' input `x` to the layer.
-    pub fn decode(
+    /// Every decoder layer's projection of a context table (`[rows, hidden]`).
+    pub(crate) fn context_key_values(&self, context: Tensor<2>) -> Vec<ContextKeyValues> {
+        self.decoder
+            .iter()
+            .map(|layer| layer.context_key_values(context.clone()))
+            .collect()
+    }
+
+    /// Runs the decoder stack over `queries` against the layers' projections of the context
+    /// table. `temporal_table(layer, own)` gives the projected table the temporal lists of that
+    /// layer point into, given the queries' own projection `own` at that layer.
+    pub(crate) fn decode(
         &self,
         queries: Tensor<2>,
-        context: Tensor<2>,
+        context: &[ContextKeyValues],
         neighbors: &DecoderNeighbors,
-        temporal_keys: impl Fn(usize, &Tensor<2>) -> Tensor<2>,
+        temporal_table: impl Fn(usize, &KeyValues) -> KeyValues,
     ) -> DecoderOutput {
         let mut x = queries;
-        let mut layer_inputs = Vec::with_capacity(self.decoder.len());
-        for (l, layer) in self.decoder.iter().enumerate() {
-            let keys = temporal_keys(l, &x);
-            layer_inputs.push(x.clone());
-            x = layer.forward(x, context.clone(), keys, neighbors);
+        let mut temporal = Vec::with_capacity(self.decoder.len());
+        for (l, (layer, context)) in self.decoder.iter().zip(context).enumerate() {
+            let own = layer.temporal_key_values(x.clone());
+            let table = temporal_table(l, &own);
+            x = layer.forward(x, context, &table, neighbors);
+            temporal.push(own);
         }
         DecoderOutput {
             features: x,
-            layer_inputs,
+            temporal,
         }
     }
 }

@@ -47,13 +47,19 @@ pub struct QueryLists {
 }
 
 impl QueryLists {
-    /// Empty lists sized by `config`.
+    /// Empty lists sized by `config`, with room for a whole sequence in the temporal lists.
     pub fn new(config: &AmpConfig) -> Self {
-        let tokens = config.history_tokens + config.future_tokens;
+        Self::with_temporal_slots(config, config.history_tokens + config.future_tokens)
+    }
+
+    /// Empty lists whose temporal lists hold at most `slots` keys: a decode step needs only as
+    /// many as its longest sequence has tokens so far, and every slot beyond costs work in
+    /// every layer.
+    pub fn with_temporal_slots(config: &AmpConfig, slots: usize) -> Self {
         Self {
             map: HostNeighbors::new(config.decoder_map_neighbors),
             agents: HostNeighbors::new(config.decoder_agent_neighbors),
-            temporal: HostNeighbors::new(tokens),
+            temporal: HostNeighbors::new(slots),
             spatial: HostNeighbors::new(amp_scene::MAX_FOCAL_AGENTS),
             ..Self::default()
         }
@@ -140,18 +146,25 @@ impl QueryLists {
     }
 }
 
+/// Where each scene's rows start in a table of several scenes' context rows.
+pub(crate) fn context_offsets(scenes: &[&SceneContext]) -> Vec<usize> {
+    scenes
+        .iter()
+        .scan(0, |total, scene| {
+            let start = *total;
+            *total += scene.poses.len();
+            Some(start)
+        })
+        .collect()
+}
+
 /// Context rows of several scenes as one table, with each scene's row offset.
 pub(crate) fn context_table(
     scenes: &[&SceneContext],
     device: &Device,
     hidden: usize,
 ) -> (Tensor<2>, Vec<usize>) {
-    let mut offsets = Vec::with_capacity(scenes.len());
-    let mut total = 0;
-    for scene in scenes {
-        offsets.push(total);
-        total += scene.poses.len();
-    }
+    let offsets = context_offsets(scenes);
     // One zero row at the end keeps the table non-empty: padding slots may point anywhere.
     let mut parts: Vec<Tensor<2>> = scenes
         .iter()

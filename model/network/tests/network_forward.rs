@@ -112,7 +112,7 @@ fn a_later_token_never_changes_an_earlier_output() {
     );
 }
 
-use amp_network::engine::{AgentTrajectories, Engine, SceneState};
+use amp_network::engine::{AgentTrajectories, DecodeRequest, Engine, SceneState};
 
 /// Runs scenes through the engine to the full horizon; returns states and final predictions.
 fn predict(
@@ -122,7 +122,10 @@ fn predict(
 ) -> Vec<(SceneState, Vec<AgentTrajectories>)> {
     let engine = Engine::new(net, device.clone());
     let horizon = net.config().future_tokens;
-    let admitted: Vec<(&SceneTokens, usize)> = tokens.iter().map(|t| (*t, horizon)).collect();
+    let admitted: Vec<DecodeRequest<'_>> = tokens
+        .iter()
+        .map(|t| DecodeRequest::new(t, horizon))
+        .collect();
     let mut states: Vec<SceneState> = engine
         .prefill(&admitted)
         .unwrap()
@@ -174,7 +177,7 @@ fn the_engine_reproduces_teacher_forcing_on_ground_truth() {
 
     let engine = Engine::new(&net, device.clone());
     let (mut state, _) = engine
-        .prefill(&[(&tokens, config.future_tokens)])
+        .prefill(&[DecodeRequest::new(&tokens, config.future_tokens)])
         .unwrap()
         .remove(0);
     for chunk in 1..config.future_tokens {
@@ -224,7 +227,10 @@ fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
     // admitted with it, with different horizons.
     let engine = Engine::new(&net, device.clone());
     let mut ahead: Vec<SceneState> = engine
-        .prefill(&[(&tokens[0], 16), (&tokens[6], 12)])
+        .prefill(&[
+            DecodeRequest::new(&tokens[0], 16),
+            DecodeRequest::new(&tokens[6], 12),
+        ])
         .unwrap()
         .into_iter()
         .map(|(s, _)| s)
@@ -233,13 +239,13 @@ fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
         let mut refs: Vec<&mut SceneState> = ahead.iter_mut().collect();
         engine.step(&mut refs).unwrap();
     }
-    let joining: Vec<(&SceneTokens, usize)> = vec![
-        (&tokens[2], 5),
-        (&tokens[1], 16),
-        (&tokens[3], 9),
-        (&tokens[4], 16),
-        (&tokens[5], 2),
-        (&tokens[7], 11),
+    let joining: Vec<DecodeRequest<'_>> = vec![
+        DecodeRequest::new(&tokens[2], 5),
+        DecodeRequest::new(&tokens[1], 16),
+        DecodeRequest::new(&tokens[3], 9),
+        DecodeRequest::new(&tokens[4], 16),
+        DecodeRequest::new(&tokens[5], 2),
+        DecodeRequest::new(&tokens[7], 11),
     ];
     let mut states: Vec<SceneState> = engine
         .prefill(&joining)
@@ -270,7 +276,10 @@ fn observed_tokens_are_cached_once_per_agent_not_per_mode() {
     let scene = &real_scenes(1)[0];
     let tokens = tokens_of(scene, &config);
     let engine = Engine::new(&net, device.clone());
-    let (mut state, first) = engine.prefill(&[(&tokens, 4)]).unwrap().remove(0);
+    let (mut state, first) = engine
+        .prefill(&[DecodeRequest::new(&tokens, 4)])
+        .unwrap()
+        .remove(0);
     let agents = tokens.focal.len();
     assert_eq!(first.agents.len(), agents);
     assert_eq!(first.agents[0].len(), config.modes);
@@ -461,7 +470,7 @@ fn modes_keep_the_first_tokens_scores_to_the_end() {
     let tokens = tokens_of(&real_scenes(2)[1], &config);
     let engine = Engine::new(&net, device.clone());
     let (mut state, first) = engine
-        .prefill(&[(&tokens, config.future_tokens)])
+        .prefill(&[DecodeRequest::new(&tokens, config.future_tokens)])
         .unwrap()
         .remove(0);
     let scores = |step: &amp_network::engine::StepOutput| -> Vec<Vec<f32>> {
@@ -500,5 +509,109 @@ fn modes_keep_the_first_tokens_scores_to_the_end() {
                 t.probability
             );
         }
+    }
+}
+
+/// Runs one scene to `horizon` decoding `decode_modes` modes; returns the final state.
+fn decode_alone(
+    net: &AmpNetwork,
+    device: &Device,
+    tokens: &SceneTokens,
+    horizon: usize,
+    decode_modes: usize,
+) -> (SceneState, Vec<amp_network::engine::StepOutput>) {
+    let engine = Engine::new(net, device.clone());
+    let request = DecodeRequest::new(tokens, horizon).with_decode_modes(decode_modes);
+    let (mut state, first) = engine.prefill(&[request]).unwrap().remove(0);
+    let mut steps = vec![first];
+    while !state.is_finished() {
+        steps.extend(engine.step(&mut [&mut state]).unwrap());
+    }
+    (state, steps)
+}
+
+#[test]
+fn pruned_decoding_keeps_the_best_modes_and_their_exact_trajectories() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 21);
+    let scene = &real_scenes(3)[2];
+    let tokens = tokens_of(scene, &config);
+    let horizon = 6;
+    let (full, full_steps) = decode_alone(&net, &device, &tokens, horizon, config.modes);
+    let (all, all_steps) = decode_alone(&net, &device, &tokens, horizon, usize::MAX);
+    assert_eq!(
+        full_steps, all_steps,
+        "every mode, however asked for, is the same decode"
+    );
+    let nms = config.nms_distance as f32;
+    assert_eq!(full.finish(6, nms), all.finish(6, nms));
+
+    let keep = 6;
+    let (pruned, pruned_steps) = decode_alone(&net, &device, &tokens, horizon, keep);
+    assert_eq!(pruned.sequences(), tokens.focal.len() * keep);
+    for (agent, modes) in pruned_steps[0].agents.iter().enumerate() {
+        assert_eq!(modes.len(), keep);
+        // The kept modes are the best by the first token's scores, which pruning leaves as
+        // they are (probabilities among all modes).
+        let mut ranked: Vec<&amp_network::engine::ModeStep> =
+            full_steps[0].agents[agent].iter().collect();
+        ranked.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.mode.cmp(&b.mode)));
+        let mut best: Vec<usize> = ranked[..keep].iter().map(|m| m.mode).collect();
+        best.sort_unstable();
+        assert_eq!(modes.iter().map(|m| m.mode).collect::<Vec<_>>(), best);
+        for m in modes {
+            assert_eq!(m.score, full_steps[0].agents[agent][m.mode].score);
+            for chunk in 0..horizon {
+                let kept = pruned.long_prediction(agent, m.mode, chunk).unwrap();
+                let reference = full.long_prediction(agent, m.mode, chunk).unwrap();
+                let worst = kept
+                    .iter()
+                    .zip(reference)
+                    .map(|(p, q)| (p.x - q.x).abs().max((p.y - q.y).abs()))
+                    .fold(0.0, f64::max);
+                assert!(
+                    worst < 1e-4,
+                    "mode {} chunk {chunk} moved by {worst} m",
+                    m.mode
+                );
+            }
+        }
+    }
+    for step in &pruned_steps[1..] {
+        assert!(step.agents.iter().all(|modes| modes.len() == keep));
+    }
+    let pruned_done = pruned.finish(6, nms);
+    assert!(pruned_done.iter().all(|a| a.trajectories.len() == 6));
+    assert!(pruned.long_prediction(0, usize::MAX, 0).is_none());
+}
+
+#[test]
+fn thirty_two_mixed_scenes_predict_as_each_alone() {
+    use amp_scene::synthetic::{SceneSize, womd_like_scene};
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 22);
+    let mut scenes = real_scenes(6);
+    for seed in 0..26 {
+        let focal = 1 + (seed as usize % 8);
+        scenes.push(womd_like_scene(
+            seed,
+            SceneSize {
+                focal,
+                others: 3 * focal,
+                polylines: 6 + 4 * focal,
+            },
+        ));
+    }
+    let tokens: Vec<SceneTokens> = scenes.iter().map(|s| tokens_of(s, &config)).collect();
+    let refs: Vec<&SceneTokens> = tokens.iter().collect();
+    let batched = predict(&net, &device, &refs);
+    assert_eq!(batched.len(), 32);
+    for (i, t) in tokens.iter().enumerate().step_by(5) {
+        let alone = predict(&net, &device, &[t]);
+        let difference = max_difference(&flatten(&alone[0].1), &flatten(&batched[i].1));
+        assert!(
+            difference < 1e-5,
+            "scene {i} differs by {difference} in a batch of 32"
+        );
     }
 }

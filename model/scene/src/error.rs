@@ -13,7 +13,8 @@ pub struct SceneError {
 }
 
 impl SceneError {
-    pub(crate) fn new(field: impl Into<String>, problem: impl Into<String>) -> Self {
+    /// The error of `field`, with what is wrong with it.
+    pub fn new(field: impl Into<String>, problem: impl Into<String>) -> Self {
         Self {
             field: field.into(),
             problem: problem.into(),

@@ -32,7 +32,9 @@ pub use error::SceneError;
 pub use from_proto::{parse_map, parse_map_id, parse_request};
 pub use kinds::{AgentType, PolylineType};
 pub use limits::SceneLimits;
-pub use options::{MAX_HORIZON_TOKENS, MAX_TRAJECTORIES, PredictOptions, StepModes};
+pub use options::{
+    MAX_DECODE_MODES, MAX_HORIZON_TOKENS, MAX_TRAJECTORIES, PredictOptions, StepModes,
+};
 pub use polyline::{PolylineChunking, chunk_polyline, close_polygon};
 
 /// Observed states per agent: 1.1 s at 10 Hz, the last one being "now".

@@ -8,6 +8,8 @@ use super::SceneError;
 pub const MAX_TRAJECTORIES: usize = 6;
 /// Future tokens of 0.5 s: 8 s in all.
 pub const MAX_HORIZON_TOKENS: usize = 16;
+/// Goal modes of the API: the most a request may ask to decode.
+pub const MAX_DECODE_MODES: usize = 64;
 
 /// Which modes each streamed step carries.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -28,6 +30,9 @@ pub struct PredictOptions {
     pub horizon_tokens: usize,
     /// What the streamed steps carry.
     pub step_modes: StepModes,
+    /// Goal modes to decode per focal agent, `num_trajectories` to [`MAX_DECODE_MODES`];
+    /// `None` leaves it to the server.
+    pub decode_modes: Option<usize>,
 }
 
 impl Default for PredictOptions {
@@ -36,6 +41,7 @@ impl Default for PredictOptions {
             num_trajectories: MAX_TRAJECTORIES,
             horizon_tokens: MAX_HORIZON_TOKENS,
             step_modes: StepModes::Top,
+            decode_modes: None,
         }
     }
 }
@@ -57,13 +63,29 @@ impl PredictOptions {
                 ));
             }
         };
+        let num_trajectories = in_range(
+            options.num_trajectories,
+            defaults.num_trajectories,
+            MAX_TRAJECTORIES,
+            "options.num_trajectories",
+        )?;
+        let decode_modes = match options.decode_modes {
+            None => None,
+            Some(value) => match usize::try_from(value) {
+                Ok(v) if (num_trajectories..=MAX_DECODE_MODES).contains(&v) => Some(v),
+                _ => {
+                    return Err(SceneError::new(
+                        "options.decode_modes",
+                        format!(
+                            "must be in {num_trajectories}..={MAX_DECODE_MODES} (at least \
+                             num_trajectories), got {value}"
+                        ),
+                    ));
+                }
+            },
+        };
         Ok(Self {
-            num_trajectories: in_range(
-                options.num_trajectories,
-                defaults.num_trajectories,
-                MAX_TRAJECTORIES,
-                "options.num_trajectories",
-            )?,
+            num_trajectories,
             horizon_tokens: in_range(
                 options.horizon_tokens,
                 defaults.horizon_tokens,
@@ -71,6 +93,7 @@ impl PredictOptions {
                 "options.horizon_tokens",
             )?,
             step_modes,
+            decode_modes,
         })
     }
 
@@ -83,6 +106,7 @@ impl PredictOptions {
                 StepModes::Top => pb::StepModes::Top,
                 StepModes::All => pb::StepModes::All,
             } as i32,
+            decode_modes: self.decode_modes.and_then(|m| u32::try_from(m).ok()),
         }
     }
 }

@@ -54,6 +54,7 @@ fn base() -> pb::PredictRequest {
             num_trajectories: Some(6),
             horizon_tokens: Some(16),
             step_modes: pb::StepModes::All as i32,
+            decode_modes: Some(32),
         }),
     }
 }
@@ -433,6 +434,39 @@ fn options_are_in_range() {
         "options.horizon_tokens",
         "got 4294967295",
     );
+    rejects(
+        |r| opts(r).decode_modes = Some(5),
+        "options.decode_modes",
+        "must be in 6..=64 (at least num_trajectories), got 5",
+    );
+    rejects(
+        |r| opts(r).decode_modes = Some(65),
+        "options.decode_modes",
+        "got 65",
+    );
+    rejects(
+        |r| {
+            opts(r).num_trajectories = Some(2);
+            opts(r).decode_modes = Some(1);
+        },
+        "options.decode_modes",
+        "must be in 2..=64",
+    );
+}
+
+#[test]
+fn decode_modes_from_the_trajectories_asked_for_to_64_pass() {
+    for (trajectories, modes) in [(6, 6), (6, 64), (1, 1), (3, 17)] {
+        let mut request = base();
+        opts(&mut request).num_trajectories = Some(trajectories);
+        opts(&mut request).decode_modes = Some(modes);
+        let (_, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+        assert_eq!(options.decode_modes, Some(modes as usize));
+    }
+    let mut request = base();
+    opts(&mut request).decode_modes = None;
+    let (_, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+    assert_eq!(options.decode_modes, None, "unset is left to the server");
 }
 
 #[test]

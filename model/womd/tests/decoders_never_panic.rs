@@ -90,6 +90,7 @@ static REQUEST: LazyLock<pb::PredictRequest> = LazyLock::new(|| {
             num_trajectories: Some(3),
             horizon_tokens: Some(4),
             step_modes: 2,
+            decode_modes: Some(16),
         }),
     }
 });
@@ -274,6 +275,7 @@ fn hostile_request() -> impl Strategy<Value = pb::PredictRequest> {
             prop::option::of(0..9u32),
             prop::option::of(0..20u32),
             -1..4i32,
+            prop::option::of(prop_oneof![0..70u32, Just(u32::MAX)]),
         )),
     )
         .prop_map(|(agents, polylines, focal, options)| pb::PredictRequest {
@@ -283,10 +285,11 @@ fn hostile_request() -> impl Strategy<Value = pb::PredictRequest> {
                 map_source: Some(pb::scene::MapSource::Map(pb::Map { polylines })),
                 focal_agent_ids: focal,
             }),
-            options: options.map(|(n, h, m)| pb::PredictOptions {
+            options: options.map(|(n, h, m, d)| pb::PredictOptions {
                 num_trajectories: n,
                 horizon_tokens: h,
                 step_modes: m,
+                decode_modes: d,
             }),
         })
 }

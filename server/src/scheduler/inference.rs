@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use amp_network::{
     AmpNetwork,
-    engine::{Engine, SceneState},
+    engine::{DecodeRequest, Engine, SceneState},
 };
 use burn::prelude::Device;
 
@@ -113,9 +113,12 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>) {
     }
     let _entered = span.enter();
     let started = Instant::now();
-    let requests: Vec<(&amp_scene::tokens::SceneTokens, usize)> = jobs
+    let requests: Vec<DecodeRequest<'_>> = jobs
         .iter()
-        .map(|j| (&j.tokens, j.options.horizon_tokens))
+        .map(|j| {
+            DecodeRequest::new(&j.tokens, j.options.horizon_tokens)
+                .with_decode_modes(j.decode_modes)
+        })
         .collect();
     match engine.prefill(&requests) {
         Ok(states) => {

@@ -47,6 +47,8 @@ pub struct Job {
     pub tokens: SceneTokens,
     /// Validated options.
     pub options: PredictOptions,
+    /// Goal modes it decodes per focal agent.
+    pub decode_modes: usize,
     /// Sequences it decodes once admitted (focal agents x modes).
     pub sequences: usize,
     /// When the request arrived.
@@ -118,6 +120,7 @@ pub(crate) mod testing {
             scene_id: id.to_owned(),
             tokens,
             options: PredictOptions::default(),
+            decode_modes: 64,
             sequences,
             received: Instant::now(),
             deadline,

@@ -53,6 +53,10 @@ pub(crate) struct PredictArgs {
     /// Trajectories per focal agent, 1 to 6.
     #[arg(long)]
     trajectories: Option<u32>,
+    /// Goal modes to decode per focal agent (the best at the first token), from the
+    /// trajectories asked for to 64; the server's default when absent.
+    #[arg(long)]
+    decode_modes: Option<u32>,
 }
 
 pub(crate) async fn predict(client: &Client, args: &PredictArgs) -> anyhow::Result<()> {
@@ -60,6 +64,7 @@ pub(crate) async fn predict(client: &Client, args: &PredictArgs) -> anyhow::Resu
         num_trajectories: args.trajectories,
         horizon_tokens: args.horizon_tokens,
         step_modes: api::StepModes::Top.into(),
+        decode_modes: args.decode_modes,
     };
     let mut request = request_from_scenario(&args.scenario.read()?, Some(options))?;
     if let (Some(id), Some(scene)) = (&args.map_id, request.scene.as_mut()) {

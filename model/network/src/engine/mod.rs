@@ -1,13 +1,16 @@
 //! The inference engine (paper section 3.7), shaped for a batching scheduler: explicit scene
 //! state in, per-scene step outputs out, no hidden globals.
 //!
-//! - [`Engine::prefill`] encodes each admitted scene's context once, runs its observed tokens
-//!   through the decoder, and decodes the first future token with every goal mode: from here on
-//!   each focal agent carries one sequence per mode.
+//! - [`Engine::prefill`] encodes each admitted scene's context once (and projects it once for
+//!   every decoder layer's cross-attentions), runs its observed tokens through the decoder,
+//!   scores every goal mode on the first future token and decodes the best
+//!   [`DecodeRequest::decode_modes`] of them: from here on each focal agent carries one
+//!   sequence per kept mode.
 //! - [`Engine::step`] advances every active sequence of any number of scenes by one future
-//!   token in one batched forward. Each decoder layer's input features of earlier tokens are
-//!   cached (the paper's KV-cache); an agent's observed tokens are cached once and shared by all
-//!   its sequences.
+//!   token in one batched forward. Each decoder layer's temporal keys and values of earlier
+//!   tokens are cached, projected once when the token was produced (the paper's KV-cache); an
+//!   agent's observed tokens are cached once and shared by all its sequences, and the temporal
+//!   lists are only as long as the longest sequence so far.
 //! - [`SceneState::finish`] picks a finished scene's returned trajectories by NMS, with the
 //!   probabilities of the first future token's mode scores renormalised over the kept modes.
 //!
@@ -19,6 +22,7 @@ mod prefill;
 mod state;
 mod step;
 
+pub use prefill::DecodeRequest;
 pub use state::{AgentTrajectories, ModeStep, SceneState, StepOutput, Trajectory};
 
 /// The one error of the engine: a tensor that could not be read back from the device (a

@@ -6,7 +6,7 @@ use burn::prelude::*;
 use super::{
     Engine, EngineError,
     fuse::{fuse_chunk, row_states},
-    state::{LayerCache, SceneState, Sequence, StepOutput},
+    state::{LayerCache, SceneState, Sequence, StepOutput, softmax},
 };
 use crate::{
     detokenizer::Anchors,
@@ -16,21 +16,62 @@ use crate::{
 };
 use amp_scene::tokens::SceneTokens;
 
+/// One scene to admit, and how much of it to decode.
+#[derive(Clone, Copy, Debug)]
+pub struct DecodeRequest<'a> {
+    /// The scene.
+    pub tokens: &'a SceneTokens,
+    /// Chunks to decode (clamped to 1 ..= the model's future tokens).
+    pub horizon: usize,
+    /// Goal modes decoded per focal agent: the highest-scoring at the first future token
+    /// (clamped to 1 ..= the model's modes). Sequences never see each other, so a kept mode's
+    /// trajectory is the same whether or not the others are decoded.
+    pub decode_modes: usize,
+}
+
+impl<'a> DecodeRequest<'a> {
+    /// All chunks up to `horizon`, every mode.
+    pub fn new(tokens: &'a SceneTokens, horizon: usize) -> Self {
+        Self {
+            tokens,
+            horizon,
+            decode_modes: usize::MAX,
+        }
+    }
+
+    /// Only the `decode_modes` best modes per focal agent.
+    pub fn with_decode_modes(self, decode_modes: usize) -> Self {
+        Self {
+            decode_modes,
+            ..self
+        }
+    }
+}
+
+/// The `keep` best of `logits` (ties to the lower mode), in mode order.
+fn best_modes(logits: &[f32], keep: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..logits.len()).collect();
+    order.sort_by(|&a, &b| logits[b].total_cmp(&logits[a]).then(a.cmp(&b)));
+    order.truncate(keep);
+    order.sort_unstable();
+    order
+}
+
 impl Engine<'_> {
-    /// Admits `scenes` (each with the number of chunks to decode, at least 1) in one batched
-    /// forward, returning each scene's state and its first step.
+    /// Admits `scenes` in one batched forward, returning each scene's state and its first
+    /// step.
     pub fn prefill(
         &self,
-        scenes: &[(&SceneTokens, usize)],
+        scenes: &[DecodeRequest<'_>],
     ) -> Result<Vec<(SceneState, StepOutput)>, EngineError> {
         let network = self.network;
         let config = network.config();
         let device = &self.device;
-        let tokens: Vec<&SceneTokens> = scenes.iter().map(|s| s.0).collect();
+        let tokens: Vec<&SceneTokens> = scenes.iter().map(|s| s.tokens).collect();
         let contexts = network.encode_context(&tokens, device);
         let (table, offsets) =
             context_table(&contexts.iter().collect::<Vec<_>>(), device, config.hidden);
-        let mut lists = QueryLists::new(config);
+        let mut lists = QueryLists::with_temporal_slots(config, config.history_tokens);
         let mut states = Vec::new();
         let mut mask = Vec::new();
         let mut observed = Vec::with_capacity(scenes.len());
@@ -45,34 +86,53 @@ impl Engine<'_> {
         }
         let x = network.agent_tokens(&states, &mask, device);
         let neighbors = network.neighbors(&lists, device);
-        let out = network.decode(x, table, &neighbors, |_, x| x.clone());
+        let context = network.context_key_values(table);
+        let out = network.decode(x, &context, &neighbors, |_, own| own.clone());
 
-        // The last observed token of every focal agent, once per mode.
+        // Every mode is scored on the last observed token of each focal agent; the best
+        // `decode_modes` of them are decoded.
         let modes = config.modes;
-        let mut rows = Vec::new();
-        let mut types = Vec::new();
-        let mut mode_ids = Vec::new();
+        let mut agent_rows = Vec::new();
+        let mut agent_types = Vec::new();
         for (s, scene) in tokens.iter().enumerate() {
             for (a, focal) in scene.focal.iter().enumerate() {
-                let row = firsts[s] + (a + 1) * config.history_tokens - 1;
-                let kind = Anchors::type_row(focal.kind).unwrap_or(0);
-                for mode in 0..modes {
-                    rows.push(row);
-                    types.push(kind);
-                    mode_ids.push(mode);
-                }
+                agent_rows.push(firsts[s] + (a + 1) * config.history_tokens - 1);
+                agent_types.push(Anchors::type_row(focal.kind).unwrap_or(0));
             }
         }
-        let features = out.features.clone().select(0, int_tensor(&rows, device));
-        let types_t = int_tensor(&types, device);
-        let logits = network
-            .detokenizer()
-            .mode_logits(features.clone(), types_t.clone());
-        let decoded =
+        let features = out
+            .features
+            .clone()
+            .select(0, int_tensor(&agent_rows, device));
+        let logits = values(
             network
                 .detokenizer()
-                .decode(features, types_t, int_tensor(&mode_ids, device));
-        let logits = values(logits)?;
+                .mode_logits(features.clone(), int_tensor(&agent_types, device)),
+        )?;
+        let mut kept = Vec::with_capacity(agent_rows.len());
+        let mut scores = Vec::with_capacity(agent_rows.len());
+        let (mut pair_rows, mut pair_types, mut pair_modes) = (Vec::new(), Vec::new(), Vec::new());
+        let mut agent = 0;
+        for (scene, request) in tokens.iter().zip(scenes) {
+            let keep = request.decode_modes.clamp(1, modes);
+            for _ in &scene.focal {
+                let agent_logits = &logits[agent * modes..(agent + 1) * modes];
+                let best = best_modes(agent_logits, keep);
+                for &mode in &best {
+                    pair_rows.push(agent);
+                    pair_types.push(agent_types[agent]);
+                    pair_modes.push(mode);
+                }
+                scores.push(softmax(agent_logits.iter().copied()));
+                kept.push(best);
+                agent += 1;
+            }
+        }
+        let decoded = network.detokenizer().decode(
+            features.select(0, int_tensor(&pair_rows, device)),
+            int_tensor(&pair_types, device),
+            int_tensor(&pair_modes, device),
+        );
         let short = values(decoded.short)?;
         let long = values(decoded.long)?;
 
@@ -80,31 +140,39 @@ impl Engine<'_> {
         let future = config.future_steps();
         let mut results = Vec::with_capacity(scenes.len());
         let mut r = 0;
-        for (s, ((scene, horizon), rows)) in scenes.iter().zip(observed).enumerate() {
+        let mut agent = 0;
+        for (s, (request, rows)) in scenes.iter().zip(observed).enumerate() {
+            let scene = request.tokens;
             let start = firsts[s];
             let count = scene.focal.len() * config.history_tokens;
+            let context_rows = offsets[s]..offsets[s] + contexts[s].poses.len();
             let cache = out
-                .layer_inputs
+                .temporal
                 .iter()
-                .map(|x| LayerCache {
-                    observed: x.clone().slice_dim(0, start..start + count),
+                .zip(&context)
+                .map(|(own, context)| LayerCache {
+                    context: context.rows(context_rows.clone()),
+                    observed: own.rows(start..start + count),
                     future: Vec::new(),
                 })
                 .collect();
-            let mut sequences = Vec::with_capacity(scene.focal.len() * modes);
+            let per_agent = request.decode_modes.clamp(1, modes);
+            let mut sequences = Vec::with_capacity(scene.focal.len() * per_agent);
             for (a, focal) in scene.focal.iter().enumerate() {
                 let frame = rows.agent_keys(a).last().map_or(focal.current, |k| k.pose);
-                for mode in 0..modes {
+                for &mode in &kept[agent] {
                     let short_states = row_states(&short, r, steps, &frame);
                     let long = vec![row_states(&long, r, future, &frame)];
                     sequences.push(Sequence {
+                        mode,
                         states: fuse_chunk(&short_states, &long, 0, config.fuse_tau),
                         long,
                         token_poses: Vec::new(),
-                        logit: logits[r * modes + mode],
+                        score: scores[agent][mode],
                     });
                     r += 1;
                 }
+                agent += 1;
             }
             let state = SceneState {
                 context: contexts[s].clone(),
@@ -122,8 +190,8 @@ impl Engine<'_> {
                     .collect(),
                 cache,
                 sequences,
-                modes,
-                horizon: (*horizon).clamp(1, config.future_tokens),
+                per_agent,
+                horizon: request.horizon.clamp(1, config.future_tokens),
             };
             let first = state.step_output(steps);
             results.push((state, first));

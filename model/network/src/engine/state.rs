@@ -1,38 +1,47 @@
 //! What the engine keeps per scene between steps, and what each step hands back.
 
-use burn::prelude::*;
-
-use crate::queries::{Key, SceneContext};
+use crate::{
+    attention::KeyValues,
+    decoder::ContextKeyValues,
+    queries::{Key, SceneContext},
+};
 use amp_scene::{
     tokens::{FocalAgent, Pose},
     trajectory::nms,
 };
 
-/// One decoder layer's cached inputs for a scene.
+/// One decoder layer's cache for a scene: its context projected for the cross-attentions,
+/// and the temporal attention's projection of every token decoded so far. Each token is
+/// projected once, when it is produced.
 #[derive(Clone, Debug)]
 pub(super) struct LayerCache {
-    /// `[focal agents * history_tokens, hidden]`: the observed tokens, once per agent.
-    pub observed: Tensor<2>,
-    /// Per decoded future token, `[focal agents * modes, hidden]`, one row per sequence.
-    pub future: Vec<Tensor<2>>,
+    /// The scene's context table, projected (`[context rows, hidden]` each).
+    pub context: ContextKeyValues,
+    /// `[focal agents * history_tokens, hidden]` each: the observed tokens, once per agent.
+    pub observed: KeyValues,
+    /// Per decoded future token, `[focal agents * modes, hidden]` each, one row per sequence.
+    pub future: Vec<KeyValues>,
 }
 
 /// One sequence: a focal agent under one goal mode.
 #[derive(Clone, Debug)]
 pub(super) struct Sequence {
+    /// The goal mode it follows.
+    pub mode: usize,
     /// Fused predicted states so far, scene frame.
     pub states: Vec<Pose>,
     /// The long-term prediction of each decoded token, scene frame, `future_steps` each.
     pub long: Vec<Vec<Pose>>,
     /// The frames of its future tokens so far (the keys of its temporal attention).
     pub token_poses: Vec<Pose>,
-    /// The logit of its own mode at the first future token, where all modes are scored
-    /// against the same observed history. Later tokens are not asked again: each sequence
-    /// has by then seen its own predictions, and the classifier (trained on ground-truth
-    /// inputs only) scores the mode it is following as near-certain whatever its quality.
-    /// On 87 validation vehicles, NMS by the last token's scores kept 6 trajectories whose
-    /// best ended 45.3 m from the truth at 8 s; by the first token's, 7.4 m, from the same 64.
-    pub logit: f32,
+    /// The probability of its mode among all the agent's modes at the first future token,
+    /// where all modes are scored against the same observed history (whether or not they are
+    /// decoded). Later tokens are not asked again: each sequence has by then seen its own
+    /// predictions, and the classifier (trained on ground-truth inputs only) scores the mode it
+    /// is following as near-certain whatever its quality. On 87 validation vehicles, NMS by the
+    /// last token's scores kept 6 trajectories whose best ended 45.3 m from the truth at 8 s;
+    /// by the first token's, 7.4 m, from the same 64.
+    pub score: f32,
 }
 
 /// Everything the engine knows of one scene in flight.
@@ -43,9 +52,10 @@ pub struct SceneState {
     /// Per agent, the keys (local observed rows) of its valid observed tokens.
     pub(super) observed: Vec<Vec<Key>>,
     pub(super) cache: Vec<LayerCache>,
-    /// Agent-major, mode-minor.
+    /// Agent-major; each agent's decoded modes in mode order.
     pub(super) sequences: Vec<Sequence>,
-    pub(super) modes: usize,
+    /// Sequences per focal agent: the decoded modes.
+    pub(super) per_agent: usize,
     pub(super) horizon: usize,
 }
 
@@ -111,21 +121,34 @@ impl SceneState {
     /// Rows of the observed cache of layer `layer`: one per focal agent and observed token,
     /// never one per mode (the prefix is shared).
     pub fn observed_cache_rows(&self, layer: usize) -> usize {
-        self.cache.get(layer).map_or(0, |c| c.observed.dims()[0])
+        self.cache
+            .get(layer)
+            .map_or(0, |c| c.observed.key.dims()[0])
     }
 
     /// Rows of the future cache of layer `layer`, over all cached tokens.
     pub fn future_cache_rows(&self, layer: usize) -> usize {
         self.cache
             .get(layer)
-            .map_or(0, |c| c.future.iter().map(|t| t.dims()[0]).sum())
+            .map_or(0, |c| c.future.iter().map(|t| t.key.dims()[0]).sum())
     }
 
     /// The long-term prediction (scene frame) that agent `agent`'s mode `mode` made at chunk
-    /// `chunk`: at chunk 0 the paper's one-shot ("independent") trajectory.
+    /// `chunk`: at chunk 0 the paper's one-shot ("independent") trajectory. `None` for a mode
+    /// that is not decoded.
     pub fn long_prediction(&self, agent: usize, mode: usize, chunk: usize) -> Option<&[Pose]> {
-        let sequence = self.sequences.get(agent * self.modes + mode)?;
+        let sequence = self
+            .agent_sequences(agent)
+            .iter()
+            .find(|s| s.mode == mode)?;
         sequence.long.get(chunk).map(Vec::as_slice)
+    }
+
+    /// The sequences of focal agent `agent`.
+    fn agent_sequences(&self, agent: usize) -> &[Sequence] {
+        let start = (agent * self.per_agent).min(self.sequences.len());
+        let end = ((agent + 1) * self.per_agent).min(self.sequences.len());
+        &self.sequences[start..end]
     }
 
     /// The final trajectories: `count` per agent by NMS over the end points with the
@@ -135,7 +158,7 @@ impl SceneState {
             .iter()
             .enumerate()
             .map(|(a, _)| {
-                let sequences = &self.sequences[a * self.modes..(a + 1) * self.modes];
+                let sequences = self.agent_sequences(a);
                 let ends: Vec<[f32; 2]> = sequences
                     .iter()
                     .map(|s| {
@@ -144,11 +167,11 @@ impl SceneState {
                             .map_or([0.0, 0.0], |p| [p.x as f32, p.y as f32])
                     })
                     .collect();
-                let scores = softmax(sequences.iter().map(|s| s.logit));
+                let scores: Vec<f32> = sequences.iter().map(|s| s.score).collect();
                 let trajectories = nms(&ends, &scores, distance, count)
                     .into_iter()
                     .map(|kept| Trajectory {
-                        mode: kept.mode,
+                        mode: sequences[kept.mode].mode,
                         probability: kept.probability,
                         states: sequences[kept.mode].states.clone(),
                     })
@@ -166,15 +189,11 @@ impl SceneState {
             .iter()
             .enumerate()
             .map(|(a, _)| {
-                let sequences = &self.sequences[a * self.modes..(a + 1) * self.modes];
-                let scores = softmax(sequences.iter().map(|s| s.logit));
-                sequences
+                self.agent_sequences(a)
                     .iter()
-                    .zip(scores)
-                    .enumerate()
-                    .map(|(mode, (s, score))| ModeStep {
-                        mode,
-                        score,
+                    .map(|s| ModeStep {
+                        mode: s.mode,
+                        score: s.score,
                         states: s.states[chunk * steps_per_token..].to_vec(),
                     })
                     .collect()
@@ -185,7 +204,7 @@ impl SceneState {
 }
 
 /// Softmax of a few logits, in f64 for stability.
-fn softmax(logits: impl Iterator<Item = f32>) -> Vec<f32> {
+pub(super) fn softmax(logits: impl Iterator<Item = f32>) -> Vec<f32> {
     let logits: Vec<f64> = logits.map(f64::from).collect();
     let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let exp: Vec<f64> = logits.iter().map(|l| (l - max).exp()).collect();

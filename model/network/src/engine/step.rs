@@ -1,7 +1,5 @@
 //! One decoding step for every active sequence of any number of scenes.
 
-use burn::prelude::*;
-
 use super::{
     Engine, EngineError,
     fuse::{fuse_chunk, row_states},
@@ -9,9 +7,11 @@ use super::{
     state::{SceneState, StepOutput},
 };
 use crate::{
+    attention::KeyValues,
+    decoder::ContextKeyValues,
     detokenizer::Anchors,
     int_tensor,
-    queries::{Key, QueryLists, context_table},
+    queries::{Key, QueryLists, context_offsets},
 };
 use amp_scene::tokens::Pose;
 
@@ -58,7 +58,7 @@ impl Engine<'_> {
             return Ok(Vec::new());
         }
         let contexts: Vec<_> = active.iter().map(|&s| &scenes[s].context).collect();
-        let (table, context_offsets) = context_table(&contexts, device, config.hidden);
+        let context_offsets = context_offsets(&contexts);
 
         // The temporal key table of every layer: each scene's observed then future caches, then
         // the new tokens themselves.
@@ -66,7 +66,7 @@ impl Engine<'_> {
         let mut cached = 0;
         for &s in &active {
             let scene = &scenes[s];
-            let observed = scene.cache.first().map_or(0, |c| c.observed.dims()[0]);
+            let observed = scene.observed_cache_rows(0);
             let future: Vec<usize> = (0..scene.produced() - 1)
                 .scan(cached + observed, |at, _| {
                     let start = *at;
@@ -78,7 +78,13 @@ impl Engine<'_> {
             cached += observed + scene.sequences.len() * (scene.produced() - 1);
         }
 
-        let mut lists = QueryLists::new(config);
+        // Each new token sees at most the observed tokens, the earlier future ones and itself.
+        let slots = active
+            .iter()
+            .map(|&s| config.history_tokens + scenes[s].produced())
+            .max()
+            .unwrap_or(1);
+        let mut lists = QueryLists::with_temporal_slots(config, slots);
         let mut states = Vec::new();
         let mut mask = Vec::new();
         let mut frames = Vec::new();
@@ -90,7 +96,7 @@ impl Engine<'_> {
             let token = config.history_tokens + chunk - 1;
             let (observed_offset, future_offsets) = &cache_offsets[i];
             for (q, sequence) in scene.sequences.iter().enumerate() {
-                let agent = q / scene.modes;
+                let agent = q / scene.per_agent;
                 let focal = &scene.focal[agent];
                 let last = &sequence.states[(chunk - 1) * steps..chunk * steps];
                 let previous = if chunk == 1 {
@@ -123,13 +129,25 @@ impl Engine<'_> {
                 mask.extend(token_mask);
                 frames.push(pose);
                 types.push(Anchors::type_row(focal.kind).unwrap_or(0));
-                modes.push(q % scene.modes);
+                modes.push(sequence.mode);
             }
         }
 
         let x = network.agent_tokens(&states, &mask, device);
         let neighbors = network.neighbors(&lists, device);
-        let layer_tables: Vec<Tensor<2>> = (0..config.decoder_layers)
+        // Per layer, every active scene's projected context (and one zero row, so that padding
+        // slots always point somewhere) and its cached temporal projections.
+        let context: Vec<ContextKeyValues> = (0..config.decoder_layers)
+            .map(|l| {
+                let mut parts: Vec<ContextKeyValues> = active
+                    .iter()
+                    .map(|&s| scenes[s].cache[l].context.clone())
+                    .collect();
+                parts.push(ContextKeyValues::zeros(config.hidden, device));
+                ContextKeyValues::cat(parts)
+            })
+            .collect();
+        let cached: Vec<KeyValues> = (0..config.decoder_layers)
             .map(|l| {
                 let mut parts = Vec::new();
                 for &s in &active {
@@ -137,11 +155,11 @@ impl Engine<'_> {
                     parts.push(cache.observed.clone());
                     parts.extend(cache.future.iter().cloned());
                 }
-                Tensor::cat(parts, 0)
+                KeyValues::cat(parts)
             })
             .collect();
-        let out = network.decode(x, table, &neighbors, |l, x| {
-            Tensor::cat(vec![layer_tables[l].clone(), x.clone()], 0)
+        let out = network.decode(x, &context, &neighbors, |l, own| {
+            KeyValues::cat(vec![cached[l].clone(), own.clone()])
         });
         let decoded = network.detokenizer().decode(
             out.features,
@@ -157,10 +175,8 @@ impl Engine<'_> {
         for &s in &active {
             let scene = &mut *scenes[s];
             let count = scene.sequences.len();
-            for (l, inputs) in out.layer_inputs.iter().enumerate() {
-                scene.cache[l]
-                    .future
-                    .push(inputs.clone().slice_dim(0, row..row + count));
+            for (l, own) in out.temporal.iter().enumerate() {
+                scene.cache[l].future.push(own.rows(row..row + count));
             }
             let chunk = scene.produced();
             for (q, sequence) in scene.sequences.iter_mut().enumerate() {

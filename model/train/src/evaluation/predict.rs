@@ -5,7 +5,7 @@ use burn::prelude::*;
 use super::EvalError;
 use amp_network::{
     AmpNetwork,
-    engine::{Engine, SceneState},
+    engine::{DecodeRequest, Engine, SceneState},
 };
 use amp_scene::{
     Map, PolylineChunking, SceneMap,
@@ -71,9 +71,9 @@ pub fn predict_scenarios(
             let ids: Vec<i32> = scene.focal.iter().map(|&a| scene.agents[a].id).collect();
             scenes.push((scenario.scenario_id().to_owned(), tokens, ids));
         }
-        let requests: Vec<(&SceneTokens, usize)> = scenes
+        let requests: Vec<DecodeRequest<'_>> = scenes
             .iter()
-            .map(|s| (&s.1, config.future_tokens))
+            .map(|s| DecodeRequest::new(&s.1, config.future_tokens))
             .collect();
         let admitted = engine.prefill(&requests)?;
         let first_scores: Vec<Vec<Vec<f32>>> = admitted

@@ -2,13 +2,15 @@
 //!
 //! Random weights (speed does not depend on their values) on generated WOMD-like scenes. Every
 //! figure is the median of `--runs` timed repetitions after `--warmup` untimed ones, with the
-//! spread (min and max) beside it.
+//! spread (min and max) beside it. Two shapes matter: the full WOMD task (8 focal agents, 16
+//! tokens) and the simulator tick (`--focal 1,4 --horizon 4`), where only batching across
+//! requests fills the machine.
 
 use std::time::Instant;
 
 use amp_network::{
     AmpNetwork, Anchors,
-    engine::{Engine, SceneState},
+    engine::{DecodeRequest, Engine, SceneState},
     flops::{SceneShape, scene_flops},
 };
 use amp_scene::{
@@ -32,7 +34,16 @@ pub(crate) struct Args {
     /// Polylines per generated scene (each run of the benchmark per value).
     #[arg(long, value_delimiter = ',', default_value = "256,768")]
     polylines: Vec<usize>,
-    /// Scenes per batch for the decode-step and throughput figures.
+    /// Focal agents per scene (each run of the benchmark per value; a simulator tick has 1-4).
+    #[arg(long, value_delimiter = ',', default_value = "8")]
+    focal: Vec<usize>,
+    /// Future tokens decoded per scene [default: the model's whole horizon; a tick: 4].
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Goal modes decoded per focal agent (each run of the benchmark per value) [default: all].
+    #[arg(long, value_delimiter = ',')]
+    decode_modes: Vec<usize>,
+    /// Scenes in flight together for the decode-step and throughput figures.
     #[arg(long, value_delimiter = ',', default_value = "1,8,32")]
     batches: Vec<usize>,
     /// Timed repetitions per figure.
@@ -76,10 +87,21 @@ fn time(
     })
 }
 
+/// The figures of one batch size: `scenes` in flight from admission to the horizon.
 #[derive(Debug, Serialize)]
-struct StepTiming {
+struct BatchTiming {
     scenes: usize,
+    /// One decode step of all of them, mid-sequence.
     step: Timing,
+    /// All of them from admission to the horizon.
+    whole: Timing,
+    /// Scenes (requests: ticks, for the tick shape) completed per second.
+    scenes_per_second: f64,
+    /// Against one scene alone.
+    batching_gain: f64,
+    achieved_gflops: f64,
+    /// Peak resident memory of the process once this batch size ran.
+    peak_rss_mib: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -91,14 +113,12 @@ struct Report {
     map_tokens: usize,
     context_agent_tokens: usize,
     focal_agents: usize,
+    horizon_tokens: usize,
+    decode_modes: usize,
     prefill: Timing,
-    decode_step: Vec<StepTiming>,
-    whole_scene: Timing,
-    scenes_per_second: Vec<(usize, f64)>,
+    batches: Vec<BatchTiming>,
     gflop_per_scene: f64,
     gflop_per_scene_prefill: f64,
-    achieved_gflops: f64,
-    peak_rss_mib: f64,
 }
 
 fn device(name: &str) -> anyhow::Result<Device> {
@@ -127,11 +147,10 @@ fn peak_rss_mib() -> f64 {
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
-/// Runs `scenes` from admission to the full horizon, all in one batch.
-fn run_scenes(engine: &Engine<'_>, scenes: &[&SceneTokens], horizon: usize) -> anyhow::Result<()> {
-    let admitted: Vec<(&SceneTokens, usize)> = scenes.iter().map(|s| (*s, horizon)).collect();
+/// Runs `scenes` from admission to their horizon, all in one batch.
+fn run_scenes(engine: &Engine<'_>, scenes: &[DecodeRequest<'_>]) -> anyhow::Result<()> {
     let mut states: Vec<SceneState> = engine
-        .prefill(&admitted)?
+        .prefill(scenes)?
         .into_iter()
         .map(|(s, _)| s)
         .collect();
@@ -142,20 +161,26 @@ fn run_scenes(engine: &Engine<'_>, scenes: &[&SceneTokens], horizon: usize) -> a
     Ok(())
 }
 
-fn measure(
-    args: &Args,
-    config: &AmpConfig,
-    device_name: &str,
+/// What one report measures.
+#[derive(Clone, Copy, Debug)]
+struct Shape<'a> {
+    config: &'a AmpConfig,
+    device: &'a str,
     polylines: usize,
-) -> anyhow::Result<Report> {
-    let device = device(device_name)?;
+    focal: usize,
+    decode_modes: usize,
+}
+
+fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
+    let config = shape.config;
+    let device = device(shape.device)?;
     device.seed(7);
     let network = AmpNetwork::new(config, &Anchors::spread(config), &device);
     let engine = Engine::new(&network, device.clone());
     let size = SceneSize {
-        focal: 8,
+        focal: shape.focal,
         others: 64,
-        polylines,
+        polylines: shape.polylines,
     };
     let most = args.batches.iter().copied().max().unwrap_or(1).max(1);
     let tokens: Vec<SceneTokens> = (0..most as u64)
@@ -167,67 +192,73 @@ fn measure(
             SceneTokens::new(&scene, map, config)
         })
         .collect();
-    let horizon = config.future_tokens;
+    let horizon = args
+        .horizon
+        .unwrap_or(config.future_tokens)
+        .clamp(1, config.future_tokens);
+    let requests: Vec<DecodeRequest<'_>> = tokens
+        .iter()
+        .map(|t| DecodeRequest::new(t, horizon).with_decode_modes(shape.decode_modes))
+        .collect();
     let (w, r) = (args.warmup, args.runs);
+    let scene_shape = SceneShape {
+        map_tokens: tokens[0].map.len(),
+        agent_tokens: tokens[0].context_agents.len(),
+        focal: tokens[0].focal.len(),
+        decode_modes: shape.decode_modes,
+    };
+    let flops = scene_flops(config, scene_shape, horizon);
 
     let prefill = time(w, r, || {
         engine
-            .prefill(&[(&tokens[0], horizon)])
+            .prefill(&requests[..1])
             .map(|_| ())
             .map_err(Into::into)
     })?;
-    let mut decode_step = Vec::new();
+    let mut batches: Vec<BatchTiming> = Vec::new();
     for &b in &args.batches {
-        let batch: Vec<(&SceneTokens, usize)> = tokens[..b].iter().map(|t| (t, horizon)).collect();
-        let mut states: Vec<SceneState> = engine
-            .prefill(&batch)?
-            .into_iter()
-            .map(|(s, _)| s)
-            .collect();
+        let batch = &requests[..b.clamp(1, most)];
+        let mut states: Vec<SceneState> =
+            engine.prefill(batch)?.into_iter().map(|(s, _)| s).collect();
         let step = time(w, r, || {
             // Keep measuring mid-sequence: restart a scene that would finish.
             if states.iter().any(|s| s.produced() + 1 >= s.horizon()) {
-                states = engine
-                    .prefill(&batch)?
-                    .into_iter()
-                    .map(|(s, _)| s)
-                    .collect();
+                states = engine.prefill(batch)?.into_iter().map(|(s, _)| s).collect();
             }
             let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
             engine.step(&mut refs)?;
             Ok(())
         })?;
-        decode_step.push(StepTiming { scenes: b, step });
+        let whole = time(w, r, || run_scenes(&engine, batch))?;
+        let seconds = whole.median_ms / 1e3;
+        let scenes_per_second = batch.len() as f64 / seconds;
+        let alone = batches
+            .first()
+            .map_or(scenes_per_second, |a| a.scenes_per_second);
+        batches.push(BatchTiming {
+            scenes: batch.len(),
+            step,
+            whole,
+            scenes_per_second,
+            batching_gain: scenes_per_second / alone,
+            achieved_gflops: flops.total() * batch.len() as f64 / 1e9 / seconds,
+            peak_rss_mib: peak_rss_mib(),
+        });
     }
-    let whole_scene = time(w, r, || run_scenes(&engine, &[&tokens[0]], horizon))?;
-    let mut scenes_per_second = vec![(1, 1e3 / whole_scene.median_ms)];
-    if most > 1 {
-        let all: Vec<&SceneTokens> = tokens.iter().collect();
-        let batch = time(w, r, || run_scenes(&engine, &all, horizon))?;
-        scenes_per_second.push((most, most as f64 * 1e3 / batch.median_ms));
-    }
-    let shape = SceneShape {
-        map_tokens: tokens[0].map.len(),
-        agent_tokens: tokens[0].context_agents.len(),
-        focal: tokens[0].focal.len(),
-    };
-    let flops = scene_flops(config, shape, horizon);
     Ok(Report {
         config: config.name.clone(),
-        device: device_name.to_owned(),
-        polylines,
+        device: shape.device.to_owned(),
+        polylines: shape.polylines,
         parameters: network.num_params(),
-        map_tokens: shape.map_tokens,
-        context_agent_tokens: shape.agent_tokens,
-        focal_agents: shape.focal,
+        map_tokens: scene_shape.map_tokens,
+        context_agent_tokens: scene_shape.agent_tokens,
+        focal_agents: scene_shape.focal,
+        horizon_tokens: horizon,
+        decode_modes: shape.decode_modes.clamp(1, config.modes),
         prefill,
-        decode_step,
-        whole_scene,
-        scenes_per_second,
+        batches,
         gflop_per_scene: flops.total() / 1e9,
         gflop_per_scene_prefill: flops.prefill / 1e9,
-        achieved_gflops: flops.total() / 1e9 / (whole_scene.median_ms / 1e3),
-        peak_rss_mib: peak_rss_mib(),
     })
 }
 
@@ -236,13 +267,35 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     for name in &args.configs {
         let config = AmpConfig::preset(name)
             .with_context(|| format!("unknown config {name:?}: expected tiny, small or paper"))?;
+        let decode_modes = if args.decode_modes.is_empty() {
+            vec![config.modes]
+        } else {
+            args.decode_modes.clone()
+        };
         for device in &args.devices {
             for &polylines in &args.polylines {
-                let report = measure(args, &config, device, polylines)?;
-                if !args.json {
-                    print_text(&report);
+                for &focal in &args.focal {
+                    if !(1..=amp_scene::MAX_FOCAL_AGENTS).contains(&focal) {
+                        bail!(
+                            "--focal must be in 1..={}, got {focal}",
+                            amp_scene::MAX_FOCAL_AGENTS
+                        );
+                    }
+                    for &modes in &decode_modes {
+                        let shape = Shape {
+                            config: &config,
+                            device,
+                            polylines,
+                            focal,
+                            decode_modes: modes,
+                        };
+                        let report = measure(args, shape)?;
+                        if !args.json {
+                            print_text(&report);
+                        }
+                        reports.push(report);
+                    }
                 }
-                reports.push(report);
             }
         }
     }
@@ -254,26 +307,33 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
 
 fn print_text(r: &Report) {
     println!(
-        "{} on {} ({} polylines -> {} map tokens, {} agent tokens, {} focal): {} parameters",
+        "{} on {} ({} polylines -> {} map tokens, {} agent tokens; {} focal x {} modes x {} tokens): {} parameters",
         r.config,
         r.device,
         r.polylines,
         r.map_tokens,
         r.context_agent_tokens,
         r.focal_agents,
+        r.decode_modes,
+        r.horizon_tokens,
         r.parameters
     );
     let t = |t: &Timing| format!("{:.1} ms [{:.1}-{:.1}]", t.median_ms, t.min_ms, t.max_ms);
     println!("  prefill {}", t(&r.prefill));
-    for s in &r.decode_step {
-        println!("  decode step, {} scenes: {}", s.scenes, t(&s.step));
-    }
-    println!("  whole scene {}", t(&r.whole_scene));
-    for (n, rate) in &r.scenes_per_second {
-        println!("  {rate:.2} scenes/s with {n} concurrent");
+    for b in &r.batches {
+        println!(
+            "  {:>2} in flight: decode step {}, whole {}, {:.2} scenes/s ({:.2}x alone), {:.1} GFLOP/s, peak RSS {:.0} MiB",
+            b.scenes,
+            t(&b.step),
+            t(&b.whole),
+            b.scenes_per_second,
+            b.batching_gain,
+            b.achieved_gflops,
+            b.peak_rss_mib
+        );
     }
     println!(
-        "  {:.1} GFLOP per scene ({:.1} prefill), {:.1} GFLOP/s achieved, peak RSS {:.0} MiB",
-        r.gflop_per_scene, r.gflop_per_scene_prefill, r.achieved_gflops, r.peak_rss_mib
+        "  {:.2} GFLOP per scene ({:.2} prefill)",
+        r.gflop_per_scene, r.gflop_per_scene_prefill
     );
 }
