@@ -17,6 +17,7 @@
 //! Scenes of different sizes and at different steps share one forward through index tables;
 //! nothing is padded to a common size, and a scene's outputs do not depend on its batch mates.
 
+mod chunks;
 mod fuse;
 mod prefill;
 mod state;

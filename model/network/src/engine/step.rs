@@ -1,7 +1,9 @@
 //! One decoding step for every active sequence of any number of scenes.
 
+use rayon::prelude::*;
+
 use super::{
-    Engine, EngineError,
+    Engine, EngineError, chunks,
     fuse::{fuse_chunk, row_states},
     prefill::values,
     state::{SceneState, StepOutput},
@@ -40,7 +42,6 @@ impl Engine<'_> {
     ) -> Result<Vec<StepOutput>, EngineError> {
         let network = self.network;
         let config = network.config();
-        let device = &self.device;
         let steps = config.steps_per_token;
         if let Some(given) = given {
             for (scene, chunks) in scenes.iter_mut().zip(given) {
@@ -57,15 +58,82 @@ impl Engine<'_> {
         if active.is_empty() {
             return Ok(Vec::new());
         }
-        let contexts: Vec<_> = active.iter().map(|&s| &scenes[s].context).collect();
+        let counts: Vec<usize> = active.iter().map(|&s| scenes[s].sequences.len()).collect();
+        let plan = chunks::plan(&counts, rayon::current_num_threads());
+        let states: Vec<&SceneState> = active.iter().map(|&s| &*scenes[s]).collect();
+        let decoded: Vec<Chunk> = plan
+            .par_iter()
+            .map(|pieces| self.decode_chunk(&states, pieces))
+            .collect::<Result<_, _>>()?;
+
+        // Each scene's new temporal projections, its pieces' rows in sequence order.
+        let mut own: Vec<Vec<Vec<KeyValues>>> =
+            vec![vec![Vec::new(); config.decoder_layers]; active.len()];
+        for (pieces, chunk) in plan.iter().zip(&decoded) {
+            let mut row = 0;
+            for piece in pieces {
+                let rows = row..row + piece.sequences.len();
+                for (l, layer) in chunk.temporal.iter().enumerate() {
+                    own[piece.scene][l].push(layer.rows(rows.clone()));
+                }
+                row = rows.end;
+            }
+        }
+        for (i, &s) in active.iter().enumerate() {
+            for (l, parts) in std::mem::take(&mut own[i]).into_iter().enumerate() {
+                scenes[s].cache[l].future.push(KeyValues::cat(parts));
+            }
+        }
+
+        let future = config.future_steps();
+        // Read before any sequence grows: `produced` counts the first sequence's chunks.
+        let produced: Vec<usize> = active.iter().map(|&s| scenes[s].produced()).collect();
+        for (pieces, chunk) in plan.iter().zip(&decoded) {
+            let mut r = 0;
+            for piece in pieces {
+                let produced = produced[piece.scene];
+                let scene = &mut *scenes[active[piece.scene]];
+                for sequence in &mut scene.sequences[piece.sequences.clone()] {
+                    let frame = chunk.frames[r];
+                    let short_states = row_states(&chunk.short, r, steps, &frame);
+                    sequence
+                        .long
+                        .push(row_states(&chunk.long, r, future, &frame));
+                    sequence.token_poses.push(frame);
+                    let fused =
+                        fuse_chunk(&short_states, &sequence.long, produced, config.fuse_tau);
+                    sequence.states.extend(fused);
+                    r += 1;
+                }
+            }
+        }
+        Ok(active
+            .iter()
+            .map(|&s| scenes[s].step_output(steps))
+            .collect())
+    }
+
+    /// Decodes the next token of the sequences of `pieces` (into `scenes`) in one forward.
+    fn decode_chunk(
+        &self,
+        scenes: &[&SceneState],
+        pieces: &[chunks::Piece],
+    ) -> Result<Chunk, EngineError> {
+        let network = self.network;
+        let config = network.config();
+        let device = &self.device;
+        let steps = config.steps_per_token;
+        let mut members: Vec<usize> = pieces.iter().map(|p| p.scene).collect();
+        members.dedup();
+        let contexts: Vec<_> = members.iter().map(|&s| &scenes[s].context).collect();
         let context_offsets = context_offsets(&contexts);
 
-        // The temporal key table of every layer: each scene's observed then future caches, then
-        // the new tokens themselves.
-        let mut cache_offsets = Vec::with_capacity(active.len());
+        // The temporal key table of every layer: each member scene's observed then future
+        // caches, then the new tokens themselves.
+        let mut cache_offsets = Vec::with_capacity(members.len());
         let mut cached = 0;
-        for &s in &active {
-            let scene = &scenes[s];
+        for &s in &members {
+            let scene = scenes[s];
             let observed = scene.observed_cache_rows(0);
             let future: Vec<usize> = (0..scene.produced() - 1)
                 .scan(cached + observed, |at, _| {
@@ -79,7 +147,7 @@ impl Engine<'_> {
         }
 
         // Each new token sees at most the observed tokens, the earlier future ones and itself.
-        let slots = active
+        let slots = members
             .iter()
             .map(|&s| config.history_tokens + scenes[s].produced())
             .max()
@@ -90,12 +158,14 @@ impl Engine<'_> {
         let mut frames = Vec::new();
         let mut types = Vec::new();
         let mut modes = Vec::new();
-        for (i, &s) in active.iter().enumerate() {
-            let scene = &scenes[s];
+        for piece in pieces {
+            let m = members.iter().position(|&s| s == piece.scene).unwrap_or(0);
+            let scene = scenes[piece.scene];
             let chunk = scene.produced();
             let token = config.history_tokens + chunk - 1;
-            let (observed_offset, future_offsets) = &cache_offsets[i];
-            for (q, sequence) in scene.sequences.iter().enumerate() {
+            let (observed_offset, future_offsets) = &cache_offsets[m];
+            for q in piece.sequences.clone() {
+                let sequence = &scene.sequences[q];
                 let agent = q / scene.per_agent;
                 let focal = &scene.focal[agent];
                 let last = &sequence.states[(chunk - 1) * steps..chunk * steps];
@@ -124,7 +194,7 @@ impl Engine<'_> {
                     pose,
                     token,
                 });
-                lists.push(pose, token, &scene.context, context_offsets[i], &keys, None);
+                lists.push(pose, token, &scene.context, context_offsets[m], &keys, None);
                 states.extend(token_states);
                 mask.extend(token_mask);
                 frames.push(pose);
@@ -135,11 +205,11 @@ impl Engine<'_> {
 
         let x = network.agent_tokens(&states, &mask, device);
         let neighbors = network.neighbors(&lists, device);
-        // Per layer, every active scene's projected context (and one zero row, so that padding
-        // slots always point somewhere) and its cached temporal projections.
+        // Per layer, the member scenes' projected contexts (and one zero row, so that padding
+        // slots always point somewhere) and their cached temporal projections.
         let context: Vec<ContextKeyValues> = (0..config.decoder_layers)
             .map(|l| {
-                let mut parts: Vec<ContextKeyValues> = active
+                let mut parts: Vec<ContextKeyValues> = members
                     .iter()
                     .map(|&s| scenes[s].cache[l].context.clone())
                     .collect();
@@ -150,7 +220,7 @@ impl Engine<'_> {
         let cached: Vec<KeyValues> = (0..config.decoder_layers)
             .map(|l| {
                 let mut parts = Vec::new();
-                for &s in &active {
+                for &s in &members {
                     let cache = &scenes[s].cache[l];
                     parts.push(cache.observed.clone());
                     parts.extend(cache.future.iter().cloned());
@@ -166,31 +236,23 @@ impl Engine<'_> {
             int_tensor(&types, device),
             int_tensor(&modes, device),
         );
-        let short = values(decoded.short)?;
-        let long = values(decoded.long)?;
-
-        let future = config.future_steps();
-        let mut outputs = Vec::with_capacity(active.len());
-        let mut row = 0;
-        for &s in &active {
-            let scene = &mut *scenes[s];
-            let count = scene.sequences.len();
-            for (l, own) in out.temporal.iter().enumerate() {
-                scene.cache[l].future.push(own.rows(row..row + count));
-            }
-            let chunk = scene.produced();
-            for (q, sequence) in scene.sequences.iter_mut().enumerate() {
-                let r = row + q;
-                let frame = frames[r];
-                let short_states = row_states(&short, r, steps, &frame);
-                sequence.long.push(row_states(&long, r, future, &frame));
-                sequence.token_poses.push(frame);
-                let fused = fuse_chunk(&short_states, &sequence.long, chunk, config.fuse_tau);
-                sequence.states.extend(fused);
-            }
-            row += count;
-            outputs.push(scene.step_output(steps));
-        }
-        Ok(outputs)
+        Ok(Chunk {
+            short: values(decoded.short)?,
+            long: values(decoded.long)?,
+            frames,
+            temporal: out.temporal,
+        })
     }
+}
+
+/// What one chunk's forward produced, its pieces' sequences in order.
+struct Chunk {
+    /// Short-term predictions, token frames.
+    short: Vec<f32>,
+    /// Long-term predictions, token frames.
+    long: Vec<f32>,
+    /// Each sequence's new token frame.
+    frames: Vec<Pose>,
+    /// Per layer, the new tokens' temporal projections.
+    temporal: Vec<KeyValues>,
 }

@@ -1,0 +1,113 @@
+//! How a decode step's sequences are cut into chunks that run at once, one per core.
+//!
+//! Sequences never attend to each other after the observed tokens, so any cut is exact. Two
+//! things decide the cut: every core needs work (a single scene is split), and no chunk should
+//! be so large that its per-pair tensors leave the caches (eight scenes in one forward were
+//! 0.74x slower per scene than one alone).
+
+use std::ops::Range;
+
+/// The most sequences one chunk decodes.
+pub(super) const MAX_CHUNK: usize = 512;
+/// Below this many sequences a split costs more than it saves.
+pub(super) const MIN_SPLIT: usize = 64;
+
+/// Sequences `sequences` of scene `scene` (an index into the step's scenes).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(super) struct Piece {
+    pub(super) scene: usize,
+    pub(super) sequences: Range<usize>,
+}
+
+/// Cuts scenes of `counts[i]` sequences into chunks of consecutive pieces: at least `workers`
+/// chunks when there are `MIN_SPLIT` sequences per worker, none over [`MAX_CHUNK`], sizes as
+/// even as whole sequences allow. Scenes with no sequence are left out.
+pub(super) fn plan(counts: &[usize], workers: usize) -> Vec<Vec<Piece>> {
+    let total: usize = counts.iter().sum();
+    if total == 0 {
+        return Vec::new();
+    }
+    let chunks = if total >= MIN_SPLIT * workers.max(1) {
+        workers.max(total.div_ceil(MAX_CHUNK))
+    } else {
+        total.div_ceil(MAX_CHUNK)
+    }
+    .max(1);
+    let mut plan: Vec<Vec<Piece>> = vec![Vec::new(); chunks];
+    let mut start_of_scene = 0;
+    for (scene, &count) in counts.iter().enumerate() {
+        let mut at = 0;
+        while at < count {
+            let global = start_of_scene + at;
+            let chunk = global * chunks / total;
+            let chunk_end = ((chunk + 1) * total).div_ceil(chunks);
+            let end = count.min(chunk_end - start_of_scene);
+            plan[chunk].push(Piece {
+                scene,
+                sequences: at..end,
+            });
+            at = end;
+        }
+        start_of_scene += count;
+    }
+    plan.retain(|c| !c.is_empty());
+    plan
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sizes(plan: &[Vec<Piece>]) -> Vec<usize> {
+        plan.iter()
+            .map(|c| c.iter().map(|p| p.sequences.len()).sum())
+            .collect()
+    }
+
+    /// Every sequence of every scene once, in order.
+    fn covers(plan: &[Vec<Piece>], counts: &[usize]) {
+        let mut next = vec![0; counts.len()];
+        for piece in plan.iter().flatten() {
+            assert_eq!(piece.sequences.start, next[piece.scene], "{plan:?}");
+            assert!(!piece.sequences.is_empty());
+            next[piece.scene] = piece.sequences.end;
+        }
+        assert_eq!(next, counts);
+    }
+
+    #[test]
+    fn one_scene_is_split_between_the_workers() {
+        let cut = plan(&[512], 2);
+        assert_eq!(sizes(&cut), [256, 256]);
+        covers(&cut, &[512]);
+    }
+
+    #[test]
+    fn a_small_step_stays_whole() {
+        assert_eq!(sizes(&plan(&[64], 2)), [64]);
+        assert_eq!(plan(&[0, 0], 2), Vec::<Vec<Piece>>::new());
+    }
+
+    #[test]
+    fn large_batches_are_cut_into_cache_sized_chunks() {
+        let counts = [512, 64, 512, 8, 512, 512, 256, 512, 0, 512];
+        let cut = plan(&counts, 2);
+        let total: usize = counts.iter().sum();
+        assert_eq!(cut.len(), total.div_ceil(MAX_CHUNK));
+        assert!(
+            sizes(&cut)
+                .iter()
+                .all(|&s| s <= MAX_CHUNK && s + 1 >= total / cut.len())
+        );
+        covers(&cut, &counts);
+    }
+
+    #[test]
+    fn many_small_scenes_share_chunks() {
+        let counts = [64; 7];
+        let cut = plan(&counts, 2);
+        assert_eq!(cut.len(), 2);
+        assert_eq!(sizes(&cut).iter().sum::<usize>(), 448);
+        covers(&cut, &counts);
+    }
+}
