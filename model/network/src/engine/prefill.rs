@@ -2,6 +2,7 @@
 //! every goal mode.
 
 use burn::prelude::*;
+use rayon::prelude::*;
 
 use super::{
     Engine, EngineError,
@@ -58,9 +59,23 @@ fn best_modes(logits: &[f32], keep: usize) -> Vec<usize> {
 }
 
 impl Engine<'_> {
-    /// Admits `scenes` in one batched forward, returning each scene's state and its first
-    /// step.
+    /// Admits `scenes`, returning each scene's state and its first step. Scenes are prefilled
+    /// in one batched forward per core (a scene's prefill never depends on the others').
     pub fn prefill(
+        &self,
+        scenes: &[DecodeRequest<'_>],
+    ) -> Result<Vec<(SceneState, StepOutput)>, EngineError> {
+        let groups = scenes.len().min(rayon::current_num_threads()).max(1);
+        let size = scenes.len().div_ceil(groups).max(1);
+        let admitted: Vec<Vec<(SceneState, StepOutput)>> = scenes
+            .par_chunks(size)
+            .map(|group| self.prefill_together(group))
+            .collect::<Result<_, _>>()?;
+        Ok(admitted.into_iter().flatten().collect())
+    }
+
+    /// Admits `scenes` in one batched forward.
+    fn prefill_together(
         &self,
         scenes: &[DecodeRequest<'_>],
     ) -> Result<Vec<(SceneState, StepOutput)>, EngineError> {
