@@ -6,7 +6,7 @@
 use amp_network::{AmpNetwork, Anchors};
 use amp_scene::config::AmpConfig;
 use amp_test_kit::data;
-use amp_train::evaluation::{predict_scenarios, render::render_svg, to_submission};
+use amp_train::evaluation::{Decoding, predict_scenarios, render::render_svg, to_submission};
 use amp_womd::{
     metrics::{MetricsConfig, compute_metrics},
     read_scenarios,
@@ -21,8 +21,14 @@ fn predictions_cover_every_target_score_and_render() {
     let network = AmpNetwork::new(&config, &Anchors::spread(&config), &device);
     let scenarios = read_scenarios(&data("womd/metrics/real/scenarios.tfrecord")).unwrap();
     let mut seen = Vec::new();
-    let predictions =
-        predict_scenarios(&network, &device, &scenarios, 2, &mut |n| seen.push(n)).unwrap();
+    let decoding = Decoding {
+        batch: 2,
+        decode_modes: usize::MAX,
+    };
+    let predictions = predict_scenarios(&network, &device, &scenarios, decoding, &mut |n| {
+        seen.push(n)
+    })
+    .unwrap();
     assert_eq!(seen, vec![2]);
     assert_eq!(predictions.len(), scenarios.len());
     for (scenario, prediction) in scenarios.iter().zip(&predictions) {

@@ -8,7 +8,9 @@
 pub mod predict;
 pub mod render;
 
-pub use predict::{ObjectPrediction, ScenarioPrediction, predict_scenarios, to_submission};
+pub use predict::{
+    Decoding, ObjectPrediction, ScenarioPrediction, predict_scenarios, to_submission,
+};
 
 /// An evaluation that could not run.
 #[derive(Debug, thiserror::Error)]

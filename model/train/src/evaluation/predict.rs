@@ -41,13 +41,22 @@ pub struct ScenarioPrediction {
     pub objects: Vec<ObjectPrediction>,
 }
 
-/// Predicts every track to predict of `scenarios`, `batch` scenes per engine call;
-/// `progress` is told how many scenarios are done.
+/// How scenarios are decoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Decoding {
+    /// Scenes per engine call.
+    pub batch: usize,
+    /// Goal modes decoded per focal agent (`usize::MAX`: all).
+    pub decode_modes: usize,
+}
+
+/// Predicts every track to predict of `scenarios`; `progress` is told how many scenarios are
+/// done.
 pub fn predict_scenarios(
     network: &AmpNetwork,
     device: &Device,
     scenarios: &[pb::Scenario],
-    batch: usize,
+    decoding: Decoding,
     progress: &mut dyn FnMut(usize),
 ) -> Result<Vec<ScenarioPrediction>, EvalError> {
     let config = network.config();
@@ -57,7 +66,7 @@ pub fn predict_scenarios(
     };
     let engine = Engine::new(network, device.clone());
     let mut out = Vec::with_capacity(scenarios.len());
-    for group in scenarios.chunks(batch.max(1)) {
+    for group in scenarios.chunks(decoding.batch.max(1)) {
         let mut scenes = Vec::with_capacity(group.len());
         for scenario in group {
             let scene = scenario_to_scene(scenario, &chunking)?;
@@ -73,7 +82,10 @@ pub fn predict_scenarios(
         }
         let requests: Vec<DecodeRequest<'_>> = scenes
             .iter()
-            .map(|s| DecodeRequest::new(&s.1, config.future_tokens))
+            .map(|s| {
+                DecodeRequest::new(&s.1, config.future_tokens)
+                    .with_decode_modes(decoding.decode_modes)
+            })
             .collect();
         let admitted = engine.prefill(&requests)?;
         let first_scores: Vec<Vec<Vec<f32>>> = admitted

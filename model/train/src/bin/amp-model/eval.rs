@@ -4,7 +4,7 @@
 use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
 
 use amp_network::weights;
-use amp_train::evaluation::{predict_scenarios, render::render_svg, to_submission};
+use amp_train::evaluation::{Decoding, predict_scenarios, render::render_svg, to_submission};
 use amp_womd::{
     baseline::Baseline,
     metrics::{MetricsConfig, MetricsReport, comparison_table, compute_metrics},
@@ -35,6 +35,9 @@ pub(crate) struct Args {
     /// Scenes per engine batch.
     #[arg(long, default_value_t = 4)]
     batch: usize,
+    /// Goal modes decoded per focal agent, the best at the first token [default: all].
+    #[arg(long)]
+    decode_modes: Option<usize>,
     /// Further fuse exponents to score (the model's own is always scored).
     #[arg(long, value_delimiter = ',')]
     fuse_taus: Vec<f64>,
@@ -84,11 +87,19 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let network = network.clone().with_fuse_tau(tau);
         let started = Instant::now();
         let total = scenarios.len();
-        let predictions =
-            predict_scenarios(&network, &device, &scenarios, args.batch, &mut |done| {
+        let predictions = predict_scenarios(
+            &network,
+            &device,
+            &scenarios,
+            Decoding {
+                batch: args.batch,
+                decode_modes: args.decode_modes.unwrap_or(usize::MAX),
+            },
+            &mut |done| {
                 let _ = write!(std::io::stderr(), "\rtau {tau}: {done}/{total} scenarios ");
                 let _ = std::io::stderr().flush();
-            })?;
+            },
+        )?;
         eprintln!();
         let elapsed = started.elapsed().as_secs_f64();
         let name = format!("amp_tau{tau}");
