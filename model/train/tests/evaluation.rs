@@ -59,3 +59,57 @@ fn predictions_cover_every_target_score_and_render() {
         assert!(report.metrics["TYPE_VEHICLE_15"].min_fde > 0.0);
     }
 }
+
+#[test]
+fn pruned_one_shot_predictions_are_the_kept_modes_first_long_predictions() {
+    use amp_network::engine::{DecodeRequest, Engine};
+    use amp_scene::{PolylineChunking, SceneMap, tokens::SceneTokens};
+    let config = AmpConfig::tiny();
+    let device = Device::flex();
+    device.seed(3);
+    let network = AmpNetwork::new(&config, &Anchors::spread(&config), &device);
+    let scenarios = read_scenarios(&data("womd/metrics/real/scenarios.tfrecord")).unwrap();
+    let scenarios = &scenarios[..1];
+    let decoding = Decoding {
+        batch: 1,
+        decode_modes: 6,
+    };
+    let predictions =
+        predict_scenarios(&network, &device, scenarios, decoding, &mut |_| {}).unwrap();
+
+    let chunking = PolylineChunking {
+        max_points: config.map_points,
+        ..PolylineChunking::default()
+    };
+    let scene = amp_womd::scenario_to_scene(&scenarios[0], &chunking).unwrap();
+    let SceneMap::Inline(map) = &scene.map else {
+        panic!("scenarios carry their map")
+    };
+    let tokens = SceneTokens::new(&scene, map, &config);
+    let engine = Engine::new(&network, device.clone());
+    let request = DecodeRequest::new(&tokens, config.future_tokens).with_decode_modes(6);
+    let (state, first) = engine.prefill(&[request]).unwrap().remove(0);
+    for (a, object) in predictions[0].objects.iter().enumerate() {
+        // Six candidates for six trajectories: NMS keeps them all, whatever the order.
+        let mut expected: Vec<[f32; 2]> = first.agents[a]
+            .iter()
+            .map(|m| {
+                let end = state.long_prediction(a, m.mode, 0).unwrap().last().unwrap();
+                [end.x as f32, end.y as f32]
+            })
+            .collect();
+        let mut got: Vec<[f32; 2]> = object
+            .independent
+            .iter()
+            .map(|(_, states)| *states.last().unwrap())
+            .collect();
+        expected.sort_by(|p, q| p[0].total_cmp(&q[0]));
+        got.sort_by(|p, q| p[0].total_cmp(&q[0]));
+        for (e, g) in expected.iter().zip(&got) {
+            assert!(
+                (e[0] - g[0]).abs() < 1e-3 && (e[1] - g[1]).abs() < 1e-3,
+                "{e:?} vs {g:?}"
+            );
+        }
+    }
+}

@@ -88,13 +88,14 @@ pub fn predict_scenarios(
             })
             .collect();
         let admitted = engine.prefill(&requests)?;
-        let first_scores: Vec<Vec<Vec<f32>>> = admitted
+        // Per scene, per agent: the decoded modes with the first token's scores.
+        let first_scores: Vec<Vec<Vec<(usize, f32)>>> = admitted
             .iter()
             .map(|(_, first)| {
                 first
                     .agents
                     .iter()
-                    .map(|modes| modes.iter().map(|m| m.score).collect())
+                    .map(|modes| modes.iter().map(|m| (m.mode, m.score)).collect())
                     .collect()
             })
             .collect();
@@ -136,26 +137,28 @@ fn positions(states: &[Pose]) -> Vec<[f32; 2]> {
     states.iter().map(|p| [p.x as f32, p.y as f32]).collect()
 }
 
-/// NMS over the first token's long-term predictions of every mode, with its scores.
+/// NMS over the first token's long-term predictions of every decoded mode, with its scores.
 fn independent(
     state: &SceneState,
     agent: usize,
-    scores: &[f32],
+    modes: &[(usize, f32)],
     distance: f32,
 ) -> Vec<(f32, Vec<[f32; 2]>)> {
-    let longs: Vec<Vec<[f32; 2]>> = (0..scores.len())
-        .map(|m| {
+    let longs: Vec<Vec<[f32; 2]>> = modes
+        .iter()
+        .map(|&(mode, _)| {
             state
-                .long_prediction(agent, m, 0)
+                .long_prediction(agent, mode, 0)
                 .map(positions)
                 .unwrap_or_default()
         })
         .collect();
+    let scores: Vec<f32> = modes.iter().map(|&(_, score)| score).collect();
     let ends: Vec<[f32; 2]> = longs
         .iter()
         .map(|l| l.last().copied().unwrap_or([0.0, 0.0]))
         .collect();
-    nms(&ends, scores, distance, TRAJECTORIES)
+    nms(&ends, &scores, distance, TRAJECTORIES)
         .into_iter()
         .map(|kept| (kept.probability, longs[kept.mode].clone()))
         .collect()
