@@ -26,6 +26,9 @@ pub enum LogFormat {
     Json,
 }
 
+/// Goal modes decoded when neither the request nor `--decode-modes` says.
+pub const DEFAULT_DECODE_MODES: usize = 32;
+
 /// How many goal modes each request decodes per focal agent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct DecodeModes {
@@ -65,7 +68,8 @@ pub struct ServerConfig {
     pub max_prefill_scenes: usize,
     /// Goal modes decoded per focal agent when a request does not say: the highest-scoring
     /// at the first future token. Fewer is faster; at least 6 (the trajectories returned)
-    /// [default: --max-decode-modes].
+    /// [default: 32, or --max-decode-modes if lower: on the validation set 32 modes score as
+    /// all 64 do (README, "Decoded modes") at twice the speed].
     #[arg(long, env = "AMP_DECODE_MODES")]
     pub decode_modes: Option<usize>,
     /// The most goal modes a request may ask to decode (`options.decode_modes`)
@@ -104,7 +108,9 @@ impl ServerConfig {
     pub fn decode_modes(&self, model: &AmpConfig) -> DecodeModes {
         let max = self.max_decode_modes.unwrap_or(model.modes);
         DecodeModes {
-            default: self.decode_modes.unwrap_or(max),
+            default: self
+                .decode_modes
+                .unwrap_or_else(|| DEFAULT_DECODE_MODES.min(max)),
             max,
         }
     }

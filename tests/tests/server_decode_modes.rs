@@ -97,7 +97,19 @@ fn decode_mode_flags_are_checked_against_each_other_and_the_model() {
     let modes = ServerConfig::try_parse_from(["amp-server"])
         .unwrap()
         .decode_modes(&model);
-    assert_eq!((modes.default, modes.max), (64, 64), "all modes by default");
+    assert_eq!(
+        (modes.default, modes.max),
+        (32, 64),
+        "32 of 64 modes by default"
+    );
+    let capped = ServerConfig::try_parse_from(["amp-server", "--max-decode-modes=16"])
+        .unwrap()
+        .decode_modes(&model);
+    assert_eq!(
+        (capped.default, capped.max),
+        (16, 16),
+        "the default never exceeds the cap"
+    );
     assert!(check(&["--decode-modes=16"]).is_ok());
     let error = check(&["--decode-modes=5"]).unwrap_err();
     assert!(
