@@ -99,8 +99,14 @@ impl KeyValues {
         }
     }
 
-    /// The tables of `parts`, one after the other.
-    pub(crate) fn cat(parts: Vec<Self>) -> Self {
+    /// The tables of `parts`, one after the other (a single part is returned as it is, not
+    /// copied).
+    pub(crate) fn cat(mut parts: Vec<Self>) -> Self {
+        if parts.len() == 1
+            && let Some(only) = parts.pop()
+        {
+            return only;
+        }
         let (key, value) = parts.into_iter().map(|p| (p.key, p.value)).unzip();
         Self {
             key: Tensor::cat(key, 0),

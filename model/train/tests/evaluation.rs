@@ -13,13 +13,21 @@ use amp_womd::{
 };
 use burn::prelude::*;
 
-#[test]
-fn predictions_cover_every_target_score_and_render() {
+/// A random tiny network, seeded, and the real scenarios with official metric outputs.
+fn network_and_scenarios(
+    seed: u64,
+) -> (AmpConfig, AmpNetwork, Device, Vec<amp_womd::pb::Scenario>) {
     let config = AmpConfig::tiny();
     let device = Device::flex();
-    device.seed(2);
+    device.seed(seed);
     let network = AmpNetwork::new(&config, &Anchors::spread(&config), &device);
     let scenarios = read_scenarios(&data("womd/metrics/real/scenarios.tfrecord")).unwrap();
+    (config, network, device, scenarios)
+}
+
+#[test]
+fn predictions_cover_every_target_score_and_render() {
+    let (config, network, device, scenarios) = network_and_scenarios(2);
     let mut seen = Vec::new();
     let decoding = Decoding {
         batch: 2,
@@ -64,11 +72,7 @@ fn predictions_cover_every_target_score_and_render() {
 fn pruned_one_shot_predictions_are_the_kept_modes_first_long_predictions() {
     use amp_network::engine::{DecodeRequest, Engine};
     use amp_scene::{PolylineChunking, SceneMap, tokens::SceneTokens};
-    let config = AmpConfig::tiny();
-    let device = Device::flex();
-    device.seed(3);
-    let network = AmpNetwork::new(&config, &Anchors::spread(&config), &device);
-    let scenarios = read_scenarios(&data("womd/metrics/real/scenarios.tfrecord")).unwrap();
+    let (config, network, device, scenarios) = network_and_scenarios(3);
     let scenarios = &scenarios[..1];
     let decoding = Decoding {
         batch: 1,

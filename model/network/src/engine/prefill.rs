@@ -47,6 +47,11 @@ impl<'a> DecodeRequest<'a> {
             ..self
         }
     }
+
+    /// The modes decoded per focal agent by a model of `modes` modes.
+    fn modes_of(&self, modes: usize) -> usize {
+        self.decode_modes.clamp(1, modes)
+    }
 }
 
 /// The `keep` best of `logits` (ties to the lower mode), in mode order.
@@ -129,7 +134,7 @@ impl Engine<'_> {
         let (mut pair_rows, mut pair_types, mut pair_modes) = (Vec::new(), Vec::new(), Vec::new());
         let mut agent = 0;
         for (scene, request) in tokens.iter().zip(scenes) {
-            let keep = request.decode_modes.clamp(1, modes);
+            let keep = request.modes_of(modes);
             for _ in &scene.focal {
                 let agent_logits = &logits[agent * modes..(agent + 1) * modes];
                 let best = best_modes(agent_logits, keep);
@@ -167,11 +172,11 @@ impl Engine<'_> {
                 .zip(&context)
                 .map(|(own, context)| LayerCache {
                     context: context.rows(context_rows.clone()),
-                    observed: own.rows(start..start + count),
-                    future: Vec::new(),
+                    temporal: own.rows(start..start + count),
+                    observed: count,
                 })
                 .collect();
-            let per_agent = request.decode_modes.clamp(1, modes);
+            let per_agent = request.modes_of(modes);
             let mut sequences = Vec::with_capacity(scene.focal.len() * per_agent);
             for (a, focal) in scene.focal.iter().enumerate() {
                 let frame = rows.agent_keys(a).last().map_or(focal.current, |k| k.pose);

@@ -11,16 +11,18 @@ use amp_scene::{
 };
 
 /// One decoder layer's cache for a scene: its context projected for the cross-attentions,
-/// and the temporal attention's projection of every token decoded so far. Each token is
-/// projected once, when it is produced.
+/// and the temporal attention's projection of every token so far. Each token is projected
+/// once, when it is produced, and the table grows by one block per step, so a step that
+/// splits the scene over several chunks reads one table instead of assembling it per chunk.
 #[derive(Clone, Debug)]
 pub(super) struct LayerCache {
     /// The scene's context table, projected (`[context rows, hidden]` each).
     pub context: ContextKeyValues,
-    /// `[focal agents * history_tokens, hidden]` each: the observed tokens, once per agent.
-    pub observed: KeyValues,
-    /// Per decoded future token, `[focal agents * modes, hidden]` each, one row per sequence.
-    pub future: Vec<KeyValues>,
+    /// The observed tokens (`focal agents * history_tokens` rows, once per agent), then per
+    /// decoded future token one row per sequence.
+    pub temporal: KeyValues,
+    /// How many leading rows of `temporal` are observed tokens.
+    pub observed: usize,
 }
 
 /// One sequence: a focal agent under one goal mode.
@@ -121,16 +123,14 @@ impl SceneState {
     /// Rows of the observed cache of layer `layer`: one per focal agent and observed token,
     /// never one per mode (the prefix is shared).
     pub fn observed_cache_rows(&self, layer: usize) -> usize {
-        self.cache
-            .get(layer)
-            .map_or(0, |c| c.observed.key.dims()[0])
+        self.cache.get(layer).map_or(0, |c| c.observed)
     }
 
     /// Rows of the future cache of layer `layer`, over all cached tokens.
     pub fn future_cache_rows(&self, layer: usize) -> usize {
         self.cache
             .get(layer)
-            .map_or(0, |c| c.future.iter().map(|t| t.key.dims()[0]).sum())
+            .map_or(0, |c| c.temporal.key.dims()[0] - c.observed)
     }
 
     /// The long-term prediction (scene frame) that agent `agent`'s mode `mode` made at chunk

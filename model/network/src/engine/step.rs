@@ -81,7 +81,10 @@ impl Engine<'_> {
         }
         for (i, &s) in active.iter().enumerate() {
             for (l, parts) in std::mem::take(&mut own[i]).into_iter().enumerate() {
-                scenes[s].cache[l].future.push(KeyValues::cat(parts));
+                let cache = &mut scenes[s].cache[l];
+                let mut table = vec![cache.temporal.clone()];
+                table.extend(parts);
+                cache.temporal = KeyValues::cat(table);
             }
         }
 
@@ -205,27 +208,31 @@ impl Engine<'_> {
 
         let x = network.agent_tokens(&states, &mask, device);
         let neighbors = network.neighbors(&lists, device);
-        // Per layer, the member scenes' projected contexts (and one zero row, so that padding
-        // slots always point somewhere) and their cached temporal projections.
+        // Per layer, the member scenes' projected contexts (one zero row when they have none,
+        // so that padding slots, which point at row 0, always point somewhere) and their
+        // temporal tables. A chunk of one scene reads that scene's tables as they are.
+        let no_context = contexts.iter().all(|c| c.poses.is_empty());
         let context: Vec<ContextKeyValues> = (0..config.decoder_layers)
             .map(|l| {
-                let mut parts: Vec<ContextKeyValues> = members
-                    .iter()
-                    .map(|&s| scenes[s].cache[l].context.clone())
-                    .collect();
-                parts.push(ContextKeyValues::zeros(config.hidden, device));
-                ContextKeyValues::cat(parts)
+                if no_context {
+                    return ContextKeyValues::zeros(config.hidden, device);
+                }
+                ContextKeyValues::cat(
+                    members
+                        .iter()
+                        .map(|&s| scenes[s].cache[l].context.clone())
+                        .collect(),
+                )
             })
             .collect();
         let cached: Vec<KeyValues> = (0..config.decoder_layers)
             .map(|l| {
-                let mut parts = Vec::new();
-                for &s in &members {
-                    let cache = &scenes[s].cache[l];
-                    parts.push(cache.observed.clone());
-                    parts.extend(cache.future.iter().cloned());
-                }
-                KeyValues::cat(parts)
+                KeyValues::cat(
+                    members
+                        .iter()
+                        .map(|&s| scenes[s].cache[l].temporal.clone())
+                        .collect(),
+                )
             })
             .collect();
         let out = network.decode(x, &context, &neighbors, |l, own| {
