@@ -154,10 +154,7 @@ fn rotary_embedding_depends_only_on_temporal_gaps() {
     let rotary = |shift: f32| {
         let query: Vec<f32> = (0..18).map(|i| (i / 6) as f32 + 10.0 + shift).collect();
         let key: Vec<f32> = (0..18).map(|i| (i % 6) as f32 + shift).collect();
-        Rotary {
-            query_position: Tensor::from_data(TensorData::new(query, [3, 6]), &device),
-            key_position: Tensor::from_data(TensorData::new(key, [3, 6]), &device),
-        }
+        Rotary::new(query, key, [3, 6], &device)
     };
     let run =
         |r: &Rotary| values(attention.forward(q.clone(), None, table.clone(), &neighbors, Some(r)));
@@ -168,6 +165,43 @@ fn rotary_embedding_depends_only_on_temporal_gaps() {
     );
     let plain = values(attention.forward(q.clone(), None, table.clone(), &neighbors, None));
     assert!(max_difference(&base, &plain) > 1e-3, "rotary had no effect");
+}
+
+#[test]
+fn fused_attention_equals_tensor_attention() {
+    let device = Device::flex();
+    device.seed(4);
+    for (d, p, heads) in [(16, 8, 2), (128, 32, 4)] {
+        let pose = PoseEncodingConfig::new(4, p).init(&device);
+        let attention = RelativeAttentionConfig::new(d, p, heads).init(&device);
+        let (queries, keys) = (poses(5, 0.5), poses(12, 3.0));
+        let q = random([5, d], &device);
+        let bias = random([5, d], &device);
+        let table = random([12, d], &device);
+        let mut host = host_neighbors(&queries, &keys, 8, 6);
+        // The last query has no real neighbour at all.
+        host.mask[32..40].fill(false);
+        let fused = host.to_device(&pose, &device);
+        assert!(fused.host.is_some(), "lists off autodiff have no host copy");
+        let tensors = fused.clone().tensors_only();
+        let query: Vec<f32> = (0..40).map(|i| (i / 8 + 3) as f32).collect();
+        let key: Vec<f32> = (0..40).map(|i| (i % 8) as f32).collect();
+        let rotary = Rotary::new(query, key, [5, 8], &device);
+        for rotary in [None, Some(&rotary)] {
+            let run = |neighbors| {
+                values(attention.forward(
+                    q.clone(),
+                    Some(bias.clone()),
+                    table.clone(),
+                    neighbors,
+                    rotary,
+                ))
+            };
+            let (a, b) = (run(&fused), run(&tensors));
+            let gap = max_difference(&a, &b);
+            assert!(gap < 1e-4, "d {d}, rotary {}: gap {gap}", rotary.is_some());
+        }
+    }
 }
 
 fn real_tokens(config: &AmpConfig) -> Vec<SceneTokens> {

@@ -6,7 +6,12 @@ use burn::{
     tensor::{Bool, Int},
 };
 
-use super::{attention::Neighbors, pose_encoding::PoseEncoding};
+use std::sync::Arc;
+
+use super::{
+    attention::{Neighbors, Slots, host},
+    pose_encoding::PoseEncoding,
+};
 use amp_scene::tokens::{Pose, nearest};
 
 /// Neighbour lists on the host: `rows x k` indices, validity, and the relative poses both
@@ -71,21 +76,37 @@ impl HostNeighbors {
 }
 
 impl HostNeighbors {
-    /// The lists as tensors on `device`, with both pose encodings of every slot.
+    /// The lists as tensors on `device`, with both pose encodings of every slot; off an
+    /// autodiff device also on the host, for the fused attention.
     pub(crate) fn to_device(&self, pose: &PoseEncoding, device: &Device) -> Neighbors {
         let (rows, k) = (self.rows(), self.k);
         let index: Vec<i64> = self.index.iter().map(|&i| i as i64).collect();
-        let relative = |values: &[f32]| {
-            Tensor::<3>::from_data(TensorData::new(values.to_vec(), [rows, k, 3]), device)
+        let encode = |relative: &[f32]| {
+            let encoded = pose.encode(relative, device);
+            let width = encoded.dims()[1];
+            encoded.reshape([rows, k, width])
         };
+        let pose_query = encode(&self.relative_query);
+        let pose_key = encode(&self.relative_key);
+        let host = (!device.is_autodiff()).then(|| {
+            Arc::new(Slots {
+                k,
+                index: self.index.clone(),
+                mask: self.mask.clone(),
+                d_pose: pose_query.dims()[2],
+                pose_query: host(pose_query.clone()),
+                pose_key: host(pose_key.clone()),
+            })
+        });
         Neighbors {
             index: Tensor::<2, Int>::from_data(TensorData::new(index, [rows, k]), device),
             mask: Tensor::<2, Bool>::from_data(
                 TensorData::new(self.mask.clone(), [rows, k]),
                 device,
             ),
-            pose_query: pose.forward(relative(&self.relative_query)),
-            pose_key: pose.forward(relative(&self.relative_key)),
+            pose_query,
+            pose_key,
+            host,
         }
     }
 }

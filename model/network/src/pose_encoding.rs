@@ -4,6 +4,7 @@
 use std::f64::consts::PI;
 
 use burn::prelude::*;
+use rayon::prelude::*;
 
 use super::mlp::{Mlp, MlpConfig};
 
@@ -46,39 +47,72 @@ fn features(bands: usize) -> usize {
 
 impl PoseEncoding {
     /// # Shapes
-    /// - `relative`: `[..., 3]` relative poses `(dx, dy, dθ)` -> `[..., d_output]`
-    pub fn forward<const D: usize>(&self, relative: Tensor<D>) -> Tensor<D> {
-        let device = relative.device();
-        let xy = relative.clone().slice_dim(D - 1, 0..2) / self.length_scale;
-        let theta = relative.slice_dim(D - 1, 2..3);
-        let spatial: Vec<f32> = (0..self.bands)
-            .map(|b| (PI * 2f64.powi(b as i32)) as f32)
-            .collect();
-        let angular: Vec<f32> = (1..=self.bands).map(|b| b as f32).collect();
-        let spatial = Tensor::<1>::from_data(TensorData::new(spatial, [self.bands]), &device);
-        let angular = Tensor::<1>::from_data(TensorData::new(angular, [self.bands]), &device);
-        let x = xy.clone().slice_dim(D - 1, 0..1) * broadcast::<D>(spatial.clone());
-        let y = xy.clone().slice_dim(D - 1, 1..2) * broadcast::<D>(spatial);
-        let t = theta * broadcast::<D>(angular);
-        let fourier = Tensor::cat(
-            vec![
-                x.clone().sin(),
-                x.cos(),
-                y.clone().sin(),
-                y.cos(),
-                t.clone().sin(),
-                t.cos(),
-                xy,
-            ],
-            D - 1,
-        );
-        self.mlp.forward(fourier)
+    /// - `relative`: `rows x 3` relative poses `(dx, dy, dθ)`, row-major -> `[rows, d_output]`
+    pub fn encode(&self, relative: &[f32], device: &Device) -> Tensor<2> {
+        let rows = relative.len() / 3;
+        let features = fourier(relative, self.bands, self.length_scale);
+        let width = features.len() / rows.max(1);
+        self.mlp.forward(Tensor::from_data(
+            TensorData::new(features, [rows, width]),
+            device,
+        ))
     }
 }
 
-/// A `[n]` tensor as `[1, ..., 1, n]`, to broadcast along the last axis.
-fn broadcast<const D: usize>(t: Tensor<1>) -> Tensor<D> {
-    let mut shape = [1usize; D];
-    shape[D - 1] = t.dims()[0];
-    t.reshape(shape)
+/// Poses per parallel task of [`fourier`].
+const POSES_PER_TASK: usize = 512;
+
+/// The Fourier features of each relative pose: sin and cos of `π 2^b x` and `π 2^b y` for
+/// the `bands` bands `b` (distances over `length_scale`), of `b θ` for `b` in `1..=bands`,
+/// then the scaled `x` and `y`.
+///
+/// On the host because poses are data (no gradient flows into them), in f64 by recurrences
+/// (doubling for the spatial bands, angle addition for the angular ones): one sine and one
+/// cosine per component instead of one per band, and no rounding of large angles to f32.
+fn fourier(relative: &[f32], bands: usize, length_scale: f64) -> Vec<f32> {
+    let width = features(bands);
+    let rows = relative.len() / 3;
+    let mut out = vec![0f32; rows * width];
+    out.par_chunks_mut(width * POSES_PER_TASK)
+        .zip(relative.par_chunks(3 * POSES_PER_TASK))
+        .for_each(|(out, poses)| {
+            for (row, pose) in out.chunks_mut(width).zip(poses.chunks(3)) {
+                let x = f64::from(pose[0]) / length_scale;
+                let y = f64::from(pose[1]) / length_scale;
+                let theta = f64::from(pose[2]);
+                let (sin, rest) = row.split_at_mut(bands);
+                let (cos, rest) = rest.split_at_mut(bands);
+                doubling(PI * x, sin, cos);
+                let (sin, rest) = rest.split_at_mut(bands);
+                let (cos, rest) = rest.split_at_mut(bands);
+                doubling(PI * y, sin, cos);
+                let (sin, rest) = rest.split_at_mut(bands);
+                let (cos, rest) = rest.split_at_mut(bands);
+                multiples(theta, sin, cos);
+                rest[0] = x as f32;
+                rest[1] = y as f32;
+            }
+        });
+    out
+}
+
+/// `sin` and `cos` of `2^b a` for each band `b`.
+fn doubling(a: f64, sin: &mut [f32], cos: &mut [f32]) {
+    let (mut s, mut c) = a.sin_cos();
+    for (sin, cos) in sin.iter_mut().zip(cos) {
+        *sin = s as f32;
+        *cos = c as f32;
+        (s, c) = (2.0 * s * c, c * c - s * s);
+    }
+}
+
+/// `sin` and `cos` of `b a` for `b` in `1..=bands`.
+fn multiples(a: f64, sin: &mut [f32], cos: &mut [f32]) {
+    let (s1, c1) = a.sin_cos();
+    let (mut s, mut c) = (s1, c1);
+    for (sin, cos) in sin.iter_mut().zip(cos) {
+        *sin = s as f32;
+        *cos = c as f32;
+        (s, c) = (s * c1 + c * s1, c * c1 - s * s1);
+    }
 }

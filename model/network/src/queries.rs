@@ -119,9 +119,6 @@ impl QueryLists {
     ) -> DecoderNeighbors {
         let n = self.len();
         let k = self.temporal.k;
-        let positions = |values: &[f32]| {
-            Tensor::<2>::from_data(TensorData::new(values.to_vec(), [n, k]), device)
-        };
         let tokens: Vec<i64> = self.tokens.iter().map(|&t| t as i64).collect();
         let tokens = Tensor::<1, Int>::from_data(TensorData::new(tokens, [n]), device);
         let spatial = (!self.spatial_rows.is_empty()).then(|| {
@@ -136,10 +133,12 @@ impl QueryLists {
             map: self.map.to_device(pose, device),
             agents: self.agents.to_device(pose, device),
             temporal: self.temporal.to_device(pose, device),
-            rotary: Rotary {
-                query_position: positions(&self.query_position),
-                key_position: positions(&self.key_position),
-            },
+            rotary: Rotary::new(
+                self.query_position.clone(),
+                self.key_position.clone(),
+                [n, k],
+                device,
+            ),
             temporal_embedding: temporal_embedding.select(0, tokens),
             spatial,
         }

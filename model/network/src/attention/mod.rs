@@ -5,12 +5,21 @@
 //! values before the gather), so only the small pose part costs work per pair. Queries attend to
 //! a ragged set of neighbours given as `[queries, k]` indices into one key table shared by every
 //! scene of a batch, with a mask for the unused slots; no scene is padded to another's size.
+//!
+//! Two implementations of the same function: tensor operations, which gradients flow through
+//! (training), and a fused host pass ([`fused`]) for lists built off an autodiff device.
+
+mod fused;
+
+use std::sync::Arc;
 
 use burn::{
     nn::{Linear, LinearConfig},
     prelude::*,
     tensor::{Bool, Int, activation::softmax},
 };
+
+pub(crate) use fused::{Positions, Slots};
 
 /// Shape of a [`RelativeAttention`].
 #[derive(Config, Debug)]
@@ -47,6 +56,17 @@ pub struct Neighbors {
     pub pose_query: Tensor<3>,
     /// `[queries, k, d_pose]`: `Pos(j; i)`, the query seen from the neighbour.
     pub pose_key: Tensor<3>,
+    /// The same lists on the host, for the fused pass; `None` on an autodiff device.
+    pub(crate) host: Option<Arc<Slots>>,
+}
+
+impl Neighbors {
+    /// The lists without their host copy: attention over them takes the tensor path.
+    #[cfg(test)]
+    pub(crate) fn tensors_only(mut self) -> Self {
+        self.host = None;
+        self
+    }
 }
 
 /// Rotary position embedding angles: the temporal position of each query and each neighbour.
@@ -56,6 +76,32 @@ pub struct Rotary {
     pub query_position: Tensor<2>,
     /// `[queries, k]`, token index of each neighbour.
     pub key_position: Tensor<2>,
+    /// The same positions on the host, for the fused pass; `None` on an autodiff device.
+    pub(crate) host: Option<Arc<Positions>>,
+}
+
+impl Rotary {
+    /// Positions of `[queries, k]` slots (`query_position` repeats each query's along its row).
+    pub(crate) fn new(
+        query_position: Vec<f32>,
+        key_position: Vec<f32>,
+        [n, k]: [usize; 2],
+        device: &Device,
+    ) -> Self {
+        let host = (!device.is_autodiff()).then(|| {
+            Arc::new(Positions {
+                query: query_position.iter().step_by(k.max(1)).copied().collect(),
+                key: key_position.clone(),
+            })
+        });
+        let tensor =
+            |values: Vec<f32>| Tensor::<2>::from_data(TensorData::new(values, [n, k]), device);
+        Self {
+            query_position: tensor(query_position),
+            key_position: tensor(key_position),
+            host,
+        }
+    }
 }
 
 impl RelativeAttentionConfig {
@@ -149,13 +195,31 @@ impl RelativeAttention {
         neighbors: &Neighbors,
         rotary: Option<&Rotary>,
     ) -> Tensor<2> {
-        let [n, k] = neighbors.index.dims();
-        let d = queries.dims()[1];
-        let head = d / self.heads;
         let mut q = self.query.forward(queries);
         if let Some(bias) = query_bias {
             q = q + bias;
         }
+        let mixed = match (&neighbors.host, rotary.map(|r| &r.host)) {
+            (Some(slots), None) => self.mix_fused(q, table, slots, None),
+            (Some(slots), Some(Some(positions))) => {
+                self.mix_fused(q, table, slots, Some(positions))
+            }
+            _ => self.mix(q, table, neighbors, rotary),
+        };
+        self.output.forward(mixed)
+    }
+
+    /// The attention-mixed values (before the output projection) by tensor operations.
+    fn mix(
+        &self,
+        q: Tensor<2>,
+        table: &KeyValues,
+        neighbors: &Neighbors,
+        rotary: Option<&Rotary>,
+    ) -> Tensor<2> {
+        let [n, k] = neighbors.index.dims();
+        let d = q.dims()[1];
+        let head = d / self.heads;
         let q = q.unsqueeze_dim::<3>(1) + self.query_pose.forward(neighbors.pose_query.clone());
         let rows = neighbors.index.clone().reshape([n * k]);
         let gather = |table: Tensor<2>| table.select(0, rows.clone()).reshape([n, k, d]);
@@ -180,7 +244,45 @@ impl RelativeAttention {
         let weights = softmax(logits.mask_fill(mask.clone().bool_not(), -1e9), 1) * mask.float();
         let mixed =
             (weights.unsqueeze_dim::<4>(3) * value.reshape([n, k, self.heads, head])).sum_dim(1);
-        self.output.forward(mixed.reshape([n, d]))
+        mixed.reshape([n, d])
+    }
+
+    /// [`Self::mix`] by the fused host pass.
+    fn mix_fused(
+        &self,
+        q: Tensor<2>,
+        table: &KeyValues,
+        slots: &Slots,
+        positions: Option<&Positions>,
+    ) -> Tensor<2> {
+        let shape = q.dims();
+        let device = q.device();
+        let weights = fused::PoseWeights {
+            query: host(self.query_pose.weight.val()),
+            key: host(self.key_pose.weight.val()),
+            value: host(self.value_pose.weight.val()),
+        };
+        let mixed = fused::attend(
+            &fused::Inputs {
+                heads: self.heads,
+                queries: &host(q),
+                keys: &host(table.key.clone()),
+                values: &host(table.value.clone()),
+                slots,
+                rotary: positions,
+            },
+            &weights,
+        );
+        Tensor::from_data(TensorData::new(mixed, shape), &device)
+    }
+}
+
+/// A float tensor's values on the host.
+pub(crate) fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    let data = t.into_data();
+    match data.as_slice::<f32>() {
+        Ok(values) => values.to_vec(),
+        Err(_) => data.iter::<f32>().collect(),
     }
 }
 

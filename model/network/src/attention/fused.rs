@@ -1,0 +1,541 @@
+//! The gathered relative attention of [`super::RelativeAttention`] as one pass over each query's
+//! neighbours on the host, for forwards that no gradient flows through (the inference engine).
+//!
+//! The tensor formulation materialises `[queries, k, d_model]` tables (the three pose
+//! projections, the gathered keys and values, their sums and products) and spends most of its
+//! time allocating and copying them. Here each pair lives in registers and small scratch rows,
+//! and the pose terms are split so that the only per-pair product left is one `d_pose x heads
+//! d_pose` matrix:
+//!
+//! `(q + W_q p_q)·(k + W_k p_k) = q·k + p_q·(W_qᵀ k) + (W_kᵀ q + W_qᵀ W_k p_q)·p_k` per head,
+//! where `W_qᵀ k` is computed once per key row and `W_kᵀ q` once per query; and
+//! `Σ w (v + W_v p_k) = Σ w v + W_v (Σ w p_k)`. RoPE rotates whole pose-projected vectors, so
+//! rotary attention projects both poses per pair instead (its lists are the short ones).
+
+use rayon::prelude::*;
+
+/// Queries handled by one parallel task: enough to amortise the task, few enough to spread.
+const QUERIES_PER_TASK: usize = 16;
+
+/// The host inputs of one attention call.
+#[derive(Debug)]
+pub(crate) struct Inputs<'a> {
+    /// Attention heads.
+    pub heads: usize,
+    /// `[n, d]`: projected queries, bias and temporal embedding included.
+    pub queries: &'a [f32],
+    /// `[rows, d]`: the token parts of the keys.
+    pub keys: &'a [f32],
+    /// `[rows, d]`: the token parts of the values.
+    pub values: &'a [f32],
+    /// The neighbour lists.
+    pub slots: &'a Slots,
+    /// RoPE positions, for temporal attention.
+    pub rotary: Option<&'a Positions>,
+}
+
+/// Neighbour lists and both pose encodings of every slot, on the host.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Slots {
+    /// Slots per query.
+    pub k: usize,
+    /// `[n, k]` key rows.
+    pub index: Vec<usize>,
+    /// `[n, k]`: true for a real neighbour.
+    pub mask: Vec<bool>,
+    /// Width of a pose encoding.
+    pub d_pose: usize,
+    /// `[n, k, d_pose]`: `Pos(i; j)`.
+    pub pose_query: Vec<f32>,
+    /// `[n, k, d_pose]`: `Pos(j; i)`.
+    pub pose_key: Vec<f32>,
+}
+
+/// RoPE positions on the host.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Positions {
+    /// `[n]`: each query's token index.
+    pub query: Vec<f32>,
+    /// `[n, k]`: each neighbour's token index.
+    pub key: Vec<f32>,
+}
+
+/// The pose projections of one attention, `[d_pose, d]` row-major as burn's `Linear` stores
+/// them (`x W`).
+#[derive(Debug)]
+pub(crate) struct PoseWeights {
+    /// `W_q`.
+    pub query: Vec<f32>,
+    /// `W_k`.
+    pub key: Vec<f32>,
+    /// `W_v`.
+    pub value: Vec<f32>,
+}
+
+/// Sizes shared by every query of a call.
+#[derive(Clone, Copy, Debug)]
+struct Shape {
+    d: usize,
+    heads: usize,
+    head: usize,
+    p: usize,
+    k: usize,
+    scale: f32,
+}
+
+/// The attention-mixed values of every query, `[n, d]`, before the output projection; a query
+/// with no real neighbour gets zeros.
+pub(crate) fn attend(inputs: &Inputs, weights: &PoseWeights) -> Vec<f32> {
+    let slots = inputs.slots;
+    let n = slots.mask.len() / slots.k.max(1);
+    if n == 0 {
+        return Vec::new();
+    }
+    let d = inputs.queries.len() / n;
+    let head = d / inputs.heads;
+    let shape = Shape {
+        d,
+        heads: inputs.heads,
+        head,
+        p: slots.d_pose,
+        k: slots.k,
+        scale: 1.0 / (head as f32).sqrt(),
+    };
+    let split = inputs
+        .rotary
+        .is_none()
+        .then(|| Split::new(inputs, weights, shape));
+    let angles = inputs.rotary.map(|positions| Angles::new(positions, shape));
+    let mut out = vec![0.0; n * d];
+    let arch = pulp::Arch::new();
+    out.par_chunks_mut(d * QUERIES_PER_TASK)
+        .enumerate()
+        .for_each(|(task, rows)| {
+            arch.dispatch(Task {
+                first: task * QUERIES_PER_TASK,
+                rows,
+                inputs,
+                weights,
+                shape,
+                split: split.as_ref(),
+                angles: angles.as_ref(),
+            })
+        });
+    out
+}
+
+/// The queries of one parallel task, run under the widest vector instructions the CPU has
+/// (everything they call is inlined into [`pulp::WithSimd::with_simd`] for that).
+struct Task<'a> {
+    first: usize,
+    rows: &'a mut [f32],
+    inputs: &'a Inputs<'a>,
+    weights: &'a PoseWeights,
+    shape: Shape,
+    split: Option<&'a Split>,
+    angles: Option<&'a Angles>,
+}
+
+impl pulp::WithSimd for Task<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let mut scratch = Scratch::new(self.shape);
+        for (r, row) in self.rows.chunks_mut(self.shape.d).enumerate() {
+            let query = Query {
+                i: self.first + r,
+                inputs: self.inputs,
+                weights: self.weights,
+                shape: self.shape,
+            };
+            match (self.split, self.angles) {
+                (Some(split), _) => query.logits_split(split, &mut scratch),
+                (None, Some(angles)) => query.logits_rotary(angles, &mut scratch),
+                (None, None) => {}
+            }
+            query.mix(row, &mut scratch);
+        }
+    }
+}
+
+/// What the split formulation precomputes per call.
+#[derive(Debug)]
+struct Split {
+    /// `[d_pose, heads * d_pose]`: `W_q,hᵀ W_k,h` of every head side by side.
+    pose_pose: Vec<f32>,
+    /// `[rows, heads * d_pose]`: `W_q,hᵀ k_h` of every key row.
+    key_pose: Vec<f32>,
+    /// `[d, d_pose]`: `W_k` transposed, to project each query's heads.
+    key_transposed: Vec<f32>,
+}
+
+impl Split {
+    fn new(inputs: &Inputs, weights: &PoseWeights, shape: Shape) -> Self {
+        let Shape {
+            d, heads, head, p, ..
+        } = shape;
+        let hp = heads * p;
+        let mut pose_pose = vec![0.0; p * hp];
+        for a in 0..p {
+            for h in 0..heads {
+                let wq = &weights.query[a * d + h * head..][..head];
+                for b in 0..p {
+                    let wk = &weights.key[b * d + h * head..][..head];
+                    pose_pose[a * hp + h * p + b] = dot(wq, wk);
+                }
+            }
+        }
+        let query_transposed = transpose(&weights.query, p, d);
+        let rows = inputs.keys.len() / d.max(1);
+        let mut key_pose = vec![0.0; rows * hp];
+        key_pose
+            .par_chunks_mut(hp * QUERIES_PER_TASK)
+            .zip(inputs.keys.par_chunks(d * QUERIES_PER_TASK))
+            .for_each(|(out, keys)| {
+                pulp::Arch::new().dispatch(KeyPoses {
+                    out,
+                    keys,
+                    transposed: &query_transposed,
+                    shape,
+                })
+            });
+        Self {
+            pose_pose,
+            key_pose,
+            key_transposed: transpose(&weights.key, p, d),
+        }
+    }
+}
+
+/// `W_qᵀ k` of a run of key rows, vectorised like [`Task`].
+struct KeyPoses<'a> {
+    out: &'a mut [f32],
+    keys: &'a [f32],
+    transposed: &'a [f32],
+    shape: Shape,
+}
+
+impl pulp::WithSimd for KeyPoses<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let hp = self.shape.heads * self.shape.p;
+        for (out, key) in self.out.chunks_mut(hp).zip(self.keys.chunks(self.shape.d)) {
+            project_heads(out, key, self.transposed, self.shape);
+        }
+    }
+}
+
+/// `out[h * p + a] = Σ_c w[a, h * head + c] x[h * head + c]`: `x`'s heads seen through a
+/// `[d_pose, d]` pose projection, given as its `[d, d_pose]` transpose (so that the loop runs
+/// along rows).
+#[inline(always)]
+fn project_heads(out: &mut [f32], x: &[f32], transposed: &[f32], shape: Shape) {
+    let Shape { head, p, .. } = shape;
+    out.fill(0.0);
+    for (c, &v) in x.iter().enumerate() {
+        let h = c / head;
+        axpy(&mut out[h * p..][..p], v, &transposed[c * p..][..p]);
+    }
+}
+
+/// A `[rows, columns]` row-major matrix transposed.
+fn transpose(m: &[f32], rows: usize, columns: usize) -> Vec<f32> {
+    let mut out = vec![0.0; m.len()];
+    for r in 0..rows {
+        for c in 0..columns {
+            out[c * rows + r] = m[r * columns + c];
+        }
+    }
+    out
+}
+
+/// The RoPE cosines and sines of every position a call uses.
+#[derive(Debug)]
+struct Angles {
+    /// Distinct positions, sorted.
+    positions: Vec<f32>,
+    /// `[positions, head / 2]`.
+    cos: Vec<f32>,
+    /// `[positions, head / 2]`.
+    sin: Vec<f32>,
+    half: usize,
+}
+
+impl Angles {
+    fn new(positions: &Positions, shape: Shape) -> Self {
+        let half = shape.head / 2;
+        let mut distinct: Vec<f32> = positions
+            .query
+            .iter()
+            .chain(&positions.key)
+            .copied()
+            .collect();
+        distinct.sort_by(f32::total_cmp);
+        distinct.dedup();
+        let inverse: Vec<f32> = (0..half)
+            .map(|i| 10000f32.powf(-(2.0 * i as f32) / shape.head as f32))
+            .collect();
+        let (mut cos, mut sin) = (Vec::new(), Vec::new());
+        for &position in &distinct {
+            for &f in &inverse {
+                let angle = position * f;
+                cos.push(angle.cos());
+                sin.push(angle.sin());
+            }
+        }
+        Self {
+            positions: distinct,
+            cos,
+            sin,
+            half,
+        }
+    }
+
+    /// Turns each head of `x` by `position` (the pairs are the two halves of a head).
+    #[inline(always)]
+    fn rotate(&self, x: &mut [f32], position: f32, shape: Shape) {
+        let at = self
+            .positions
+            .binary_search_by(|p| p.total_cmp(&position))
+            .unwrap_or(0);
+        let half = self.half;
+        let (cos, sin) = (
+            &self.cos[at * half..][..half],
+            &self.sin[at * half..][..half],
+        );
+        for h in x.chunks_mut(shape.head).take(shape.heads) {
+            let (a, b) = h.split_at_mut(half);
+            for c in 0..half {
+                let (x0, x1) = (a[c], b[c]);
+                a[c] = x0 * cos[c] - x1 * sin[c];
+                b[c] = x0 * sin[c] + x1 * cos[c];
+            }
+        }
+    }
+}
+
+/// Per-task scratch rows, reused query after query.
+struct Scratch {
+    /// `[k, heads]` logits, then weights.
+    logits: Vec<f32>,
+    /// `[heads * d_pose]`: `W_kᵀ q`.
+    query_pose: Vec<f32>,
+    /// `[heads * d_pose]`: the per-pair pose row.
+    pair: Vec<f32>,
+    /// `[d]` each: pose-projected query and key of a rotary pair.
+    query: Vec<f32>,
+    key: Vec<f32>,
+}
+
+impl Scratch {
+    #[inline(always)]
+    fn new(shape: Shape) -> Self {
+        let hp = shape.heads * shape.p;
+        Self {
+            logits: vec![0.0; shape.k * shape.heads],
+            query_pose: vec![0.0; hp],
+            pair: vec![0.0; hp],
+            query: vec![0.0; shape.d],
+            key: vec![0.0; shape.d],
+        }
+    }
+}
+
+/// One query of a call.
+struct Query<'a> {
+    i: usize,
+    inputs: &'a Inputs<'a>,
+    weights: &'a PoseWeights,
+    shape: Shape,
+}
+
+impl Query<'_> {
+    #[inline(always)]
+    fn q(&self) -> &[f32] {
+        &self.inputs.queries[self.i * self.shape.d..][..self.shape.d]
+    }
+
+    /// The slot's key row, if it is a real neighbour.
+    #[inline(always)]
+    fn neighbor(&self, s: usize) -> Option<usize> {
+        let at = self.i * self.shape.k + s;
+        self.inputs.slots.mask[at].then(|| self.inputs.slots.index[at])
+    }
+
+    #[inline(always)]
+    fn poses(&self, s: usize) -> (&[f32], &[f32]) {
+        let p = self.shape.p;
+        let at = (self.i * self.shape.k + s) * p;
+        let slots = self.inputs.slots;
+        (&slots.pose_query[at..][..p], &slots.pose_key[at..][..p])
+    }
+
+    #[inline(always)]
+    fn logits_split(&self, split: &Split, scratch: &mut Scratch) {
+        let Shape {
+            d,
+            heads,
+            head,
+            p,
+            k,
+            scale,
+        } = self.shape;
+        let hp = heads * p;
+        let q = self.q();
+        project_heads(
+            &mut scratch.query_pose,
+            q,
+            &split.key_transposed,
+            self.shape,
+        );
+        for s in 0..k {
+            let Some(j) = self.neighbor(s) else { continue };
+            let (pq, pk) = self.poses(s);
+            let pair = &mut scratch.pair[..hp];
+            pair.copy_from_slice(&scratch.query_pose);
+            for (a, &x) in pq.iter().enumerate() {
+                axpy(pair, x, &split.pose_pose[a * hp..][..hp]);
+            }
+            let key = &self.inputs.keys[j * d..][..d];
+            let key_pose = &split.key_pose[j * hp..][..hp];
+            for h in 0..heads {
+                let token = dot(&q[h * head..][..head], &key[h * head..][..head]);
+                let poses = dot(pq, &key_pose[h * p..][..p]) + dot(&pair[h * p..][..p], pk);
+                scratch.logits[s * heads + h] = (token + poses) * scale;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn logits_rotary(&self, angles: &Angles, scratch: &mut Scratch) {
+        let Shape {
+            d,
+            heads,
+            head,
+            k,
+            scale,
+            ..
+        } = self.shape;
+        let Some(positions) = self.inputs.rotary else {
+            return;
+        };
+        let weights = self.weights;
+        for s in 0..k {
+            let Some(j) = self.neighbor(s) else { continue };
+            let (pq, pk) = self.poses(s);
+            scratch.query.copy_from_slice(self.q());
+            scratch.key.copy_from_slice(&self.inputs.keys[j * d..][..d]);
+            for (a, (&x, &y)) in pq.iter().zip(pk).enumerate() {
+                axpy(&mut scratch.query, x, &weights.query[a * d..][..d]);
+                axpy(&mut scratch.key, y, &weights.key[a * d..][..d]);
+            }
+            angles.rotate(&mut scratch.query, positions.query[self.i], self.shape);
+            angles.rotate(&mut scratch.key, positions.key[self.i * k + s], self.shape);
+            for h in 0..heads {
+                let logit = dot(
+                    &scratch.query[h * head..][..head],
+                    &scratch.key[h * head..][..head],
+                );
+                scratch.logits[s * heads + h] = logit * scale;
+            }
+        }
+    }
+
+    /// Softmax over the real neighbours per head, then the weighted values into `row`.
+    #[inline(always)]
+    fn mix(&self, row: &mut [f32], scratch: &mut Scratch) {
+        let Shape {
+            d,
+            heads,
+            head,
+            p,
+            k,
+            ..
+        } = self.shape;
+        for h in 0..heads {
+            let mut max = f32::NEG_INFINITY;
+            for s in 0..k {
+                if self.neighbor(s).is_some() {
+                    max = max.max(scratch.logits[s * heads + h]);
+                }
+            }
+            let mut total = 0.0;
+            for s in 0..k {
+                let w = if self.neighbor(s).is_some() {
+                    (scratch.logits[s * heads + h] - max).exp()
+                } else {
+                    0.0
+                };
+                scratch.logits[s * heads + h] = w;
+                total += w;
+            }
+            if total > 0.0 {
+                for s in 0..k {
+                    scratch.logits[s * heads + h] /= total;
+                }
+            }
+        }
+        // `Σ_s w_s p_k,s` per head, then through `W_v`.
+        let weighted_pose = &mut scratch.pair[..heads * p];
+        weighted_pose.fill(0.0);
+        for s in 0..k {
+            let Some(j) = self.neighbor(s) else { continue };
+            let (_, pk) = self.poses(s);
+            let value = &self.inputs.values[j * d..][..d];
+            for h in 0..heads {
+                let w = scratch.logits[s * heads + h];
+                axpy(&mut row[h * head..][..head], w, &value[h * head..][..head]);
+                axpy(&mut weighted_pose[h * p..][..p], w, pk);
+            }
+        }
+        for h in 0..heads {
+            for b in 0..p {
+                let z = weighted_pose[h * p + b];
+                axpy(
+                    &mut row[h * head..][..head],
+                    z,
+                    &self.weights.value[b * d + h * head..][..head],
+                );
+            }
+        }
+    }
+}
+
+/// `out += a x`.
+#[inline(always)]
+fn axpy(out: &mut [f32], a: f32, x: &[f32]) {
+    for (o, &v) in out.iter_mut().zip(x) {
+        *o += a * v;
+    }
+}
+
+/// `x · y`, with lanes of partial sums so that it vectorises.
+#[inline(always)]
+fn dot(x: &[f32], y: &[f32]) -> f32 {
+    const LANES: usize = 16;
+    let mut lanes = [0f32; LANES];
+    let (xc, yc) = (x.chunks_exact(LANES), y.chunks_exact(LANES));
+    let tail: f32 = xc
+        .remainder()
+        .iter()
+        .zip(yc.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (a, b) in xc.zip(yc) {
+        for l in 0..LANES {
+            lanes[l] += a[l] * b[l];
+        }
+    }
+    // A tree of halvings, which vectorises, not a chain of scalar adds.
+    let mut width = LANES / 2;
+    while width > 0 {
+        for l in 0..width {
+            lanes[l] += lanes[l + width];
+        }
+        width /= 2;
+    }
+    lanes[0] + tail
+}
