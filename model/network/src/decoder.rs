@@ -14,7 +14,7 @@ use burn::{
 };
 
 use super::{
-    attention::{KeyValues, Neighbors, RelativeAttention, RelativeAttentionConfig, Rotary},
+    attention::{KeyValues, Neighbors, RelativeAttention, RelativeAttentionConfig, Rotary, Table},
     mlp::{Mlp, MlpConfig},
 };
 use amp_scene::config::AmpConfig;
@@ -58,26 +58,22 @@ impl ContextKeyValues {
         }
     }
 
-    /// One row of zeros in every table.
-    pub(crate) fn zeros(hidden: usize, device: &Device) -> Self {
-        let zeros = || KeyValues {
-            key: Tensor::zeros([1, hidden], device),
-            value: Tensor::zeros([1, hidden], device),
-        };
-        Self {
-            map: zeros(),
-            agents: zeros(),
+    /// The tables as a layer reads them.
+    pub(crate) fn tables(&self) -> ContextTables<'_> {
+        ContextTables {
+            map: Table::Tensors(&self.map),
+            agents: Table::Tensors(&self.agents),
         }
     }
+}
 
-    /// The tables of `parts`, one after the other.
-    pub(crate) fn cat(parts: Vec<Self>) -> Self {
-        let (map, agents) = parts.into_iter().map(|p| (p.map, p.agents)).unzip();
-        Self {
-            map: KeyValues::cat(map),
-            agents: KeyValues::cat(agents),
-        }
-    }
+/// One layer's projected context, as its cross-attentions read it.
+#[derive(Clone, Debug)]
+pub(crate) struct ContextTables<'a> {
+    /// For the map cross-attention.
+    pub map: Table<'a>,
+    /// For the non-focal agent cross-attention.
+    pub agents: Table<'a>,
 }
 
 /// One decoder layer.
@@ -132,8 +128,8 @@ impl DecoderLayer {
     pub(crate) fn forward(
         &self,
         x: Tensor<2>,
-        context: &ContextKeyValues,
-        temporal: &KeyValues,
+        context: &ContextTables,
+        temporal: &Table,
         neighbors: &DecoderNeighbors,
     ) -> Tensor<2> {
         let tpe = || Some(neighbors.temporal_embedding.clone());

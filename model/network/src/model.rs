@@ -4,9 +4,9 @@
 use burn::{module::Param, nn::Initializer, prelude::*};
 
 use super::{
-    attention::KeyValues,
+    attention::{Arena, HostTable, KeyValues, Table},
     context_batch::ContextBatch,
-    decoder::{ContextKeyValues, DecoderLayer, DecoderNeighbors},
+    decoder::{ContextKeyValues, ContextTables, DecoderLayer, DecoderNeighbors},
     detokenizer::{Anchors, Detokenizer},
     encoder::ContextEncoder,
     int_tensor,
@@ -157,22 +157,32 @@ impl AmpNetwork {
             .collect()
     }
 
-    /// Runs the decoder stack over `queries` against the layers' projections of the context
-    /// table. `temporal_table(layer, own)` gives the projected table the temporal lists of that
-    /// layer point into, given the queries' own projection `own` at that layer.
+    /// Runs the decoder stack over `queries` against the layers' context tables. The temporal
+    /// lists of a layer point into `cached[layer]` followed by the queries' own projection at
+    /// that layer, or, without `cached`, into the queries' own projection alone.
     pub(crate) fn decode(
         &self,
         queries: Tensor<2>,
-        context: &[ContextKeyValues],
+        context: &[ContextTables<'_>],
         neighbors: &DecoderNeighbors,
-        temporal_table: impl Fn(usize, &KeyValues) -> KeyValues,
+        cached: Option<&[HostTable<'_>]>,
     ) -> DecoderOutput {
         let mut x = queries;
         let mut temporal = Vec::with_capacity(self.decoder.len());
         for (l, (layer, context)) in self.decoder.iter().zip(context).enumerate() {
             let own = layer.temporal_key_values(x.clone());
-            let table = temporal_table(l, &own);
-            x = layer.forward(x, context, &table, neighbors);
+            x = match cached {
+                None => layer.forward(x, context, &Table::Tensors(&own), neighbors),
+                Some(cached) => {
+                    let arena = Arena::of(&own, 0);
+                    let mut table = cached
+                        .get(l)
+                        .cloned()
+                        .unwrap_or_else(|| HostTable::new(self.config.hidden));
+                    table.push(arena.view());
+                    layer.forward(x, context, &Table::Host(table), neighbors)
+                }
+            };
             temporal.push(own);
         }
         DecoderOutput {

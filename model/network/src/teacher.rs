@@ -125,7 +125,8 @@ impl AmpNetwork {
         let x = self.agent_tokens(&states, &mask, device);
         let neighbors = self.neighbors(&lists, device);
         let context = self.context_key_values(table);
-        let out = self.decode(x, &context, &neighbors, |_, own| own.clone());
+        let tables: Vec<_> = context.iter().map(|c| c.tables()).collect();
+        let out = self.decode(x, &tables, &neighbors, None);
         let rows = int_tensor(&predicting_rows, device);
         let features = out.features.select(0, rows);
         let types: Vec<usize> = predicting

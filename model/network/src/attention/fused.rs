@@ -14,6 +14,8 @@
 
 use rayon::prelude::*;
 
+use super::table::HostTable;
+
 /// Queries handled by one parallel task: enough to amortise the task, few enough to spread.
 const QUERIES_PER_TASK: usize = 16;
 
@@ -24,10 +26,8 @@ pub(crate) struct Inputs<'a> {
     pub heads: usize,
     /// `[n, d]`: projected queries, bias and temporal embedding included.
     pub queries: &'a [f32],
-    /// `[rows, d]`: the token parts of the keys.
-    pub keys: &'a [f32],
-    /// `[rows, d]`: the token parts of the values.
-    pub values: &'a [f32],
+    /// The token parts of the keys and values.
+    pub table: &'a HostTable<'a>,
     /// The neighbour lists.
     pub slots: &'a Slots,
     /// RoPE positions, for temporal attention.
@@ -187,19 +187,23 @@ impl Split {
             }
         }
         let query_transposed = transpose(&weights.query, p, d);
-        let rows = inputs.keys.len() / d.max(1);
-        let mut key_pose = vec![0.0; rows * hp];
-        key_pose
-            .par_chunks_mut(hp * QUERIES_PER_TASK)
-            .zip(inputs.keys.par_chunks(d * QUERIES_PER_TASK))
-            .for_each(|(out, keys)| {
-                pulp::Arch::new().dispatch(KeyPoses {
-                    out,
-                    keys,
-                    transposed: &query_transposed,
-                    shape,
-                })
-            });
+        let table = inputs.table;
+        let mut key_pose = vec![0.0; table.rows() * hp];
+        let mut rest = key_pose.as_mut_slice();
+        for part in table.parts() {
+            let (out, tail) = rest.split_at_mut(part.key.len() / d.max(1) * hp);
+            rest = tail;
+            out.par_chunks_mut(hp * QUERIES_PER_TASK)
+                .zip(part.key.par_chunks(d * QUERIES_PER_TASK))
+                .for_each(|(out, keys)| {
+                    pulp::Arch::new().dispatch(KeyPoses {
+                        out,
+                        keys,
+                        transposed: &query_transposed,
+                        shape,
+                    })
+                });
+        }
         Self {
             pose_pose,
             key_pose,
@@ -376,12 +380,12 @@ impl Query<'_> {
     #[inline(always)]
     fn logits_split(&self, split: &Split, scratch: &mut Scratch) {
         let Shape {
-            d,
             heads,
             head,
             p,
             k,
             scale,
+            ..
         } = self.shape;
         let hp = heads * p;
         let q = self.q();
@@ -399,7 +403,7 @@ impl Query<'_> {
             for (a, &x) in pq.iter().enumerate() {
                 axpy(pair, x, &split.pose_pose[a * hp..][..hp]);
             }
-            let key = &self.inputs.keys[j * d..][..d];
+            let (key, _) = self.inputs.table.row(j);
             let key_pose = &split.key_pose[j * hp..][..hp];
             for h in 0..heads {
                 let token = dot(&q[h * head..][..head], &key[h * head..][..head]);
@@ -427,7 +431,7 @@ impl Query<'_> {
             let Some(j) = self.neighbor(s) else { continue };
             let (pq, pk) = self.poses(s);
             scratch.query.copy_from_slice(self.q());
-            scratch.key.copy_from_slice(&self.inputs.keys[j * d..][..d]);
+            scratch.key.copy_from_slice(self.inputs.table.row(j).0);
             for (a, (&x, &y)) in pq.iter().zip(pk).enumerate() {
                 axpy(&mut scratch.query, x, &weights.query[a * d..][..d]);
                 axpy(&mut scratch.key, y, &weights.key[a * d..][..d]);
@@ -484,7 +488,7 @@ impl Query<'_> {
         for s in 0..k {
             let Some(j) = self.neighbor(s) else { continue };
             let (_, pk) = self.poses(s);
-            let value = &self.inputs.values[j * d..][..d];
+            let (_, value) = self.inputs.table.row(j);
             for h in 0..heads {
                 let w = scratch.logits[s * heads + h];
                 axpy(&mut row[h * head..][..head], w, &value[h * head..][..head]);

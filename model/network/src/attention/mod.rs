@@ -10,6 +10,7 @@
 //! (training), and a fused host pass ([`fused`]) for lists built off an autodiff device.
 
 mod fused;
+mod table;
 
 use std::sync::Arc;
 
@@ -20,6 +21,16 @@ use burn::{
 };
 
 pub(crate) use fused::{Positions, Slots};
+pub(crate) use table::{Arena, HostTable};
+
+/// A projected key table as an attention reads it.
+#[derive(Clone, Debug)]
+pub(crate) enum Table<'a> {
+    /// Tensors (training, and tables projected within the same forward).
+    Tensors(&'a KeyValues),
+    /// Rows on the host, read in place (the inference engine's caches).
+    Host(HostTable<'a>),
+}
 
 /// Shape of a [`RelativeAttention`].
 #[derive(Config, Debug)]
@@ -144,21 +155,6 @@ impl KeyValues {
             value: self.value.clone().slice_dim(0, range),
         }
     }
-
-    /// The tables of `parts`, one after the other (a single part is returned as it is, not
-    /// copied).
-    pub(crate) fn cat(mut parts: Vec<Self>) -> Self {
-        if parts.len() == 1
-            && let Some(only) = parts.pop()
-        {
-            return only;
-        }
-        let (key, value) = parts.into_iter().map(|p| (p.key, p.value)).unzip();
-        Self {
-            key: Tensor::cat(key, 0),
-            value: Tensor::cat(value, 0),
-        }
-    }
 }
 
 impl RelativeAttention {
@@ -183,7 +179,13 @@ impl RelativeAttention {
         rotary: Option<&Rotary>,
     ) -> Tensor<2> {
         let table = self.key_values(keys);
-        self.attend(queries, query_bias, &table, neighbors, rotary)
+        self.attend(
+            queries,
+            query_bias,
+            &Table::Tensors(&table),
+            neighbors,
+            rotary,
+        )
     }
 
     /// [`Self::forward`] over a table whose token parts are already projected.
@@ -191,7 +193,7 @@ impl RelativeAttention {
         &self,
         queries: Tensor<2>,
         query_bias: Option<Tensor<2>>,
-        table: &KeyValues,
+        table: &Table,
         neighbors: &Neighbors,
         rotary: Option<&Rotary>,
     ) -> Tensor<2> {
@@ -199,12 +201,26 @@ impl RelativeAttention {
         if let Some(bias) = query_bias {
             q = q + bias;
         }
-        let mixed = match (&neighbors.host, rotary.map(|r| &r.host)) {
-            (Some(slots), None) => self.mix_fused(q, table, slots, None),
-            (Some(slots), Some(Some(positions))) => {
-                self.mix_fused(q, table, slots, Some(positions))
+        let fused = match (&neighbors.host, rotary.map(|r| &r.host)) {
+            (Some(slots), None) => Some((slots, None)),
+            (Some(slots), Some(Some(positions))) => Some((slots, Some(positions.as_ref()))),
+            _ => None,
+        };
+        let mixed = match (fused, table) {
+            (Some((slots, positions)), Table::Host(rows)) => {
+                self.mix_fused(q, rows, slots, positions)
             }
-            _ => self.mix(q, table, neighbors, rotary),
+            (Some((slots, positions)), Table::Tensors(tensors)) => {
+                let arena = Arena::of(tensors, 0);
+                let mut rows = HostTable::new(q.dims()[1]);
+                rows.push(arena.view());
+                self.mix_fused(q, &rows, slots, positions)
+            }
+            (None, Table::Tensors(tensors)) => self.mix(q, tensors, neighbors, rotary),
+            (None, Table::Host(rows)) => {
+                let tensors = rows.to_tensors(&q.device());
+                self.mix(q, &tensors, neighbors, rotary)
+            }
         };
         self.output.forward(mixed)
     }
@@ -251,7 +267,7 @@ impl RelativeAttention {
     fn mix_fused(
         &self,
         q: Tensor<2>,
-        table: &KeyValues,
+        table: &HostTable,
         slots: &Slots,
         positions: Option<&Positions>,
     ) -> Tensor<2> {
@@ -266,8 +282,7 @@ impl RelativeAttention {
             &fused::Inputs {
                 heads: self.heads,
                 queries: &host(q),
-                keys: &host(table.key.clone()),
-                values: &host(table.value.clone()),
+                table,
                 slots,
                 rotary: positions,
             },

@@ -10,6 +10,7 @@ use super::{
     state::{LayerCache, SceneState, Sequence, StepOutput, softmax},
 };
 use crate::{
+    attention::Arena,
     detokenizer::Anchors,
     int_tensor,
     observed::push_observed,
@@ -107,7 +108,8 @@ impl Engine<'_> {
         let x = network.agent_tokens(&states, &mask, device);
         let neighbors = network.neighbors(&lists, device);
         let context = network.context_key_values(table);
-        let out = network.decode(x, &context, &neighbors, |_, own| own.clone());
+        let tables: Vec<_> = context.iter().map(|c| c.tables()).collect();
+        let out = network.decode(x, &tables, &neighbors, None);
 
         // Every mode is scored on the last observed token of each focal agent; the best
         // `decode_modes` of them are decoded.
@@ -166,17 +168,23 @@ impl Engine<'_> {
             let start = firsts[s];
             let count = scene.focal.len() * config.history_tokens;
             let context_rows = offsets[s]..offsets[s] + contexts[s].poses.len();
+            let per_agent = request.modes_of(modes);
+            let horizon = request.horizon.clamp(1, config.future_tokens);
+            let future_rows = scene.focal.len() * per_agent * horizon;
             let cache = out
                 .temporal
                 .iter()
                 .zip(&context)
-                .map(|(own, context)| LayerCache {
-                    context: context.rows(context_rows.clone()),
-                    temporal: own.rows(start..start + count),
-                    observed: count,
+                .map(|(own, context)| {
+                    let context = context.rows(context_rows.clone());
+                    LayerCache {
+                        map: Arena::of(&context.map, 0),
+                        agents: Arena::of(&context.agents, 0),
+                        temporal: Arena::of(&own.rows(start..start + count), future_rows),
+                        observed: count,
+                    }
                 })
                 .collect();
-            let per_agent = request.modes_of(modes);
             let mut sequences = Vec::with_capacity(scene.focal.len() * per_agent);
             for (a, focal) in scene.focal.iter().enumerate() {
                 let frame = rows.agent_keys(a).last().map_or(focal.current, |k| k.pose);
@@ -211,7 +219,7 @@ impl Engine<'_> {
                 cache,
                 sequences,
                 per_agent,
-                horizon: request.horizon.clamp(1, config.future_tokens),
+                horizon,
             };
             let first = state.step_output(steps);
             results.push((state, first));

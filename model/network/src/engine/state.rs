@@ -1,8 +1,7 @@
 //! What the engine keeps per scene between steps, and what each step hands back.
 
 use crate::{
-    attention::KeyValues,
-    decoder::ContextKeyValues,
+    attention::Arena,
     queries::{Key, SceneContext},
 };
 use amp_scene::{
@@ -10,17 +9,19 @@ use amp_scene::{
     trajectory::nms,
 };
 
-/// One decoder layer's cache for a scene: its context projected for the cross-attentions,
-/// and the temporal attention's projection of every token so far. Each token is projected
-/// once, when it is produced, and the table grows by one block per step, so a step that
-/// splits the scene over several chunks reads one table instead of assembling it per chunk.
+/// One decoder layer's cache for a scene, on the host: its context projected for the
+/// cross-attentions, and the temporal attention's projection of every token so far. Each token
+/// is projected once, when it is produced, into an arena reserved at admission for the whole
+/// decode; a step reads the arenas in place, however many chunks it splits the scene over.
 #[derive(Clone, Debug)]
 pub(super) struct LayerCache {
-    /// The scene's context table, projected (`[context rows, hidden]` each).
-    pub context: ContextKeyValues,
+    /// The scene's context table projected for the map cross-attention.
+    pub map: Arena,
+    /// The same for the non-focal agent cross-attention.
+    pub agents: Arena,
     /// The observed tokens (`focal agents * history_tokens` rows, once per agent), then per
     /// decoded future token one row per sequence.
-    pub temporal: KeyValues,
+    pub temporal: Arena,
     /// How many leading rows of `temporal` are observed tokens.
     pub observed: usize,
 }
@@ -130,7 +131,7 @@ impl SceneState {
     pub fn future_cache_rows(&self, layer: usize) -> usize {
         self.cache
             .get(layer)
-            .map_or(0, |c| c.temporal.key.dims()[0] - c.observed)
+            .map_or(0, |c| c.temporal.rows() - c.observed)
     }
 
     /// The long-term prediction (scene frame) that agent `agent`'s mode `mode` made at chunk

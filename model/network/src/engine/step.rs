@@ -9,8 +9,8 @@ use super::{
     state::{SceneState, StepOutput},
 };
 use crate::{
-    attention::KeyValues,
-    decoder::ContextKeyValues,
+    attention::{Arena, HostTable, Table},
+    decoder::ContextTables,
     detokenizer::Anchors,
     int_tensor,
     queries::{Key, QueryLists, context_offsets},
@@ -67,24 +67,15 @@ impl Engine<'_> {
             .collect::<Result<_, _>>()?;
 
         // Each scene's new temporal projections, its pieces' rows in sequence order.
-        let mut own: Vec<Vec<Vec<KeyValues>>> =
-            vec![vec![Vec::new(); config.decoder_layers]; active.len()];
         for (pieces, chunk) in plan.iter().zip(&decoded) {
             let mut row = 0;
             for piece in pieces {
                 let rows = row..row + piece.sequences.len();
-                for (l, layer) in chunk.temporal.iter().enumerate() {
-                    own[piece.scene][l].push(layer.rows(rows.clone()));
+                let cache = &mut scenes[active[piece.scene]].cache;
+                for (layer, own) in cache.iter_mut().zip(&chunk.temporal) {
+                    layer.temporal.extend(own, rows.clone());
                 }
                 row = rows.end;
-            }
-        }
-        for (i, &s) in active.iter().enumerate() {
-            for (l, parts) in std::mem::take(&mut own[i]).into_iter().enumerate() {
-                let cache = &mut scenes[s].cache[l];
-                let mut table = vec![cache.temporal.clone()];
-                table.extend(parts);
-                cache.temporal = KeyValues::cat(table);
             }
         }
 
@@ -208,36 +199,38 @@ impl Engine<'_> {
 
         let x = network.agent_tokens(&states, &mask, device);
         let neighbors = network.neighbors(&lists, device);
-        // Per layer, the member scenes' projected contexts (one zero row when they have none,
-        // so that padding slots, which point at row 0, always point somewhere) and their
-        // temporal tables. A chunk of one scene reads that scene's tables as they are.
+        // Per layer, the member scenes' tables read in place: their projected contexts (one
+        // zero row when none has any, so that padding slots, which point at row 0, always point
+        // somewhere) and their temporal caches.
+        let zero = Arena::zeros(1, config.hidden);
         let no_context = contexts.iter().all(|c| c.poses.is_empty());
-        let context: Vec<ContextKeyValues> = (0..config.decoder_layers)
+        let hidden = config.hidden;
+        let context: Vec<ContextTables> = (0..config.decoder_layers)
             .map(|l| {
-                if no_context {
-                    return ContextKeyValues::zeros(config.hidden, device);
+                let caches = || members.iter().map(|&s| &scenes[s].cache[l]);
+                let (map, agents) = if no_context {
+                    (end_to_end([&zero], hidden), end_to_end([&zero], hidden))
+                } else {
+                    (
+                        end_to_end(caches().map(|c| &c.map), hidden),
+                        end_to_end(caches().map(|c| &c.agents), hidden),
+                    )
+                };
+                ContextTables {
+                    map: Table::Host(map),
+                    agents: Table::Host(agents),
                 }
-                ContextKeyValues::cat(
-                    members
-                        .iter()
-                        .map(|&s| scenes[s].cache[l].context.clone())
-                        .collect(),
-                )
             })
             .collect();
-        let cached: Vec<KeyValues> = (0..config.decoder_layers)
+        let cached: Vec<HostTable> = (0..config.decoder_layers)
             .map(|l| {
-                KeyValues::cat(
-                    members
-                        .iter()
-                        .map(|&s| scenes[s].cache[l].temporal.clone())
-                        .collect(),
+                end_to_end(
+                    members.iter().map(|&s| &scenes[s].cache[l].temporal),
+                    hidden,
                 )
             })
             .collect();
-        let out = network.decode(x, &context, &neighbors, |l, own| {
-            KeyValues::cat(vec![cached[l].clone(), own.clone()])
-        });
+        let out = network.decode(x, &context, &neighbors, Some(&cached));
         let decoded = network.detokenizer().decode(
             out.features,
             int_tensor(&types, device),
@@ -247,9 +240,18 @@ impl Engine<'_> {
             short: values(decoded.short)?,
             long: values(decoded.long)?,
             frames,
-            temporal: out.temporal,
+            temporal: out.temporal.iter().map(|own| Arena::of(own, 0)).collect(),
         })
     }
+}
+
+/// `parts` laid end to end as one table, read in place.
+fn end_to_end<'a>(parts: impl IntoIterator<Item = &'a Arena>, width: usize) -> HostTable<'a> {
+    let mut table = HostTable::new(width);
+    for part in parts {
+        table.push(part.view());
+    }
+    table
 }
 
 /// What one chunk's forward produced, its pieces' sequences in order.
@@ -261,5 +263,5 @@ struct Chunk {
     /// Each sequence's new token frame.
     frames: Vec<Pose>,
     /// Per layer, the new tokens' temporal projections.
-    temporal: Vec<KeyValues>,
+    temporal: Vec<Arena>,
 }

@@ -11,7 +11,8 @@ mod sweep;
 use std::{path::PathBuf, time::Duration};
 
 use amp_client::{Client, request_from_scenario};
-use amp_womd::read_scenarios;
+use amp_proto::amp::v1 as api;
+use amp_womd::{pb, read_scenarios};
 use anyhow::{Context, bail};
 
 use drive::{Load, Stop};
@@ -53,6 +54,17 @@ pub(crate) struct LoadArgs {
     /// Where the sweep writes its table and plot.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Future tokens each request decodes (0.5 s each), 1 to 16; the server's default when
+    /// absent. A simulator's tick asks for a few (4: 2 s).
+    #[arg(long)]
+    horizon_tokens: Option<u32>,
+    /// Focal agents per request: the first N of each scenario's tracks to predict (all of them
+    /// when absent, and when a scenario has fewer). A simulator's tick has 1 to 4.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    focal: Option<u32>,
+    /// Goal modes decoded per focal agent; the server's default when absent.
+    #[arg(long)]
+    decode_modes: Option<u32>,
 }
 
 impl LoadArgs {
@@ -66,6 +78,28 @@ impl LoadArgs {
             (Some(s), _) => Ok(Stop::After(Duration::from_secs_f64(s))),
             (None, None) => Ok(Stop::After(Duration::from_secs(10))),
         }
+    }
+
+    /// The options every request carries; `None` (the server's defaults) when none is set.
+    fn options(&self) -> Option<api::PredictOptions> {
+        (self.horizon_tokens.is_some() || self.decode_modes.is_some()).then(|| {
+            api::PredictOptions {
+                horizon_tokens: self.horizon_tokens,
+                decode_modes: self.decode_modes,
+                ..Default::default()
+            }
+        })
+    }
+
+    /// The request for one scenario, its focal agents cut to `--focal`.
+    fn request(&self, scenario: &pb::Scenario) -> anyhow::Result<api::PredictRequest> {
+        let mut request = request_from_scenario(scenario, self.options())?;
+        if let (Some(focal), Some(scene)) = (self.focal, request.scene.as_mut()) {
+            scene
+                .focal_agent_ids
+                .truncate(usize::try_from(focal).unwrap_or(usize::MAX));
+        }
+        Ok(request)
     }
 
     fn latency_target(&self) -> anyhow::Result<Duration> {
@@ -94,7 +128,7 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs) -> anyhow::Result<()> 
     let requests = scenarios
         .iter()
         .step_by(usize::try_from(args.every).unwrap_or(usize::MAX))
-        .map(|scenario| request_from_scenario(scenario, None))
+        .map(|scenario| args.request(scenario))
         .collect::<Result<Vec<_>, _>>()?;
     if requests.is_empty() {
         bail!("{} holds no scenarios", args.scenarios.display());
