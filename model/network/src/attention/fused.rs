@@ -187,23 +187,29 @@ impl Split {
             }
         }
         let query_transposed = transpose(&weights.query, p, d);
+        // Only the rows some query attends to: a few sequences of one agent read a small part
+        // of a scene's context.
         let table = inputs.table;
-        let mut key_pose = vec![0.0; table.rows() * hp];
-        let mut rest = key_pose.as_mut_slice();
-        for part in table.parts() {
-            let (out, tail) = rest.split_at_mut(part.key.len() / d.max(1) * hp);
-            rest = tail;
-            out.par_chunks_mut(hp * QUERIES_PER_TASK)
-                .zip(part.key.par_chunks(d * QUERIES_PER_TASK))
-                .for_each(|(out, keys)| {
-                    pulp::Arch::new().dispatch(KeyPoses {
-                        out,
-                        keys,
-                        transposed: &query_transposed,
-                        shape,
-                    })
-                });
+        let mut needed = vec![false; table.rows()];
+        for (&row, &real) in inputs.slots.index.iter().zip(&inputs.slots.mask) {
+            if real && let Some(flag) = needed.get_mut(row) {
+                *flag = true;
+            }
         }
+        let mut key_pose = vec![0.0; table.rows() * hp];
+        key_pose
+            .par_chunks_mut(hp * QUERIES_PER_TASK)
+            .enumerate()
+            .for_each(|(task, out)| {
+                pulp::Arch::new().dispatch(KeyPoses {
+                    first: task * QUERIES_PER_TASK,
+                    out,
+                    needed: &needed,
+                    table,
+                    transposed: &query_transposed,
+                    shape,
+                })
+            });
         Self {
             pose_pose,
             key_pose,
@@ -212,10 +218,12 @@ impl Split {
     }
 }
 
-/// `W_qᵀ k` of a run of key rows, vectorised like [`Task`].
+/// `W_qᵀ k` of a run of key rows (those that are needed), vectorised like [`Task`].
 struct KeyPoses<'a> {
+    first: usize,
     out: &'a mut [f32],
-    keys: &'a [f32],
+    needed: &'a [bool],
+    table: &'a HostTable<'a>,
     transposed: &'a [f32],
     shape: Shape,
 }
@@ -226,8 +234,11 @@ impl pulp::WithSimd for KeyPoses<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
         let hp = self.shape.heads * self.shape.p;
-        for (out, key) in self.out.chunks_mut(hp).zip(self.keys.chunks(self.shape.d)) {
-            project_heads(out, key, self.transposed, self.shape);
+        for (r, out) in self.out.chunks_mut(hp).enumerate() {
+            let row = self.first + r;
+            if self.needed[row] {
+                project_heads(out, self.table.row(row).0, self.transposed, self.shape);
+            }
         }
     }
 }

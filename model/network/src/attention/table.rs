@@ -60,11 +60,6 @@ impl<'a> HostTable<'a> {
         )
     }
 
-    /// The parts in order.
-    pub(crate) fn parts(&self) -> &[HostRows<'a>] {
-        &self.parts
-    }
-
     /// The whole table as tensors on `device` (for a forward that gradients flow through).
     pub(crate) fn to_tensors(&self, device: &Device) -> KeyValues {
         let gather = |of: fn(&HostRows<'a>) -> &'a [f32]| {
