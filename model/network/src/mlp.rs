@@ -7,6 +7,10 @@ use burn::{
     nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, Relu},
     prelude::*,
 };
+use rayon::prelude::*;
+
+/// Rows per block below which an inference forward is not split across cores.
+const PARALLEL_ROWS: usize = 1024;
 
 /// Shape of an [`Mlp`].
 #[derive(Config, Debug)]
@@ -52,17 +56,67 @@ impl MlpConfig {
 impl Mlp {
     /// # Shapes
     /// - `x`: `[..., d_input]` -> `[..., d_output]`
+    ///
+    /// Off autodiff (inference, where BatchNorm uses its running statistics and rows are
+    /// independent) a large input is split into one block of rows per core: burn-flex runs
+    /// each of these matrix products on one thread, and a single scene's encoder and pose
+    /// encodings would otherwise leave the other cores idle.
     pub(crate) fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         let dims = x.dims();
         let width = dims[D - 1];
         let rows = dims[..D - 1].iter().product::<usize>();
-        let mut h: Tensor<2> = x.reshape([rows, width]);
-        for (linear, norm) in self.hidden.iter().zip(&self.norms) {
-            h = self.activation.forward(norm.forward(linear.forward(h)));
-        }
-        let h = self.output.forward(h);
+        let h: Tensor<2> = x.reshape([rows, width]);
+        let parts = (rows / PARALLEL_ROWS).min(rayon::current_num_threads());
+        let h = if parts > 1 && !h.device().is_autodiff() {
+            let size = rows.div_ceil(parts);
+            let blocks: Vec<Tensor<2>> = (0..parts)
+                .into_par_iter()
+                .map(|p| self.layers(h.clone().slice_dim(0, p * size..((p + 1) * size).min(rows))))
+                .collect();
+            Tensor::cat(blocks, 0)
+        } else {
+            self.layers(h)
+        };
         let mut out = dims;
         out[D - 1] = h.dims()[1];
         h.reshape(out)
+    }
+
+    /// The layers over `[rows, d_input]`.
+    fn layers(&self, mut h: Tensor<2>) -> Tensor<2> {
+        for (linear, norm) in self.hidden.iter().zip(&self.norms) {
+            h = self.activation.forward(norm.forward(linear.forward(h)));
+        }
+        self.output.forward(h)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // test code: failing loudly is the point
+
+    use super::*;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn rows_split_across_cores_give_what_each_gives_alone() {
+        let device = Device::flex();
+        device.seed(6);
+        let mlp = MlpConfig::new(8, 16, 4).with_layers(3).init(&device);
+        let rows = 3 * PARALLEL_ROWS + 7;
+        let x = Tensor::<2>::random([rows, 8], Distribution::Normal(0.0, 1.0), &device);
+        let whole = mlp.forward(x.clone()).try_into_vec_as::<f32>().unwrap();
+        let mut alone = Vec::new();
+        for start in (0..rows).step_by(100) {
+            let block = x.clone().slice_dim(0, start..(start + 100).min(rows));
+            alone.extend(mlp.forward(block).try_into_vec_as::<f32>().unwrap());
+        }
+        let gap = whole
+            .iter()
+            .zip(&alone)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert_eq!(whole.len(), rows * 4);
+        assert!(gap < 1e-5, "split forward differs by {gap}");
     }
 }
