@@ -29,9 +29,10 @@ use std::{net::SocketAddr, sync::Arc, time::Duration};
 use amp_network::weights;
 use amp_proto::amp::v1::motion_predictor_server::MotionPredictorServer;
 use anyhow::Context;
+use axum::serve::ListenerExt;
 use burn::{module::Module, prelude::Device};
 use tokio::{net::TcpListener, task::JoinHandle};
-use tokio_stream::wrappers::TcpListenerStream;
+use tonic::transport::server::TcpIncoming;
 
 use config::{DeviceKind, ServerConfig};
 use lifecycle::{Lifecycle, Phase};
@@ -118,7 +119,12 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
                 .add_service(reflection_v1)
                 .add_service(reflection_v1alpha)
                 .add_service(predictor)
-                .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), stopped(lifecycle))
+                // TCP_NODELAY: each streamed step is a small write, and without it Nagle's
+                // algorithm holds it until the client's delayed ACK (~40 ms) arrives.
+                .serve_with_incoming_shutdown(
+                    TcpIncoming::from(grpc).with_nodelay(Some(true)),
+                    stopped(lifecycle),
+                )
                 .await
                 .context("gRPC server")
         }
@@ -127,6 +133,11 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let http_server = tokio::spawn({
         let lifecycle = lifecycle.clone();
         async move {
+            let http = http.tap_io(|tcp| {
+                if let Err(e) = tcp.set_nodelay(true) {
+                    tracing::warn!(error = %e, "could not set TCP_NODELAY on an HTTP connection");
+                }
+            });
             axum::serve(http, router)
                 .with_graceful_shutdown(stopped(lifecycle))
                 .await
