@@ -18,6 +18,12 @@ use crate::{
 };
 use amp_scene::tokens::SceneTokens;
 
+/// Scenes prefilled in one forward at most. Larger groups gain nothing on a CPU (a scene's
+/// PointNet inputs are already thousands of rows) but make every intermediate tensor so large
+/// that the allocator maps fresh pages for it each time: with 16 scenes per forward, zeroing
+/// those pages was a third of a 32-tick batch's time and peak RSS 620 MiB (4: 400 MiB).
+const PREFILL_SCENES_PER_FORWARD: usize = 4;
+
 /// One scene to admit, and how much of it to decode.
 #[derive(Clone, Copy, Debug)]
 pub struct DecodeRequest<'a> {
@@ -66,13 +72,17 @@ fn best_modes(logits: &[f32], keep: usize) -> Vec<usize> {
 
 impl Engine<'_> {
     /// Admits `scenes`, returning each scene's state and its first step. Scenes are prefilled
-    /// in one batched forward per core (a scene's prefill never depends on the others').
+    /// in batched forwards of up to [`PREFILL_SCENES_PER_FORWARD`], spread over the cores (a
+    /// scene's prefill never depends on the others').
     pub fn prefill(
         &self,
         scenes: &[DecodeRequest<'_>],
     ) -> Result<Vec<(SceneState, StepOutput)>, EngineError> {
         let groups = scenes.len().min(rayon::current_num_threads()).max(1);
-        let size = scenes.len().div_ceil(groups).max(1);
+        let size = scenes
+            .len()
+            .div_ceil(groups)
+            .clamp(1, PREFILL_SCENES_PER_FORWARD);
         let admitted: Vec<Vec<(SceneState, StepOutput)>> = scenes
             .par_chunks(size)
             .map(|group| self.prefill_together(group))
