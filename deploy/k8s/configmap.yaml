@@ -12,4 +12,10 @@ data:
   AMP_RETRY_AFTER_S: "1"
   # Below the pod's terminationGracePeriodSeconds, so drained streams finish before SIGKILL.
   AMP_DRAIN_TIMEOUT_S: "30"
+  # Connection hygiene on both ports (see deploy/README.md, "Connections").
+  AMP_MAX_CONNECTIONS: "1024"
+  AMP_HEADER_TIMEOUT_S: "10"
+  AMP_IDLE_TIMEOUT_S: "300"
+  AMP_BODY_TIMEOUT_S: "30"
+  AMP_KEEPALIVE_S: "30"
   AMP_LOG_FORMAT: json

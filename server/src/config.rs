@@ -1,9 +1,17 @@
 //! The server's configuration: every flag also an environment variable, checked for
 //! consistency (with the loaded model) before anything starts.
 
-use std::{net::SocketAddr, path::PathBuf};
+use std::{net::SocketAddr, path::PathBuf, time::Duration};
 
 use amp_scene::{MAX_FOCAL_AGENTS, MAX_TRAJECTORIES, config::AmpConfig};
+
+use crate::connections::ConnectionLimits;
+
+/// The shortest connection timeout a flag may set, seconds (below it a slow but honest client
+/// on a loaded machine would be cut off).
+const MIN_TIMEOUT_S: f64 = 0.01;
+/// The longest, seconds (a day).
+const MAX_TIMEOUT_S: f64 = 86_400.0;
 
 /// The model the repository ships, trained here on SUMO data (see the README).
 pub const SHIPPED_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/weights/small.ampw");
@@ -91,6 +99,23 @@ pub struct ServerConfig {
     /// On SIGTERM or Ctrl-C, how long in-flight requests may take to finish, seconds.
     #[arg(long, env = "AMP_DRAIN_TIMEOUT_S", default_value_t = 30.0)]
     pub drain_timeout_s: f64,
+    /// Connections open at once on each port at most; more wait in the kernel's backlog.
+    #[arg(long, env = "AMP_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
+    /// Seconds from accepting a connection to its first request's complete headers (and for
+    /// each later HTTP/1 request head, so also how long an idle HTTP/1 connection stays open).
+    #[arg(long, env = "AMP_HEADER_TIMEOUT_S", default_value_t = 10.0)]
+    pub header_timeout_s: f64,
+    /// Seconds a connection may go without a request in flight before it is closed.
+    #[arg(long, env = "AMP_IDLE_TIMEOUT_S", default_value_t = 300.0)]
+    pub idle_timeout_s: f64,
+    /// Seconds from a request's headers to the end of its body.
+    #[arg(long, env = "AMP_BODY_TIMEOUT_S", default_value_t = 30.0)]
+    pub body_timeout_s: f64,
+    /// HTTP/2 keep-alive: seconds of silence before a ping, and for the answer (a dead peer's
+    /// connection is closed then).
+    #[arg(long, env = "AMP_KEEPALIVE_S", default_value_t = 30.0)]
+    pub keepalive_s: f64,
     /// Log format.
     #[arg(long, env = "AMP_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
@@ -138,6 +163,7 @@ impl ServerConfig {
             ));
         }
         for (flag, value) in [
+            ("--max-connections", self.max_connections),
             ("--queue-capacity", self.queue_capacity),
             ("--max-prefill-scenes", self.max_prefill_scenes),
             ("--max-request-bytes", self.max_request_bytes),
@@ -158,6 +184,29 @@ impl ServerConfig {
                 self.drain_timeout_s
             ));
         }
+        for (flag, value) in [
+            ("--header-timeout-s", self.header_timeout_s),
+            ("--idle-timeout-s", self.idle_timeout_s),
+            ("--body-timeout-s", self.body_timeout_s),
+            ("--keepalive-s", self.keepalive_s),
+        ] {
+            if !(value.is_finite() && (MIN_TIMEOUT_S..=MAX_TIMEOUT_S).contains(&value)) {
+                return Err(format!(
+                    "{flag} must be in {MIN_TIMEOUT_S}..={MAX_TIMEOUT_S} seconds, got {value}"
+                ));
+            }
+        }
         Ok(())
+    }
+
+    /// The limits both ports hold their connections to (call after [`Self::validate`]).
+    pub fn connection_limits(&self) -> ConnectionLimits {
+        ConnectionLimits {
+            max_connections: self.max_connections,
+            header_timeout: Duration::from_secs_f64(self.header_timeout_s),
+            idle_timeout: Duration::from_secs_f64(self.idle_timeout_s),
+            body_timeout: Duration::from_secs_f64(self.body_timeout_s),
+            keepalive: Duration::from_secs_f64(self.keepalive_s),
+        }
     }
 }

@@ -4,6 +4,7 @@
 //! - [`scheduler`]: the bounded queue and the inference thread (continuous batching).
 //! - [`service`]: what every protocol does with a request.
 //! - [`api`]: gRPC (tonic, health, reflection) and HTTP (axum, SSE, OpenAPI).
+//! - [`connections`]: each port's accept loop and connections, under timeouts and a cap.
 //! - [`maps`]: uploaded maps, pre-encoded, in an LRU.
 //! - [`convert`]: engine outputs as `amp.v1` messages.
 //! - [`error`]: the serving error, free of protocols (each front end maps its kind).
@@ -16,6 +17,7 @@
 
 pub mod api;
 pub mod config;
+pub mod connections;
 pub mod convert;
 pub mod error;
 pub mod lifecycle;
@@ -29,12 +31,11 @@ use std::{net::SocketAddr, sync::Arc, time::Duration};
 use amp_network::weights;
 use amp_proto::amp::v1::motion_predictor_server::MotionPredictorServer;
 use anyhow::Context;
-use axum::serve::ListenerExt;
 use burn::{module::Module, prelude::Device};
 use tokio::{net::TcpListener, task::JoinHandle};
-use tonic::transport::server::TcpIncoming;
 
 use config::{DeviceKind, ServerConfig};
+use connections::Protocols;
 use lifecycle::{Lifecycle, Phase};
 use scheduler::{Scheduler, SchedulerConfig};
 use service::{Service, ServiceConfig};
@@ -48,7 +49,7 @@ pub struct RunningServer {
     pub http_addr: SocketAddr,
     service: Arc<Service>,
     lifecycle: Lifecycle,
-    servers: Vec<JoinHandle<anyhow::Result<()>>>,
+    servers: Vec<JoinHandle<()>>,
     health: tonic_health::server::HealthReporter,
     drain_timeout: Duration,
 }
@@ -110,40 +111,28 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let predictor = MotionPredictorServer::new(api::grpc::GrpcApi::new(service.clone()))
         .max_decoding_message_size(config.max_request_bytes)
         .max_encoding_message_size(usize::MAX);
+    let grpc_routes = tonic::service::Routes::new(health_service)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
+        .add_service(predictor)
+        .prepare();
+    let limits = config.connection_limits();
     let stopped = |lifecycle: Lifecycle| async move { lifecycle.reached(Phase::Stopped).await };
-    let grpc_server = tokio::spawn({
-        let lifecycle = lifecycle.clone();
-        async move {
-            tonic::transport::Server::builder()
-                .add_service(health_service)
-                .add_service(reflection_v1)
-                .add_service(reflection_v1alpha)
-                .add_service(predictor)
-                // TCP_NODELAY: each streamed step is a small write, and without it Nagle's
-                // algorithm holds it until the client's delayed ACK (~40 ms) arrives.
-                .serve_with_incoming_shutdown(
-                    TcpIncoming::from(grpc).with_nodelay(Some(true)),
-                    stopped(lifecycle),
-                )
-                .await
-                .context("gRPC server")
-        }
-    });
+    let grpc_server = tokio::spawn(connections::serve(
+        grpc,
+        grpc_routes,
+        limits,
+        Protocols::Http2,
+        stopped(lifecycle.clone()),
+    ));
     let router = api::http::router(service.clone(), metrics, config.max_request_bytes);
-    let http_server = tokio::spawn({
-        let lifecycle = lifecycle.clone();
-        async move {
-            let http = http.tap_io(|tcp| {
-                if let Err(e) = tcp.set_nodelay(true) {
-                    tracing::warn!(error = %e, "could not set TCP_NODELAY on an HTTP connection");
-                }
-            });
-            axum::serve(http, router)
-                .with_graceful_shutdown(stopped(lifecycle))
-                .await
-                .context("HTTP server")
-        }
-    });
+    let http_server = tokio::spawn(connections::serve(
+        http,
+        router,
+        limits,
+        Protocols::Any,
+        stopped(lifecycle.clone()),
+    ));
     service.warm_up().await.context("the warm-up prediction")?;
     lifecycle.advance(Phase::Ready);
     health
@@ -179,11 +168,13 @@ impl RunningServer {
             tracing::warn!("drain timeout: requests still in flight are cut off");
         }
         self.lifecycle.advance(Phase::Stopped);
+        // What is still in flight was cut off by the drain timeout: a connection it holds may
+        // never finish, so the listeners get a moment to close, not forever.
         for server in self.servers {
             match tokio::time::timeout(Duration::from_secs(5), server).await {
-                Ok(Ok(result)) => result?,
+                Ok(Ok(())) => {}
                 Ok(Err(join)) => return Err(join.into()),
-                Err(_) => tracing::warn!("a listener did not close in 5 s"),
+                Err(_) => tracing::warn!("a port still had connections open after 5 s"),
             }
         }
         tracing::info!("stopped");

@@ -32,9 +32,9 @@ impl GrpcApi {
     }
 }
 
-/// tonic's own timer cuts a call at its `grpc-timeout` with CANCELLED, counting from before
-/// the body was decoded; answering 10 ms plus a tenth of the budget earlier makes the client
-/// see DEADLINE_EXCEEDED, which is what happened.
+/// The client's own timer cuts a call at its `grpc-timeout`, counting from before the request
+/// was sent, and reports a local error; answering 10 ms plus a tenth of the budget earlier
+/// makes the client see the server's DEADLINE_EXCEEDED, which is what happened.
 fn grpc_timeout<T>(request: &Request<T>) -> Option<Duration> {
     header_timeout(request).map(|t| t.saturating_sub(Duration::from_millis(10) + t / 10))
 }
