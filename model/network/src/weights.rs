@@ -3,7 +3,10 @@
 //! right or refused with the reason.
 //!
 //! Layout: `b"AMPW"`, format version (u32 LE), config length (u32 LE), the config as JSON,
-//! payload length (u64 LE), CRC32C of the payload (u32 LE), payload (burn's burnpack record).
+//! payload length (u64 LE), checksum (u32 LE), payload (burn's burnpack record). The checksum
+//! is the CRC32C of every byte before it followed by the payload, so an edited config (say a
+//! changed `nms_distance`, which would load and serve silently otherwise) is refused like a
+//! damaged payload. Version 1 checked the payload only.
 
 use std::path::Path;
 
@@ -15,7 +18,7 @@ use amp_scene::config::AmpConfig;
 /// The first bytes of every weights file.
 pub const MAGIC: &[u8; 4] = b"AMPW";
 /// The layout version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Why a weights file could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -43,7 +46,7 @@ pub enum WeightsError {
         /// The version in the file.
         found: u32,
     },
-    /// The file ends early or its payload does not match its checksum.
+    /// The file ends early or its contents do not match its checksum.
     #[error("{file}: corrupt weights file: {problem}")]
     Corrupt {
         /// The file.
@@ -108,7 +111,7 @@ pub fn to_bytes(network: &AmpNetwork, file: &str) -> Result<Vec<u8>, WeightsErro
     out.extend_from_slice(&(config.len() as u32).to_le_bytes());
     out.extend_from_slice(&config);
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    out.extend_from_slice(&crc32c::crc32c(payload).to_le_bytes());
+    out.extend_from_slice(&checksum(&out, payload).to_le_bytes());
     out.extend_from_slice(payload);
     Ok(out)
 }
@@ -134,16 +137,9 @@ pub fn from_bytes(bytes: &[u8], file: &str, device: &Device) -> Result<AmpNetwor
     }
     let config_len = reader.u32().map_err(corrupt)? as usize;
     let config = reader.take(config_len).map_err(corrupt)?;
-    let config: AmpConfig = serde_json::from_slice(config).map_err(|e| WeightsError::Config {
-        file: file.to_owned(),
-        problem: e.to_string(),
-    })?;
-    config.validate().map_err(|problem| WeightsError::Config {
-        file: file.to_owned(),
-        problem,
-    })?;
     let payload_len = usize::try_from(reader.u64().map_err(corrupt)?)
         .map_err(|_| corrupt("payload length does not fit in memory".into()))?;
+    let header = &bytes[..reader.at];
     let stored = reader.u32().map_err(corrupt)?;
     let payload = reader.take(payload_len).map_err(corrupt)?;
     if reader.at != bytes.len() {
@@ -152,12 +148,20 @@ pub fn from_bytes(bytes: &[u8], file: &str, device: &Device) -> Result<AmpNetwor
             bytes.len() - reader.at
         )));
     }
-    let computed = crc32c::crc32c(payload);
+    let computed = checksum(header, payload);
     if computed != stored {
         return Err(corrupt(format!(
-            "payload CRC32C {computed:#010x}, header says {stored:#010x}"
+            "CRC32C of the header, config and payload is {computed:#010x}, the file says {stored:#010x}"
         )));
     }
+    let config: AmpConfig = serde_json::from_slice(config).map_err(|e| WeightsError::Config {
+        file: file.to_owned(),
+        problem: e.to_string(),
+    })?;
+    config.validate().map_err(|problem| WeightsError::Config {
+        file: file.to_owned(),
+        problem,
+    })?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(payload.to_vec()))
         .map_err(|e| corrupt(format!("payload: {e}")))?;
     AmpNetwork::new(&config, &Anchors::spread(&config), device)
@@ -166,6 +170,11 @@ pub fn from_bytes(bytes: &[u8], file: &str, device: &Device) -> Result<AmpNetwor
             file: file.to_owned(),
             problem: e.to_string(),
         })
+}
+
+/// The checksum of a file whose bytes before the checksum field are `header`.
+fn checksum(header: &[u8], payload: &[u8]) -> u32 {
+    crc32c::crc32c_append(crc32c::crc32c(header), payload)
 }
 
 /// Reads the header fields in order, refusing to run past the end.

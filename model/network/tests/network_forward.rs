@@ -420,7 +420,11 @@ fn saved_weights_reload_bit_identical_and_damage_is_refused() {
     let mut flipped = bytes.clone();
     let last = flipped.len() - 10;
     flipped[last] ^= 0x40;
-    assert!(load(&flipped).to_string().contains("payload CRC32C"));
+    assert!(
+        load(&flipped)
+            .to_string()
+            .contains("CRC32C of the header, config and payload")
+    );
     assert!(matches!(
         load(b"\x0a\x0b not weights at all"),
         WeightsError::Foreign { .. }
@@ -429,18 +433,82 @@ fn saved_weights_reload_bit_identical_and_damage_is_refused() {
     newer[4] = 9;
     assert_eq!(
         load(&newer).to_string(),
-        "w.ampw: weights format version 9; this build reads version 1"
+        "w.ampw: weights format version 9; this build reads version 2"
     );
 
-    // A header that claims another shape than the payload holds.
-    let small = serde_json::to_vec(&AmpConfig::small()).unwrap();
+    // Every header field edited is refused: the checksum covers the header and the config.
     let config_len = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
+    let payload_len_at = 12 + config_len;
+    let edit = |at: usize, to: u8| {
+        let mut edited = bytes.clone();
+        assert_ne!(edited[at], to, "byte {at} is already {to}");
+        edited[at] = to;
+        load(&edited)
+    };
+    let nms = 12 + find(&bytes[12..payload_len_at], b"\"nms_distance\":") + 15;
+    let digit = (nms..payload_len_at)
+        .find(|&i| bytes[i].is_ascii_digit())
+        .unwrap();
+    let other_digit = if bytes[digit] == b'9' {
+        b'8'
+    } else {
+        bytes[digit] + 1
+    };
+    let contexts = 12 + find(&bytes[12..payload_len_at], b"\"max_context_agents\":") + 21;
+    let context_digit = (contexts..payload_len_at)
+        .find(|&i| bytes[i].is_ascii_digit())
+        .unwrap();
+    let other_context = if bytes[context_digit] == b'9' {
+        b'8'
+    } else {
+        bytes[context_digit] + 1
+    };
+    for (field, at, to) in [
+        ("magic", 0, b'X'),
+        ("config length", 8, bytes[8].wrapping_add(1)),
+        ("config: nms_distance", digit, other_digit),
+        ("config: max_context_agents", context_digit, other_context),
+        (
+            "payload length",
+            payload_len_at,
+            bytes[payload_len_at].wrapping_add(1),
+        ),
+        (
+            "checksum",
+            payload_len_at + 8,
+            bytes[payload_len_at + 8] ^ 1,
+        ),
+    ] {
+        let err = edit(at, to);
+        assert!(
+            matches!(
+                err,
+                WeightsError::Corrupt { .. } | WeightsError::Foreign { .. }
+            ),
+            "{field} edited: {err}"
+        );
+    }
+
+    // A header that claims another shape than the payload holds, with a checksum to match.
+    let small = serde_json::to_vec(&AmpConfig::small()).unwrap();
     let mut mismatched = bytes[..8].to_vec();
     mismatched.extend_from_slice(&(small.len() as u32).to_le_bytes());
     mismatched.extend_from_slice(&small);
-    mismatched.extend_from_slice(&bytes[12 + config_len..]);
+    mismatched.extend_from_slice(&bytes[payload_len_at..payload_len_at + 8]);
+    let payload = &bytes[payload_len_at + 12..];
+    let resealed = crc32c::crc32c_append(crc32c::crc32c(&mismatched), payload);
+    mismatched.extend_from_slice(&resealed.to_le_bytes());
+    mismatched.extend_from_slice(payload);
     let err = load(&mismatched);
     assert!(matches!(err, WeightsError::Mismatch { .. }), "{err}");
+}
+
+/// Where `needle` first occurs in `haystack`.
+fn find(haystack: &[u8], needle: &[u8]) -> usize {
+    haystack
+        .windows(needle.len())
+        .position(|w| w == needle)
+        .expect("the config names the field")
 }
 
 #[test]
