@@ -13,6 +13,15 @@ pub enum ServeError {
     /// The body is not a message of the expected type.
     #[error("malformed request: {0}")]
     Malformed(String),
+    /// A JSON value does not fit its field (wrong type, or out of the type's range).
+    #[error("malformed request: {}: {}", .0.field, .0.problem)]
+    Mistyped(SceneError),
+    /// The body or message is larger than the server takes.
+    #[error("request too large: the limit is {limit} bytes (--max-request-bytes)")]
+    TooLarge {
+        /// The limit, bytes.
+        limit: usize,
+    },
     /// The queue is at capacity; try again after `retry_after_s`.
     #[error("queue full: {capacity} requests already waiting; retry after {retry_after_s} s")]
     QueueFull {
@@ -43,7 +52,8 @@ impl ServeError {
     pub fn kind(&self) -> ErrorKind {
         match self {
             Self::Invalid(_) => ErrorKind::Invalid,
-            Self::Malformed(_) => ErrorKind::Malformed,
+            Self::Malformed(_) | Self::Mistyped(_) => ErrorKind::Malformed,
+            Self::TooLarge { .. } => ErrorKind::TooLarge,
             Self::QueueFull { .. } => ErrorKind::QueueFull,
             Self::DeadlineExceeded { .. } => ErrorKind::DeadlineExceeded,
             Self::UnknownMap(_) => ErrorKind::UnknownMap,
@@ -55,7 +65,7 @@ impl ServeError {
     /// The offending field, for validation errors.
     pub fn field(&self) -> Option<&str> {
         match self {
-            Self::Invalid(e) => Some(&e.field),
+            Self::Invalid(e) | Self::Mistyped(e) => Some(&e.field),
             _ => None,
         }
     }
@@ -76,6 +86,8 @@ pub enum ErrorKind {
     Invalid,
     /// The body is not a message of the expected type.
     Malformed,
+    /// The body is over the size limit.
+    TooLarge,
     /// The queue is full.
     QueueFull,
     /// The deadline passed.
@@ -90,9 +102,10 @@ pub enum ErrorKind {
 
 impl ErrorKind {
     /// Every kind, for documents generated from the mappings.
-    pub const ALL: [Self; 7] = [
+    pub const ALL: [Self; 8] = [
         Self::Invalid,
         Self::Malformed,
+        Self::TooLarge,
         Self::QueueFull,
         Self::DeadlineExceeded,
         Self::UnknownMap,
@@ -105,7 +118,7 @@ impl ErrorKind {
     pub fn code_name(self) -> &'static str {
         match self {
             Self::Invalid | Self::Malformed => "INVALID_ARGUMENT",
-            Self::QueueFull => "RESOURCE_EXHAUSTED",
+            Self::TooLarge | Self::QueueFull => "RESOURCE_EXHAUSTED",
             Self::DeadlineExceeded => "DEADLINE_EXCEEDED",
             Self::UnknownMap => "NOT_FOUND",
             Self::Internal => "INTERNAL",
@@ -116,7 +129,7 @@ impl ErrorKind {
     /// A short outcome label for metrics.
     pub fn outcome(self) -> &'static str {
         match self {
-            Self::Invalid | Self::Malformed => "invalid",
+            Self::Invalid | Self::Malformed | Self::TooLarge => "invalid",
             Self::QueueFull => "queue_full",
             Self::DeadlineExceeded => "deadline",
             Self::UnknownMap => "unknown_map",

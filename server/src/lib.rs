@@ -111,11 +111,13 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let predictor = MotionPredictorServer::new(api::grpc::GrpcApi::new(service.clone()))
         .max_decoding_message_size(config.max_request_bytes)
         .max_encoding_message_size(usize::MAX);
-    let grpc_routes = tonic::service::Routes::new(health_service)
-        .add_service(reflection_v1)
-        .add_service(reflection_v1alpha)
-        .add_service(predictor)
-        .prepare();
+    let grpc_routes = api::grpc::ClientErrors(
+        tonic::service::Routes::new(health_service)
+            .add_service(reflection_v1)
+            .add_service(reflection_v1alpha)
+            .add_service(predictor)
+            .prepare(),
+    );
     let limits = config.connection_limits();
     let stopped = |lifecycle: Lifecycle| async move { lifecycle.reached(Phase::Stopped).await };
     let grpc_server = tokio::spawn(connections::serve(

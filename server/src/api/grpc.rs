@@ -1,6 +1,12 @@
 //! `amp.v1.MotionPredictor` over gRPC.
 
-use std::{pin::Pin, sync::Arc, time::Duration};
+use std::{
+    future::Future,
+    pin::Pin,
+    sync::Arc,
+    task::{Context, Poll},
+    time::Duration,
+};
 
 use amp_proto::amp::v1::{self as pb, motion_predictor_server::MotionPredictor};
 use futures::Stream;
@@ -26,8 +32,8 @@ impl GrpcApi {
 
     /// Queues a prediction under the call's deadline; a refusal is counted and mapped.
     fn submit(&self, request: &Request<pb::PredictRequest>) -> Result<Events, Status> {
-        self.service
-            .predict(request.get_ref(), grpc_timeout(request))
+        grpc_timeout(request)
+            .and_then(|timeout| self.service.predict(request.get_ref(), timeout))
             .map_err(refused)
     }
 }
@@ -35,30 +41,104 @@ impl GrpcApi {
 /// The client's own timer cuts a call at its `grpc-timeout`, counting from before the request
 /// was sent, and reports a local error; answering 10 ms plus a tenth of the budget earlier
 /// makes the client see the server's DEADLINE_EXCEEDED, which is what happened.
-fn grpc_timeout<T>(request: &Request<T>) -> Option<Duration> {
-    header_timeout(request).map(|t| t.saturating_sub(Duration::from_millis(10) + t / 10))
+fn grpc_timeout<T>(request: &Request<T>) -> Result<Option<Duration>, ServeError> {
+    Ok(header_timeout(request)?.map(|t| t.saturating_sub(Duration::from_millis(10) + t / 10)))
 }
 
-fn header_timeout<T>(request: &Request<T>) -> Option<Duration> {
-    let value = request.metadata().get("grpc-timeout")?.to_str().ok()?;
-    let (digits, unit) = value.split_at(value.len().checked_sub(1)?);
-    let n: u64 = digits.parse().ok()?;
-    Some(match unit {
-        "H" => Duration::from_secs(n.saturating_mul(3600)),
-        "M" => Duration::from_secs(n.saturating_mul(60)),
+/// The `grpc-timeout` header: 1 to 8 digits and a unit, as the gRPC wire spec writes it.
+fn header_timeout<T>(request: &Request<T>) -> Result<Option<Duration>, ServeError> {
+    let Some(value) = request.metadata().get("grpc-timeout") else {
+        return Ok(None);
+    };
+    let malformed = || {
+        ServeError::Malformed(format!(
+            "grpc-timeout must be 1 to 8 digits and a unit (H, M, S, m, u or n), got {value:?}"
+        ))
+    };
+    let value = value.to_str().map_err(|_| malformed())?;
+    let digits = value.len().checked_sub(1).ok_or_else(malformed)?;
+    let (digits, unit) = (&value[..digits], &value[digits..]);
+    if !(1..=8).contains(&digits.len()) || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(malformed());
+    }
+    let n: u64 = digits.parse().map_err(|_| malformed())?;
+    Ok(Some(match unit {
+        "H" => Duration::from_secs(n * 3600),
+        "M" => Duration::from_secs(n * 60),
         "S" => Duration::from_secs(n),
         "m" => Duration::from_millis(n),
         "u" => Duration::from_micros(n),
         "n" => Duration::from_nanos(n),
-        _ => return None,
-    })
+        _ => return Err(malformed()),
+    }))
+}
+
+/// How tonic's messages for a request it could not decode begin (spaces percent-encoded, as
+/// they are in `grpc-message`).
+const DECODE_FAILURES: [&str; 3] = [
+    "failed%20to%20decode%20Protobuf%20message",
+    "Unexpected%20EOF%20decoding%20stream",
+    "protocol%20error:%20received%20message%20with",
+];
+
+/// Wraps the gRPC routes so that tonic's own refusals of a request follow the error contract.
+/// tonic answers a message it cannot decode with INTERNAL (the gRPC status-code guide's advice
+/// for parse errors) and one over the size limit with OUT_OF_RANGE; both are the client's
+/// mistake, and here INTERNAL means a model failure, so those trailers-only answers become
+/// INVALID_ARGUMENT and RESOURCE_EXHAUSTED.
+#[derive(Debug, Clone)]
+pub struct ClientErrors<S>(pub S);
+
+impl<S, B, RB> tower_service::Service<http::Request<B>> for ClientErrors<S>
+where
+    S: tower_service::Service<http::Request<B>, Response = http::Response<RB>>,
+    S::Future: Send + 'static,
+{
+    type Response = S::Response;
+    type Error = S::Error;
+    type Future = Pin<Box<dyn Future<Output = Result<S::Response, S::Error>> + Send>>;
+
+    fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), S::Error>> {
+        self.0.poll_ready(cx)
+    }
+
+    fn call(&mut self, request: http::Request<B>) -> Self::Future {
+        let response = self.0.call(request);
+        Box::pin(async move {
+            let mut response = response.await?;
+            client_codes(response.headers_mut());
+            Ok(response)
+        })
+    }
+}
+
+fn client_codes(headers: &mut http::HeaderMap) {
+    let Some(status) = headers
+        .get("grpc-status")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<i32>().ok())
+    else {
+        return;
+    };
+    let message = headers
+        .get("grpc-message")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or_default();
+    let client = match tonic::Code::from(status) {
+        tonic::Code::Internal if DECODE_FAILURES.iter().any(|p| message.starts_with(p)) => {
+            code(ErrorKind::Malformed)
+        }
+        tonic::Code::OutOfRange => code(ErrorKind::TooLarge),
+        _ => return,
+    };
+    headers.insert("grpc-status", http::HeaderValue::from(client as i32));
 }
 
 /// The gRPC status code of each kind of error.
 pub fn code(kind: ErrorKind) -> tonic::Code {
     match kind {
         ErrorKind::Invalid | ErrorKind::Malformed => tonic::Code::InvalidArgument,
-        ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
+        ErrorKind::TooLarge | ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
         ErrorKind::DeadlineExceeded => tonic::Code::DeadlineExceeded,
         ErrorKind::UnknownMap => tonic::Code::NotFound,
         ErrorKind::Internal => tonic::Code::Internal,

@@ -13,7 +13,7 @@ use amp_proto::amp::v1 as pb;
 use axum::{
     Json, Router,
     body::Bytes,
-    extract::{DefaultBodyLimit, Path, State},
+    extract::{DefaultBodyLimit, Path, State, rejection::BytesRejection},
     http::{HeaderMap, HeaderValue, StatusCode, header},
     response::{
         Html, IntoResponse, Response,
@@ -26,6 +26,8 @@ use prost::Message;
 use serde::de::DeserializeOwned;
 
 use super::openapi;
+use amp_scene::SceneError;
+
 use crate::{
     error::{ErrorKind, ServeError},
     observability,
@@ -36,6 +38,7 @@ use crate::{
 struct AppState {
     service: Arc<Service>,
     metrics: Option<PrometheusHandle>,
+    max_body_bytes: usize,
 }
 
 /// The router, with bodies limited to `max_body_bytes`.
@@ -55,7 +58,11 @@ pub fn router(
         .route("/openapi.json", get(|| async { Json(openapi::document()) }))
         .route("/docs", get(|| async { Html(openapi::docs_page()) }))
         .layer(DefaultBodyLimit::max(max_body_bytes))
-        .with_state(AppState { service, metrics })
+        .with_state(AppState {
+            service,
+            metrics,
+            max_body_bytes,
+        })
 }
 
 /// The HTTP status of each kind of error.
@@ -63,6 +70,7 @@ pub fn status(kind: ErrorKind) -> StatusCode {
     match kind {
         ErrorKind::Invalid => StatusCode::UNPROCESSABLE_ENTITY,
         ErrorKind::Malformed => StatusCode::BAD_REQUEST,
+        ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
         ErrorKind::QueueFull => StatusCode::TOO_MANY_REQUESTS,
         ErrorKind::DeadlineExceeded => StatusCode::GATEWAY_TIMEOUT,
         ErrorKind::UnknownMap => StatusCode::NOT_FOUND,
@@ -78,6 +86,7 @@ pub(super) fn meaning(kind: ErrorKind) -> &'static str {
             "validation failed: error.field names the field and error.message the limit"
         }
         ErrorKind::Malformed => "malformed JSON or protobuf",
+        ErrorKind::TooLarge => "body over the server's --max-request-bytes",
         ErrorKind::QueueFull => "queue full; see Retry-After",
         ErrorKind::DeadlineExceeded => "deadline (X-Timeout-Ms) exceeded",
         ErrorKind::UnknownMap => "unknown map_id",
@@ -126,7 +135,20 @@ fn timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
     }
 }
 
-/// A JSON or binary protobuf body as a message.
+/// The body, or the JSON error for one over the limit or cut off (axum's own rejections are
+/// plain text).
+fn body(body: Result<Bytes, BytesRejection>, limit: usize) -> Result<Bytes, ServeError> {
+    body.map_err(|rejection| {
+        if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ServeError::TooLarge { limit }
+        } else {
+            ServeError::Malformed(format!("request body: {}", rejection.body_text()))
+        }
+    })
+}
+
+/// A JSON or binary protobuf body as a message. A JSON error inside the message names the
+/// field it is in, as written (`options.horizonTokens`).
 fn decode<T: Message + Default + DeserializeOwned>(
     headers: &HeaderMap,
     body: &Bytes,
@@ -140,16 +162,45 @@ fn decode<T: Message + Default + DeserializeOwned>(
     if binary {
         T::decode(body.as_ref()).map_err(|e| ServeError::Malformed(format!("protobuf body: {e}")))
     } else {
-        serde_json::from_slice(body).map_err(|e| ServeError::Malformed(format!("JSON body: {e}")))
+        let mut json = serde_json::Deserializer::from_slice(body);
+        let value = serde_path_to_error::deserialize(&mut json).map_err(|e| {
+            let field = e.path().to_string();
+            let inner = e.into_inner();
+            if field == "." {
+                ServeError::Malformed(format!("JSON body: {inner}"))
+            } else {
+                ServeError::Mistyped(SceneError::new(field, json_problem(&inner)))
+            }
+        })?;
+        json.end()
+            .map_err(|e| ServeError::Malformed(format!("JSON body: {e}")))?;
+        Ok(value)
+    }
+}
+
+/// What is wrong with a JSON value, in words a caller can act on. pbjson reads integers as a
+/// number or a string, and when neither fits (a negative or too large number) serde only says
+/// that no variant of its internal enum matched.
+fn json_problem(error: &serde_json::Error) -> String {
+    let message = error.to_string();
+    let message = message
+        .split(" at line ")
+        .next()
+        .unwrap_or(&message)
+        .to_owned();
+    if message.contains("untagged enum") {
+        "expected an integer within the field's type (a JSON number or a decimal string)".into()
+    } else {
+        message
     }
 }
 
 async fn predict(
     State(app): State<AppState>,
     headers: HeaderMap,
-    body: Bytes,
+    body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<pb::Prediction>, ServeError> {
-    let request: pb::PredictRequest = decode(&headers, &body)?;
+    let request: pb::PredictRequest = decode(&headers, &self::body(body, app.max_body_bytes)?)?;
     let prediction = app
         .service
         .predict(&request, timeout(&headers)?)?
@@ -162,9 +213,9 @@ async fn predict(
 async fn predict_stream(
     State(app): State<AppState>,
     headers: HeaderMap,
-    body: Bytes,
+    body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ServeError> {
-    let request: pb::PredictRequest = decode(&headers, &body)?;
+    let request: pb::PredictRequest = decode(&headers, &self::body(body, app.max_body_bytes)?)?;
     let events = app.service.predict(&request, timeout(&headers)?)?;
     let stream = futures::stream::unfold(Some(events), |events| async move {
         let mut events = events?;
@@ -197,9 +248,9 @@ async fn put_map(
     State(app): State<AppState>,
     Path(id): Path<String>,
     headers: HeaderMap,
-    body: Bytes,
+    body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<pb::PutMapResponse>, ServeError> {
-    let map: pb::Map = decode(&headers, &body)?;
+    let map: pb::Map = decode(&headers, &self::body(body, app.max_body_bytes)?)?;
     Ok(Json(app.service.put_map(&pb::PutMapRequest {
         map_id: id,
         map: Some(map),

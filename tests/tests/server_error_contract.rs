@@ -1,0 +1,178 @@
+//! The error contract at the edges the handlers do not see: bodies and messages the protocol
+//! layers refuse before any handler runs (malformed, truncated, oversized), values that do not
+//! fit their JSON field, and a malformed `grpc-timeout`. Client mistakes are INVALID_ARGUMENT or
+//! RESOURCE_EXHAUSTED (never INTERNAL) and 4xx JSON errors that name the field.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use amp_server::RunningServer;
+use amp_test_kit::server::{http_url, request, server};
+use prost::Message;
+use serde_json::Value;
+
+const PREDICT: &str = "/amp.v1.MotionPredictor/Predict";
+
+/// One gRPC call over raw HTTP/2 with `frame` as the whole request body; the answer's
+/// `grpc-status` and `grpc-message` (trailers-only, as every refusal before a handler is).
+async fn raw_grpc(
+    server: &RunningServer,
+    frame: Vec<u8>,
+    headers: &[(&str, &str)],
+) -> (i32, String) {
+    let client = reqwest::Client::builder()
+        .http2_prior_knowledge()
+        .build()
+        .unwrap();
+    let mut call = client
+        .post(format!("http://{}{PREDICT}", server.grpc_addr))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .body(frame);
+    for (name, value) in headers {
+        call = call.header(*name, *value);
+    }
+    let response = call.send().await.unwrap();
+    assert_eq!(response.status(), 200);
+    let status = response
+        .headers()
+        .get("grpc-status")
+        .unwrap_or_else(|| panic!("no grpc-status among {:?}", response.headers()))
+        .to_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let message = response
+        .headers()
+        .get("grpc-message")
+        .map(|m| m.to_str().unwrap().replace("%20", " "))
+        .unwrap_or_default();
+    (status, message)
+}
+
+/// A gRPC length-prefixed message frame declaring `declared` bytes.
+fn frame(message: &[u8], declared: usize) -> Vec<u8> {
+    let mut frame = vec![0u8];
+    frame.extend_from_slice(&(declared as u32).to_be_bytes());
+    frame.extend_from_slice(message);
+    frame
+}
+
+const INVALID_ARGUMENT: i32 = 3;
+const RESOURCE_EXHAUSTED: i32 = 8;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn grpc_refusals_before_the_handler_are_client_errors() {
+    let (server, _dir) = server(&["--max-request-bytes=32768"]).await;
+
+    // The raw path reaches the handler: a request without a scene fails validation.
+    let empty = frame(&[], 0);
+    let (status, message) = raw_grpc(&server, empty, &[]).await;
+    assert_eq!(status, INVALID_ARGUMENT, "{message}");
+    assert!(message.contains("scene"), "{message}");
+
+    let garbage = [0xff, 0xff, 0xff, 0x0f, 0x01];
+    let (status, message) = raw_grpc(&server, frame(&garbage, garbage.len()), &[]).await;
+    assert_eq!(status, INVALID_ARGUMENT, "malformed protobuf: {message}");
+
+    let mut small = request(1, 1);
+    small.scene.as_mut().unwrap().map_source = None;
+    let whole = small.encode_to_vec();
+    assert!(whole.len() < 32768, "{}", whole.len());
+    let half = &whole[..whole.len() / 2];
+    let (status, message) = raw_grpc(&server, frame(half, half.len()), &[]).await;
+    assert_eq!(status, INVALID_ARGUMENT, "truncated message: {message}");
+    let (status, message) = raw_grpc(&server, frame(half, whole.len()), &[]).await;
+    assert_eq!(status, INVALID_ARGUMENT, "truncated frame: {message}");
+
+    let mut big = request(2, 3);
+    let agents = big.scene.as_ref().unwrap().agents.clone();
+    for copy in 1..10 {
+        big.scene
+            .as_mut()
+            .unwrap()
+            .agents
+            .extend(agents.iter().map(|a| {
+                let mut a = a.clone();
+                a.id += 1000 * copy;
+                a
+            }));
+    }
+    let big = big.encode_to_vec();
+    assert!(big.len() > 32768, "{}", big.len());
+    let (status, message) = raw_grpc(&server, frame(&big, big.len()), &[]).await;
+    assert_eq!(status, RESOURCE_EXHAUSTED, "oversized: {message}");
+
+    for timeout in ["abc", "5", "123456789S", "10x", "-1S"] {
+        let (status, message) = raw_grpc(
+            &server,
+            frame(&whole, whole.len()),
+            &[("grpc-timeout", timeout)],
+        )
+        .await;
+        assert_eq!(
+            status, INVALID_ARGUMENT,
+            "grpc-timeout {timeout}: {message}"
+        );
+        assert!(message.contains("grpc-timeout"), "{message}");
+    }
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn http_refusals_are_json_errors_naming_the_field_and_the_limit() {
+    let (server, _dir) = server(&["--max-request-bytes=32768"]).await;
+    let http = reqwest::Client::new();
+
+    let r = http
+        .post(http_url(&server, "/v1/predict"))
+        .header("content-type", "application/json")
+        .body(vec![b' '; 40_000])
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 413);
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "RESOURCE_EXHAUSTED", "{body}");
+    assert!(
+        body["error"]["message"].as_str().unwrap().contains("32768"),
+        "{body}"
+    );
+
+    let mut small = request(1, 1);
+    small.scene.as_mut().unwrap().map_source = None;
+    let valid = serde_json::to_value(&small).unwrap();
+    for horizon in [serde_json::json!(-1), serde_json::json!(1u64 << 40)] {
+        let mut bad = valid.clone();
+        bad["options"] = serde_json::json!({ "horizonTokens": horizon });
+        let r = http
+            .post(http_url(&server, "/v1/predict"))
+            .json(&bad)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 400, "horizon {horizon}");
+        let body: Value = r.json().await.unwrap();
+        assert_eq!(body["error"]["field"], "options.horizonTokens", "{body}");
+        assert!(
+            !body["error"]["message"]
+                .as_str()
+                .unwrap()
+                .contains("untagged"),
+            "{body}"
+        );
+    }
+    // A field of the wrong type names its path as written.
+    let mut bad = valid.clone();
+    bad["options"] = serde_json::json!({ "horizon_tokens": "soon" });
+    let r = http
+        .post(http_url(&server, "/v1/predict"))
+        .json(&bad)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 400);
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(body["error"]["field"], "options.horizon_tokens", "{body}");
+    assert_eq!(body["error"]["code"], "INVALID_ARGUMENT", "{body}");
+    server.shutdown().await.unwrap();
+}
