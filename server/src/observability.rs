@@ -3,8 +3,10 @@
 //! Metric names (all prefixed `amp_`): `queue_size`, `active_scenes`, `active_sequences`
 //! (gauges); `batch_scenes` (scenes per batched engine call, by `phase`), `step_seconds` (by
 //! `phase`: prefill, decode), `time_to_first_step_seconds`, `inter_step_seconds`,
-//! `request_seconds` (by `outcome`) (histograms); `requests_total` (by `protocol` and
-//! `outcome`), `map_cache_total` (by `result`: hit, miss) (counters).
+//! `request_seconds` (by `outcome`) (histograms); `requests_total` (prediction calls, by
+//! `protocol` and `outcome`: ok, invalid, queue_full, deadline, cancelled, unknown_map,
+//! internal, unavailable; each call counted exactly once), `map_cache_total` (by `result`: hit,
+//! miss) (counters).
 
 use std::{sync::OnceLock, time::Instant};
 
@@ -76,8 +78,68 @@ pub(crate) fn request_finished(outcome: &'static str, received: Instant) {
         .record(received.elapsed().as_secs_f64());
 }
 
-pub(crate) fn request(protocol: &'static str, outcome: &'static str) {
-    counter!("amp_requests_total", "protocol" => protocol, "outcome" => outcome).increment(1);
+/// The front end a prediction request came through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Protocol {
+    /// gRPC.
+    Grpc,
+    /// HTTP.
+    Http,
+}
+
+impl Protocol {
+    /// Its `protocol` label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Grpc => "grpc",
+            Self::Http => "http",
+        }
+    }
+}
+
+/// A prediction request's one count in `amp_requests_total`: by [`Self::finish`], or as
+/// `cancelled` when it is dropped unfinished (the client went away mid-stream).
+#[derive(Debug)]
+pub(crate) struct RequestOutcome {
+    protocol: Protocol,
+    counted: bool,
+}
+
+impl RequestOutcome {
+    pub(crate) fn new(protocol: Protocol) -> Self {
+        Self {
+            protocol,
+            counted: false,
+        }
+    }
+
+    /// One that counts nothing (a placeholder until a call's own outcome replaces it).
+    pub(crate) fn uncounted() -> Self {
+        Self {
+            protocol: Protocol::Grpc,
+            counted: true,
+        }
+    }
+
+    /// Counts the request with `outcome`; later calls and the drop count nothing.
+    pub(crate) fn finish(&mut self, outcome: &'static str) {
+        if !self.counted {
+            self.counted = true;
+            request(self.protocol, outcome);
+        }
+    }
+}
+
+impl Drop for RequestOutcome {
+    fn drop(&mut self) {
+        self.finish("cancelled");
+    }
+}
+
+/// Counts a prediction request that ended with `outcome`.
+pub(crate) fn request(protocol: Protocol, outcome: &'static str) {
+    counter!("amp_requests_total", "protocol" => protocol.label(), "outcome" => outcome)
+        .increment(1);
 }
 
 pub(crate) fn map_cache(hit: bool) {

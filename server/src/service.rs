@@ -21,7 +21,7 @@ use crate::{
     error::ServeError,
     lifecycle::Lifecycle,
     maps::MapStore,
-    observability,
+    observability::{self, Protocol, RequestOutcome},
     scheduler::{Job, JobEvent, Scheduler},
 };
 
@@ -65,6 +65,7 @@ pub enum PredictEvent {
 #[derive(Debug)]
 pub struct Events {
     receiver: mpsc::UnboundedReceiver<JobEvent>,
+    outcome: RequestOutcome,
     deadline: Option<Instant>,
     received: Instant,
     scene_id: String,
@@ -96,6 +97,7 @@ impl Events {
             )),
             JobEvent::Done { agents, timing } => {
                 self.receiver.close();
+                self.outcome.finish("ok");
                 PredictEvent::Done(convert::prediction(
                     &self.scene_id,
                     &agents,
@@ -105,6 +107,7 @@ impl Events {
             }
             JobEvent::Failed(error) => {
                 self.receiver.close();
+                self.outcome.finish(error.kind().outcome());
                 PredictEvent::Failed(error)
             }
         })
@@ -149,18 +152,31 @@ impl Service {
         }
     }
 
-    /// Validates and queues a prediction; errors come before any event.
+    /// Validates and queues a prediction; errors come before any event. `call` is the request
+    /// and its deadline as the front end decoded them, or why it could not: every prediction
+    /// call passes through here, so each is counted exactly once (here if refused, else by its
+    /// events).
     pub fn predict(
         &self,
-        request: &pb::PredictRequest,
-        timeout: Option<Duration>,
+        call: Result<(&pb::PredictRequest, Option<Duration>), ServeError>,
+        protocol: Protocol,
     ) -> Result<Events, ServeError> {
-        if !self.lifecycle.is_ready() {
-            return Err(ServeError::Unavailable(
-                "the server is not ready (warming up or shutting down)",
-            ));
+        let mut outcome = RequestOutcome::new(protocol);
+        let queued = call.and_then(|(request, timeout)| {
+            if !self.lifecycle.is_ready() {
+                return Err(ServeError::Unavailable(
+                    "the server is not ready (warming up or shutting down)",
+                ));
+            }
+            self.queue(request, timeout)
+        });
+        match queued {
+            Ok(events) => Ok(Events { outcome, ..events }),
+            Err(error) => {
+                outcome.finish(error.kind().outcome());
+                Err(error)
+            }
         }
-        self.queue(request, timeout)
     }
 
     /// Runs one prediction of a generated scene through the whole path, before readiness.
@@ -214,6 +230,8 @@ impl Service {
         })?;
         Ok(Events {
             receiver,
+            // Replaced by the call's own in `predict`; the warm-up is not a call.
+            outcome: RequestOutcome::uncounted(),
             deadline,
             received,
             scene_id: scene.id,

@@ -5,57 +5,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use amp_server::RunningServer;
-use amp_test_kit::server::{http_url, request, server};
+use amp_test_kit::server::{grpc_frame as frame, http_url, raw_grpc, request, server};
 use prost::Message;
 use serde_json::Value;
-
-const PREDICT: &str = "/amp.v1.MotionPredictor/Predict";
-
-/// One gRPC call over raw HTTP/2 with `frame` as the whole request body; the answer's
-/// `grpc-status` and `grpc-message` (trailers-only, as every refusal before a handler is).
-async fn raw_grpc(
-    server: &RunningServer,
-    frame: Vec<u8>,
-    headers: &[(&str, &str)],
-) -> (i32, String) {
-    let client = reqwest::Client::builder()
-        .http2_prior_knowledge()
-        .build()
-        .unwrap();
-    let mut call = client
-        .post(format!("http://{}{PREDICT}", server.grpc_addr))
-        .header("content-type", "application/grpc")
-        .header("te", "trailers")
-        .body(frame);
-    for (name, value) in headers {
-        call = call.header(*name, *value);
-    }
-    let response = call.send().await.unwrap();
-    assert_eq!(response.status(), 200);
-    let status = response
-        .headers()
-        .get("grpc-status")
-        .unwrap_or_else(|| panic!("no grpc-status among {:?}", response.headers()))
-        .to_str()
-        .unwrap()
-        .parse()
-        .unwrap();
-    let message = response
-        .headers()
-        .get("grpc-message")
-        .map(|m| m.to_str().unwrap().replace("%20", " "))
-        .unwrap_or_default();
-    (status, message)
-}
-
-/// A gRPC length-prefixed message frame declaring `declared` bytes.
-fn frame(message: &[u8], declared: usize) -> Vec<u8> {
-    let mut frame = vec![0u8];
-    frame.extend_from_slice(&(declared as u32).to_be_bytes());
-    frame.extend_from_slice(message);
-    frame
-}
 
 const INVALID_ARGUMENT: i32 = 3;
 const RESOURCE_EXHAUSTED: i32 = 8;

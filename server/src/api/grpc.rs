@@ -14,7 +14,7 @@ use tonic::{Request, Response, Status};
 
 use crate::{
     error::{ErrorKind, ServeError},
-    observability,
+    observability::{self, Protocol},
     service::{Events, PredictEvent, Service},
 };
 
@@ -30,11 +30,10 @@ impl GrpcApi {
         Self { service }
     }
 
-    /// Queues a prediction under the call's deadline; a refusal is counted and mapped.
+    /// Queues a prediction under the call's deadline.
     fn submit(&self, request: &Request<pb::PredictRequest>) -> Result<Events, Status> {
-        grpc_timeout(request)
-            .and_then(|timeout| self.service.predict(request.get_ref(), timeout))
-            .map_err(refused)
+        let call = grpc_timeout(request).map(|timeout| (request.get_ref(), timeout));
+        Ok(self.service.predict(call, Protocol::Grpc)?)
     }
 }
 
@@ -103,35 +102,46 @@ where
     }
 
     fn call(&mut self, request: http::Request<B>) -> Self::Future {
+        let prediction = PREDICTIONS.contains(&request.uri().path());
         let response = self.0.call(request);
         Box::pin(async move {
             let mut response = response.await?;
-            client_codes(response.headers_mut());
+            if let Some(kind) = client_error(response.headers_mut())
+                && prediction
+            {
+                // Refused before the handler, so not counted by the service.
+                observability::request(Protocol::Grpc, kind.outcome());
+            }
             Ok(response)
         })
     }
 }
 
-fn client_codes(headers: &mut http::HeaderMap) {
-    let Some(status) = headers
+/// The paths of the prediction calls (what `amp_requests_total` counts).
+const PREDICTIONS: [&str; 2] = [
+    "/amp.v1.MotionPredictor/Predict",
+    "/amp.v1.MotionPredictor/PredictStream",
+];
+
+/// Rewrites tonic's refusal in `headers` to the client error it is, if it is one.
+fn client_error(headers: &mut http::HeaderMap) -> Option<ErrorKind> {
+    let status = headers
         .get("grpc-status")
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.parse::<i32>().ok())
-    else {
-        return;
-    };
+        .and_then(|v| v.parse::<i32>().ok())?;
     let message = headers
         .get("grpc-message")
         .and_then(|v| v.to_str().ok())
         .unwrap_or_default();
-    let client = match tonic::Code::from(status) {
+    let kind = match tonic::Code::from(status) {
         tonic::Code::Internal if DECODE_FAILURES.iter().any(|p| message.starts_with(p)) => {
-            code(ErrorKind::Malformed)
+            ErrorKind::Malformed
         }
-        tonic::Code::OutOfRange => code(ErrorKind::TooLarge),
-        _ => return,
+        tonic::Code::OutOfRange => ErrorKind::TooLarge,
+        _ => return None,
     };
-    headers.insert("grpc-status", http::HeaderValue::from(client as i32));
+    headers.insert("grpc-status", http::HeaderValue::from(code(kind) as i32));
+    Some(kind)
 }
 
 /// The gRPC status code of each kind of error.
@@ -158,11 +168,6 @@ impl From<ServeError> for Status {
     }
 }
 
-fn refused(error: ServeError) -> Status {
-    observability::request("grpc", error.kind().outcome());
-    error.into()
-}
-
 type EventStream = Pin<Box<dyn Stream<Item = Result<pb::PredictStreamResponse, Status>> + Send>>;
 
 #[tonic::async_trait]
@@ -171,8 +176,7 @@ impl MotionPredictor for GrpcApi {
         &self,
         request: Request<pb::PredictRequest>,
     ) -> Result<Response<pb::Prediction>, Status> {
-        let prediction = self.submit(&request)?.prediction().await.map_err(refused)?;
-        observability::request("grpc", "ok");
+        let prediction = self.submit(&request)?.prediction().await?;
         Ok(Response::new(prediction))
     }
 
@@ -189,13 +193,10 @@ impl MotionPredictor for GrpcApi {
                 PredictEvent::Step(step) => Ok(pb::PredictStreamResponse {
                     event: Some(Event::Step(step)),
                 }),
-                PredictEvent::Done(prediction) => {
-                    observability::request("grpc", "ok");
-                    Ok(pb::PredictStreamResponse {
-                        event: Some(Event::Prediction(prediction)),
-                    })
-                }
-                PredictEvent::Failed(error) => Err(refused(error)),
+                PredictEvent::Done(prediction) => Ok(pb::PredictStreamResponse {
+                    event: Some(Event::Prediction(prediction)),
+                }),
+                PredictEvent::Failed(error) => Err(error.into()),
             };
             Some((item, events))
         });
@@ -206,9 +207,7 @@ impl MotionPredictor for GrpcApi {
         &self,
         request: Request<pb::PutMapRequest>,
     ) -> Result<Response<pb::PutMapResponse>, Status> {
-        Ok(Response::new(
-            self.service.put_map(request.get_ref()).map_err(refused)?,
-        ))
+        Ok(Response::new(self.service.put_map(request.get_ref())?))
     }
 
     async fn delete_map(
@@ -216,9 +215,7 @@ impl MotionPredictor for GrpcApi {
         request: Request<pb::DeleteMapRequest>,
     ) -> Result<Response<pb::DeleteMapResponse>, Status> {
         Ok(Response::new(
-            self.service
-                .delete_map(&request.get_ref().map_id)
-                .map_err(refused)?,
+            self.service.delete_map(&request.get_ref().map_id)?,
         ))
     }
 

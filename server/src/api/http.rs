@@ -30,8 +30,8 @@ use amp_scene::SceneError;
 
 use crate::{
     error::{ErrorKind, ServeError},
-    observability,
-    service::{PredictEvent, Service},
+    observability::Protocol,
+    service::{Events, PredictEvent, Service},
 };
 
 #[derive(Clone)]
@@ -97,7 +97,6 @@ pub(super) fn meaning(kind: ErrorKind) -> &'static str {
 
 impl IntoResponse for ServeError {
     fn into_response(self) -> Response {
-        observability::request("http", self.kind().outcome());
         let status = status(self.kind());
         let mut response = (status, Json(error_body(&self))).into_response();
         if let Some(seconds) = self.retry_after() {
@@ -195,18 +194,27 @@ fn json_problem(error: &serde_json::Error) -> String {
     }
 }
 
+/// Decodes and queues a prediction call; the service counts it, refused or not.
+fn submit(
+    app: &AppState,
+    headers: &HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Events, ServeError> {
+    let request = self::body(body, app.max_body_bytes)
+        .and_then(|body| decode::<pb::PredictRequest>(headers, &body));
+    let call = request
+        .as_ref()
+        .map_err(Clone::clone)
+        .and_then(|request| Ok((request, timeout(headers)?)));
+    app.service.predict(call, Protocol::Http)
+}
+
 async fn predict(
     State(app): State<AppState>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Json<pb::Prediction>, ServeError> {
-    let request: pb::PredictRequest = decode(&headers, &self::body(body, app.max_body_bytes)?)?;
-    let prediction = app
-        .service
-        .predict(&request, timeout(&headers)?)?
-        .prediction()
-        .await?;
-    observability::request("http", "ok");
+    let prediction = submit(&app, &headers, body)?.prediction().await?;
     Ok(Json(prediction))
 }
 
@@ -215,28 +223,21 @@ async fn predict_stream(
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<Response, ServeError> {
-    let request: pb::PredictRequest = decode(&headers, &self::body(body, app.max_body_bytes)?)?;
-    let events = app.service.predict(&request, timeout(&headers)?)?;
+    let events = submit(&app, &headers, body)?;
     let stream = futures::stream::unfold(Some(events), |events| async move {
         let mut events = events?;
         let (event, more) = match events.next().await? {
             PredictEvent::Step(step) => (Event::default().event("step").json_data(step), true),
-            PredictEvent::Done(prediction) => {
-                observability::request("http", "ok");
-                (
-                    Event::default().event("prediction").json_data(prediction),
-                    false,
-                )
-            }
-            PredictEvent::Failed(error) => {
-                observability::request("http", error.kind().outcome());
-                (
-                    Event::default()
-                        .event("error")
-                        .json_data(error_body(&error)),
-                    false,
-                )
-            }
+            PredictEvent::Done(prediction) => (
+                Event::default().event("prediction").json_data(prediction),
+                false,
+            ),
+            PredictEvent::Failed(error) => (
+                Event::default()
+                    .event("error")
+                    .json_data(error_body(&error)),
+                false,
+            ),
         };
         let event = event.unwrap_or_else(|e| Event::default().event("error").data(e.to_string()));
         Some((Ok::<_, Infallible>(event), more.then_some(events)))

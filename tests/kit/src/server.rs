@@ -91,6 +91,52 @@ pub async fn grpc(server: &RunningServer) -> MotionPredictorClient<tonic::transp
         .unwrap()
 }
 
+/// One `Predict` call over raw HTTP/2 with `frame` as the whole request body (see
+/// [`grpc_frame`]) and extra `headers`: the answer's `grpc-status` and `grpc-message` (spaces
+/// decoded), which must come trailers-only, as every refusal before a handler does.
+pub async fn raw_grpc(
+    server: &RunningServer,
+    frame: Vec<u8>,
+    headers: &[(&str, &str)],
+) -> (i32, String) {
+    let client = reqwest::Client::builder()
+        .http2_prior_knowledge()
+        .build()
+        .unwrap();
+    let mut call = client
+        .post(format!(
+            "http://{}/amp.v1.MotionPredictor/Predict",
+            server.grpc_addr
+        ))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .body(frame);
+    for (name, value) in headers {
+        call = call.header(*name, *value);
+    }
+    let response = call.send().await.unwrap();
+    assert_eq!(response.status(), 200);
+    let header = |name: &str| {
+        response
+            .headers()
+            .get(name)
+            .map(|v| v.to_str().unwrap().replace("%20", " "))
+    };
+    let status = header("grpc-status")
+        .unwrap_or_else(|| panic!("no grpc-status among {:?}", response.headers()))
+        .parse()
+        .unwrap();
+    (status, header("grpc-message").unwrap_or_default())
+}
+
+/// A gRPC length-prefixed message frame holding `message` but declaring `declared` bytes.
+pub fn grpc_frame(message: &[u8], declared: usize) -> Vec<u8> {
+    let mut frame = vec![0u8];
+    frame.extend_from_slice(&(declared as u32).to_be_bytes());
+    frame.extend_from_slice(message);
+    frame
+}
+
 /// The URL of `path` on the server's HTTP port.
 pub fn http_url(server: &RunningServer, path: &str) -> String {
     format!("http://{}{path}", server.http_addr)
