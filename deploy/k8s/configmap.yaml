@@ -18,4 +18,6 @@ data:
   AMP_IDLE_TIMEOUT_S: "300"
   AMP_BODY_TIMEOUT_S: "30"
   AMP_KEEPALIVE_S: "30"
+  # HTTP bodies held at once, MiB: well inside the pod's memory limit.
+  AMP_BODY_BUDGET_MIB: "256"
   AMP_LOG_FORMAT: json

@@ -90,6 +90,14 @@ pub struct ServerConfig {
     /// Largest request body or gRPC message, bytes.
     #[arg(long, env = "AMP_MAX_REQUEST_BYTES", default_value_t = 32 * 1024 * 1024)]
     pub max_request_bytes: usize,
+    /// Bytes of HTTP request bodies held at once, MiB (as declared by Content-Length, or
+    /// --max-request-bytes for a body that does not say); more wait their turn.
+    #[arg(long, env = "AMP_BODY_BUDGET_MIB", default_value_t = 256)]
+    pub body_budget_mib: usize,
+    /// Requests decoded, validated and tokenized at once, each on a blocking thread
+    /// [default: the number of cores].
+    #[arg(long, env = "AMP_DECODE_WORKERS")]
+    pub decode_workers: Option<usize>,
     /// Deadline for requests that bring none, milliseconds (none by default).
     #[arg(long, env = "AMP_DEFAULT_TIMEOUT_MS")]
     pub default_timeout_ms: Option<u64>,
@@ -167,10 +175,17 @@ impl ServerConfig {
             ("--queue-capacity", self.queue_capacity),
             ("--max-prefill-scenes", self.max_prefill_scenes),
             ("--max-request-bytes", self.max_request_bytes),
+            ("--decode-workers", self.decode_workers()),
         ] {
             if value == 0 {
                 return Err(format!("{flag} must be positive"));
             }
+        }
+        if self.body_budget_mib.saturating_mul(1024 * 1024) < self.max_request_bytes {
+            return Err(format!(
+                "--body-budget-mib ({} MiB) must hold at least one body of --max-request-bytes ({} bytes)",
+                self.body_budget_mib, self.max_request_bytes
+            ));
         }
         if self.grpc_addr == self.http_addr && self.grpc_addr.port() != 0 {
             return Err(format!(
@@ -197,6 +212,13 @@ impl ServerConfig {
             }
         }
         Ok(())
+    }
+
+    /// Request decoding threads: `--decode-workers`, or one per core.
+    pub fn decode_workers(&self) -> usize {
+        self.decode_workers.unwrap_or_else(|| {
+            std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get)
+        })
     }
 
     /// The limits both ports hold their connections to (call after [`Self::validate`]).

@@ -87,6 +87,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             map_cache_bytes: config.map_cache_mib * 1024 * 1024,
             default_timeout: config.default_timeout_ms.map(Duration::from_millis),
             decode_modes: config.decode_modes(&model),
+            decode_workers: config.decode_workers(),
         },
         model,
         parameters,
@@ -127,7 +128,12 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         Protocols::Http2,
         stopped(lifecycle.clone()),
     ));
-    let router = api::http::router(service.clone(), metrics, config.max_request_bytes);
+    let router = api::http::router(
+        service.clone(),
+        metrics,
+        config.max_request_bytes,
+        config.body_budget_mib * 1024 * 1024,
+    );
     let http_server = tokio::spawn(connections::serve(
         http,
         router,

@@ -2,7 +2,7 @@
 //! and hand back the stream of the job's events.
 
 use std::{
-    sync::Mutex,
+    sync::{Arc, Mutex},
     time::{Duration, Instant},
 };
 
@@ -13,7 +13,7 @@ use amp_scene::{
     parse_map, parse_map_id, parse_request,
     tokens::{EncodedMap, STEP_SECONDS, SceneTokens},
 };
-use tokio::sync::mpsc;
+use tokio::sync::{Semaphore, mpsc};
 
 use crate::{
     config::DecodeModes,
@@ -34,6 +34,8 @@ pub struct ServiceConfig {
     pub default_timeout: Option<Duration>,
     /// Goal modes requests decode.
     pub decode_modes: DecodeModes,
+    /// Requests decoded, validated and tokenized at once at most, each on a blocking thread.
+    pub decode_workers: usize,
 }
 
 /// The serving core the gRPC and HTTP front ends share.
@@ -47,6 +49,19 @@ pub struct Service {
     lifecycle: Lifecycle,
     default_timeout: Option<Duration>,
     decode_modes: DecodeModes,
+    decoders: Semaphore,
+}
+
+/// A prediction call as its front end decoded it: the request and its deadline, or why not.
+/// Run on a blocking thread, so decoding a large body costs no async worker.
+pub trait Call:
+    FnOnce() -> Result<(pb::PredictRequest, Option<Duration>), ServeError> + Send + 'static
+{
+}
+
+impl<F> Call for F where
+    F: FnOnce() -> Result<(pb::PredictRequest, Option<Duration>), ServeError> + Send + 'static
+{
 }
 
 /// What a request is told, as `amp.v1` messages.
@@ -149,27 +164,31 @@ impl Service {
             lifecycle,
             default_timeout: config.default_timeout,
             decode_modes: config.decode_modes,
+            decoders: Semaphore::new(config.decode_workers.max(1)),
         }
     }
 
-    /// Validates and queues a prediction; errors come before any event. `call` is the request
-    /// and its deadline as the front end decoded them, or why it could not: every prediction
-    /// call passes through here, so each is counted exactly once (here if refused, else by its
-    /// events).
-    pub fn predict(
-        &self,
-        call: Result<(&pb::PredictRequest, Option<Duration>), ServeError>,
+    /// Decodes, validates and queues a prediction off the async workers; errors come before
+    /// any event. Every prediction call passes through here, so each is counted exactly once
+    /// (here if refused, else by its events).
+    pub async fn predict(
+        self: &Arc<Self>,
+        call: impl Call,
         protocol: Protocol,
     ) -> Result<Events, ServeError> {
         let mut outcome = RequestOutcome::new(protocol);
-        let queued = call.and_then(|(request, timeout)| {
-            if !self.lifecycle.is_ready() {
-                return Err(ServeError::Unavailable(
-                    "the server is not ready (warming up or shutting down)",
-                ));
-            }
-            self.queue(request, timeout)
-        });
+        let service = self.clone();
+        let queued = self
+            .off_the_workers(move || {
+                let (request, timeout) = call()?;
+                if !service.lifecycle.is_ready() {
+                    return Err(ServeError::Unavailable(
+                        "the server is not ready (warming up or shutting down)",
+                    ));
+                }
+                service.queue(&request, timeout)
+            })
+            .await;
         match queued {
             Ok(events) => Ok(Events { outcome, ..events }),
             Err(error) => {
@@ -177,6 +196,23 @@ impl Service {
                 Err(error)
             }
         }
+    }
+
+    /// Runs CPU-heavy request work (decoding, validation, tokenization, map encoding) on a
+    /// blocking thread, at most `decode_workers` at once: on an async worker, ten large bodies
+    /// kept `/health` waiting for seconds.
+    async fn off_the_workers<T: Send + 'static>(
+        &self,
+        work: impl FnOnce() -> Result<T, ServeError> + Send + 'static,
+    ) -> Result<T, ServeError> {
+        let _worker = self
+            .decoders
+            .acquire()
+            .await
+            .map_err(|_| ServeError::Unavailable("shutting down"))?;
+        tokio::task::spawn_blocking(work)
+            .await
+            .map_err(|e| ServeError::Internal(format!("decoding a request: {e}")))?
     }
 
     /// Runs one prediction of a generated scene through the whole path, before readiness.
@@ -257,8 +293,17 @@ impl Service {
         Ok(modes.max(options.num_trajectories))
     }
 
-    /// Validates, encodes and stores a map.
-    pub fn put_map(&self, request: &pb::PutMapRequest) -> Result<pb::PutMapResponse, ServeError> {
+    /// Decodes, validates, encodes and stores a map, off the async workers.
+    pub async fn put_map(
+        self: &Arc<Self>,
+        request: impl FnOnce() -> Result<pb::PutMapRequest, ServeError> + Send + 'static,
+    ) -> Result<pb::PutMapResponse, ServeError> {
+        let service = self.clone();
+        self.off_the_workers(move || service.store_map(&request()?))
+            .await
+    }
+
+    fn store_map(&self, request: &pb::PutMapRequest) -> Result<pb::PutMapResponse, ServeError> {
         let id = parse_map_id(&request.map_id, "map_id")?;
         let map = request
             .map

@@ -31,9 +31,11 @@ impl GrpcApi {
     }
 
     /// Queues a prediction under the call's deadline.
-    fn submit(&self, request: &Request<pb::PredictRequest>) -> Result<Events, Status> {
-        let call = grpc_timeout(request).map(|timeout| (request.get_ref(), timeout));
-        Ok(self.service.predict(call, Protocol::Grpc)?)
+    async fn submit(&self, request: Request<pb::PredictRequest>) -> Result<Events, Status> {
+        let timeout = grpc_timeout(&request);
+        let request = request.into_inner();
+        let call = move || Ok((request, timeout?));
+        Ok(self.service.predict(call, Protocol::Grpc).await?)
     }
 }
 
@@ -176,7 +178,7 @@ impl MotionPredictor for GrpcApi {
         &self,
         request: Request<pb::PredictRequest>,
     ) -> Result<Response<pb::Prediction>, Status> {
-        let prediction = self.submit(&request)?.prediction().await?;
+        let prediction = self.submit(request).await?.prediction().await?;
         Ok(Response::new(prediction))
     }
 
@@ -187,7 +189,7 @@ impl MotionPredictor for GrpcApi {
         request: Request<pb::PredictRequest>,
     ) -> Result<Response<Self::PredictStreamStream>, Status> {
         use pb::predict_stream_response::Event;
-        let events = self.submit(&request)?;
+        let events = self.submit(request).await?;
         let stream = futures::stream::unfold(events, |mut events| async move {
             let item = match events.next().await? {
                 PredictEvent::Step(step) => Ok(pb::PredictStreamResponse {
@@ -207,7 +209,10 @@ impl MotionPredictor for GrpcApi {
         &self,
         request: Request<pb::PutMapRequest>,
     ) -> Result<Response<pb::PutMapResponse>, Status> {
-        Ok(Response::new(self.service.put_map(request.get_ref())?))
+        let request = request.into_inner();
+        Ok(Response::new(
+            self.service.put_map(move || Ok(request)).await?,
+        ))
     }
 
     async fn delete_map(

@@ -13,7 +13,7 @@ use amp_proto::amp::v1 as pb;
 use axum::{
     Json, Router,
     body::Bytes,
-    extract::{DefaultBodyLimit, Path, State, rejection::BytesRejection},
+    extract::{Path, Request, State},
     http::{HeaderMap, HeaderValue, StatusCode, header},
     response::{
         Html, IntoResponse, Response,
@@ -25,7 +25,7 @@ use metrics_exporter_prometheus::PrometheusHandle;
 use prost::Message;
 use serde::de::DeserializeOwned;
 
-use super::openapi;
+use super::{bodies::Bodies, openapi};
 use amp_scene::SceneError;
 
 use crate::{
@@ -38,14 +38,16 @@ use crate::{
 struct AppState {
     service: Arc<Service>,
     metrics: Option<PrometheusHandle>,
-    max_body_bytes: usize,
+    bodies: Arc<Bodies>,
 }
 
-/// The router, with bodies limited to `max_body_bytes`.
+/// The router, with bodies of at most `max_body_bytes` each and `body_budget_bytes` held at
+/// once.
 pub fn router(
     service: Arc<Service>,
     metrics: Option<PrometheusHandle>,
     max_body_bytes: usize,
+    body_budget_bytes: usize,
 ) -> Router {
     Router::new()
         .route("/v1/predict", post(predict))
@@ -57,11 +59,10 @@ pub fn router(
         .route("/metrics", get(metrics_text))
         .route("/openapi.json", get(|| async { Json(openapi::document()) }))
         .route("/docs", get(|| async { Html(openapi::docs_page()) }))
-        .layer(DefaultBodyLimit::max(max_body_bytes))
         .with_state(AppState {
             service,
             metrics,
-            max_body_bytes,
+            bodies: Arc::new(Bodies::new(body_budget_bytes, max_body_bytes)),
         })
 }
 
@@ -134,18 +135,6 @@ fn timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
     }
 }
 
-/// The body, or the JSON error for one over the limit or cut off (axum's own rejections are
-/// plain text).
-fn body(body: Result<Bytes, BytesRejection>, limit: usize) -> Result<Bytes, ServeError> {
-    body.map_err(|rejection| {
-        if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            ServeError::TooLarge { limit }
-        } else {
-            ServeError::Malformed(format!("request body: {}", rejection.body_text()))
-        }
-    })
-}
-
 /// A JSON or binary protobuf body as a message. A JSON error inside the message names the
 /// field it is in, as written (`options.horizonTokens`).
 fn decode<T: Message + Default + DeserializeOwned>(
@@ -194,36 +183,33 @@ fn json_problem(error: &serde_json::Error) -> String {
     }
 }
 
-/// Decodes and queues a prediction call; the service counts it, refused or not.
-fn submit(
-    app: &AppState,
-    headers: &HeaderMap,
-    body: Result<Bytes, BytesRejection>,
-) -> Result<Events, ServeError> {
-    let request = self::body(body, app.max_body_bytes)
-        .and_then(|body| decode::<pb::PredictRequest>(headers, &body));
-    let call = request
-        .as_ref()
-        .map_err(Clone::clone)
-        .and_then(|request| Ok((request, timeout(headers)?)));
-    app.service.predict(call, Protocol::Http)
+/// Reads a prediction call's body and hands its decoding to the service (which counts the
+/// call, refused or not).
+async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> {
+    let (parts, body) = request.into_parts();
+    let body = app.bodies.read(&parts.headers, body).await;
+    let headers = parts.headers;
+    let call = move || {
+        let body = body?;
+        let request = decode::<pb::PredictRequest>(&headers, &body.bytes)?;
+        Ok((request, timeout(&headers)?))
+    };
+    app.service.predict(call, Protocol::Http).await
 }
 
 async fn predict(
     State(app): State<AppState>,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    request: Request,
 ) -> Result<Json<pb::Prediction>, ServeError> {
-    let prediction = submit(&app, &headers, body)?.prediction().await?;
+    let prediction = submit(&app, request).await?.prediction().await?;
     Ok(Json(prediction))
 }
 
 async fn predict_stream(
     State(app): State<AppState>,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    request: Request,
 ) -> Result<Response, ServeError> {
-    let events = submit(&app, &headers, body)?;
+    let events = submit(&app, request).await?;
     let stream = futures::stream::unfold(Some(events), |events| async move {
         let mut events = events?;
         let (event, more) = match events.next().await? {
@@ -248,14 +234,17 @@ async fn predict_stream(
 async fn put_map(
     State(app): State<AppState>,
     Path(id): Path<String>,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    request: Request,
 ) -> Result<Json<pb::PutMapResponse>, ServeError> {
-    let map: pb::Map = decode(&headers, &self::body(body, app.max_body_bytes)?)?;
-    Ok(Json(app.service.put_map(&pb::PutMapRequest {
-        map_id: id,
-        map: Some(map),
-    })?))
+    let (parts, body) = request.into_parts();
+    let body = app.bodies.read(&parts.headers, body).await?;
+    let request = move || {
+        Ok(pb::PutMapRequest {
+            map_id: id,
+            map: Some(decode(&parts.headers, &body.bytes)?),
+        })
+    };
+    Ok(Json(app.service.put_map(request).await?))
 }
 
 async fn delete_map(

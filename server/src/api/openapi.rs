@@ -48,7 +48,14 @@ fn operation(
 /// The OpenAPI 3.1 document.
 pub(super) fn document() -> Value {
     let predict_errors = errors(&ErrorKind::ALL, true);
-    let put_map_errors = errors(&[ErrorKind::Malformed, ErrorKind::Invalid], true);
+    let put_map_errors = errors(
+        &[
+            ErrorKind::Malformed,
+            ErrorKind::TooLarge,
+            ErrorKind::Invalid,
+        ],
+        true,
+    );
     let ready_errors = errors(&[ErrorKind::Unavailable], false);
     json!({
         "openapi": "3.1.0",
