@@ -84,7 +84,12 @@ pub struct ServerConfig {
     /// [default: all the model's modes].
     #[arg(long, env = "AMP_MAX_DECODE_MODES")]
     pub max_decode_modes: Option<usize>,
-    /// Memory for uploaded maps (pre-encoded, least recently used evicted), MiB.
+    /// Bearer tokens required on both ports (except the health probes): a file of
+    /// `tenant sha256-hex-of-token` lines. Each tenant's uploaded maps are its own. Off when
+    /// absent (local use).
+    #[arg(long, env = "AMP_API_KEYS")]
+    pub api_keys: Option<PathBuf>,
+    /// Memory for each tenant's uploaded maps (pre-encoded, least recently used evicted), MiB.
     #[arg(long, env = "AMP_MAP_CACHE_MIB", default_value_t = 256)]
     pub map_cache_mib: usize,
     /// Largest request body or gRPC message, bytes.

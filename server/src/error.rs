@@ -45,6 +45,9 @@ pub enum ServeError {
     /// The server is draining for shutdown, or not ready yet.
     #[error("{0}")]
     Unavailable(&'static str),
+    /// No valid bearer token (the server was started with `--api-keys`).
+    #[error("a valid bearer token is required (Authorization: Bearer <token>)")]
+    Unauthenticated,
 }
 
 impl ServeError {
@@ -59,6 +62,7 @@ impl ServeError {
             Self::UnknownMap(_) => ErrorKind::UnknownMap,
             Self::Internal(_) => ErrorKind::Internal,
             Self::Unavailable(_) => ErrorKind::Unavailable,
+            Self::Unauthenticated => ErrorKind::Unauthenticated,
         }
     }
 
@@ -98,11 +102,13 @@ pub enum ErrorKind {
     Internal,
     /// Not ready, or draining.
     Unavailable,
+    /// No valid token.
+    Unauthenticated,
 }
 
 impl ErrorKind {
     /// Every kind, for documents generated from the mappings.
-    pub const ALL: [Self; 8] = [
+    pub const ALL: [Self; 9] = [
         Self::Invalid,
         Self::Malformed,
         Self::TooLarge,
@@ -111,6 +117,7 @@ impl ErrorKind {
         Self::UnknownMap,
         Self::Internal,
         Self::Unavailable,
+        Self::Unauthenticated,
     ];
 
     /// The canonical error code's name (the `google.rpc.Code` names gRPC uses), which HTTP
@@ -123,6 +130,7 @@ impl ErrorKind {
             Self::UnknownMap => "NOT_FOUND",
             Self::Internal => "INTERNAL",
             Self::Unavailable => "UNAVAILABLE",
+            Self::Unauthenticated => "UNAUTHENTICATED",
         }
     }
 
@@ -135,6 +143,7 @@ impl ErrorKind {
             Self::UnknownMap => "unknown_map",
             Self::Internal => "internal",
             Self::Unavailable => "unavailable",
+            Self::Unauthenticated => "unauthenticated",
         }
     }
 }

@@ -4,6 +4,7 @@
 //! - [`scheduler`]: the bounded queue and the inference thread (continuous batching).
 //! - [`service`]: what every protocol does with a request.
 //! - [`api`]: gRPC (tonic, health, reflection) and HTTP (axum, SSE, OpenAPI).
+//! - [`auth`]: bearer tokens and the tenant each belongs to.
 //! - [`connections`]: each port's accept loop and connections, under timeouts and a cap.
 //! - [`maps`]: uploaded maps, pre-encoded, in an LRU.
 //! - [`convert`]: engine outputs as `amp.v1` messages.
@@ -16,6 +17,7 @@
 //! finished within the drain timeout.
 
 pub mod api;
+pub mod auth;
 pub mod config;
 pub mod connections;
 pub mod convert;
@@ -34,6 +36,7 @@ use anyhow::Context;
 use burn::{module::Module, prelude::Device};
 use tokio::{net::TcpListener, task::JoinHandle};
 
+use auth::Authenticated;
 use config::{DeviceKind, ServerConfig};
 use connections::Protocols;
 use lifecycle::{Lifecycle, Phase};
@@ -112,6 +115,13 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let predictor = MotionPredictorServer::new(api::grpc::GrpcApi::new(service.clone()))
         .max_decoding_message_size(config.max_request_bytes)
         .max_encoding_message_size(usize::MAX);
+    let keys = config
+        .api_keys
+        .as_deref()
+        .map(auth::ApiKeys::load)
+        .transpose()
+        .map_err(anyhow::Error::msg)?
+        .map(Arc::new);
     let grpc_routes = api::grpc::ClientErrors(
         tonic::service::Routes::new(health_service)
             .add_service(reflection_v1)
@@ -123,7 +133,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let stopped = |lifecycle: Lifecycle| async move { lifecycle.reached(Phase::Stopped).await };
     let grpc_server = tokio::spawn(connections::serve(
         grpc,
-        grpc_routes,
+        Authenticated::new(grpc_routes, keys.clone(), api::grpc::unauthenticated),
         limits,
         Protocols::Http2,
         stopped(lifecycle.clone()),
@@ -136,7 +146,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     );
     let http_server = tokio::spawn(connections::serve(
         http,
-        router,
+        Authenticated::new(router, keys, api::http::unauthenticated),
         limits,
         Protocols::Any,
         stopped(lifecycle.clone()),

@@ -1,22 +1,69 @@
-//! Uploaded maps, pre-encoded into their tokens, in a memory-bounded least-recently-used cache:
-//! a simulator sends its map once and then only its agents every tick.
+//! Uploaded maps, pre-encoded into their tokens, in memory-bounded least-recently-used caches,
+//! one per tenant: a simulator sends its map once and then only its agents every tick, and no
+//! tenant can read, replace, delete or evict another's maps.
 
 use std::{collections::HashMap, sync::Arc};
 
 use amp_scene::tokens::EncodedMap;
 
-/// The cache.
+use crate::auth::Tenant;
+
+/// Every tenant's maps, each tenant within the same capacity.
 #[derive(Debug)]
 pub struct MapStore {
+    tenants: HashMap<Tenant, Lru>,
+    capacity: usize,
+}
+
+impl MapStore {
+    /// No maps yet; each tenant may hold `capacity` bytes.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            tenants: HashMap::new(),
+            capacity,
+        }
+    }
+
+    /// Stores `tenant`'s `map` under `id` (replacing any), evicting that tenant's least
+    /// recently used maps until it fits. Returns false if the map alone exceeds the capacity.
+    pub fn insert(&mut self, tenant: &Tenant, id: String, map: EncodedMap) -> bool {
+        let capacity = self.capacity;
+        self.tenants
+            .entry(tenant.clone())
+            .or_insert_with(|| Lru::new(capacity))
+            .insert(id, map)
+    }
+
+    /// `tenant`'s map `id`, marked as just used.
+    pub fn get(&mut self, tenant: &Tenant, id: &str) -> Option<Arc<EncodedMap>> {
+        self.tenants.get_mut(tenant)?.get(id)
+    }
+
+    /// Removes `tenant`'s map `id`; whether it was there.
+    pub fn remove(&mut self, tenant: &Tenant, id: &str) -> bool {
+        self.tenants
+            .get_mut(tenant)
+            .is_some_and(|maps| maps.remove(id))
+    }
+
+    /// Bytes `tenant` holds.
+    pub fn bytes(&self, tenant: &Tenant) -> usize {
+        self.tenants.get(tenant).map_or(0, |maps| maps.bytes)
+    }
+}
+
+/// One tenant's cache.
+#[derive(Debug)]
+struct Lru {
     maps: HashMap<String, (Arc<EncodedMap>, usize, u64)>,
     bytes: usize,
     capacity: usize,
     clock: u64,
 }
 
-impl MapStore {
+impl Lru {
     /// An empty cache of `capacity` bytes.
-    pub fn new(capacity: usize) -> Self {
+    fn new(capacity: usize) -> Self {
         Self {
             maps: HashMap::new(),
             bytes: 0,
@@ -25,9 +72,7 @@ impl MapStore {
         }
     }
 
-    /// Stores `map` under `id` (replacing any), evicting the least recently used maps until
-    /// it fits. Returns false if the map alone exceeds the capacity (nothing is stored).
-    pub fn insert(&mut self, id: String, map: EncodedMap) -> bool {
+    fn insert(&mut self, id: String, map: EncodedMap) -> bool {
         let size = map.heap_bytes() + id.len();
         if size > self.capacity {
             return false;
@@ -50,8 +95,7 @@ impl MapStore {
         true
     }
 
-    /// The map stored under `id`, marked as just used.
-    pub fn get(&mut self, id: &str) -> Option<Arc<EncodedMap>> {
+    fn get(&mut self, id: &str) -> Option<Arc<EncodedMap>> {
         self.clock += 1;
         let clock = self.clock;
         self.maps.get_mut(id).map(|entry| {
@@ -60,8 +104,7 @@ impl MapStore {
         })
     }
 
-    /// Removes `id`; whether it was there.
-    pub fn remove(&mut self, id: &str) -> bool {
+    fn remove(&mut self, id: &str) -> bool {
         match self.maps.remove(id) {
             Some((_, size, _)) => {
                 self.bytes -= size;
@@ -69,11 +112,6 @@ impl MapStore {
             }
             None => false,
         }
-    }
-
-    /// Bytes held.
-    pub fn bytes(&self) -> usize {
-        self.bytes
     }
 }
 
@@ -100,17 +138,40 @@ mod tests {
     fn the_least_recently_used_map_goes_first() {
         let size = map(40).heap_bytes() + 1;
         let mut store = MapStore::new(2 * size + 1);
-        assert!(store.insert("a".into(), map(40)));
-        assert!(store.insert("b".into(), map(40)));
-        assert!(store.get("a").is_some());
-        assert!(store.insert("c".into(), map(40)));
-        assert!(store.get("b").is_none(), "b was least recently used");
-        assert!(store.get("a").is_some() && store.get("c").is_some());
-        assert!(store.bytes() <= 2 * size + 1);
+        let t = Tenant::anonymous();
+        assert!(store.insert(&t, "a".into(), map(40)));
+        assert!(store.insert(&t, "b".into(), map(40)));
+        assert!(store.get(&t, "a").is_some());
+        assert!(store.insert(&t, "c".into(), map(40)));
+        assert!(store.get(&t, "b").is_none(), "b was least recently used");
+        assert!(store.get(&t, "a").is_some() && store.get(&t, "c").is_some());
+        assert!(store.bytes(&t) <= 2 * size + 1);
         assert!(
-            !store.insert("huge".into(), map(4000)),
+            !store.insert(&t, "huge".into(), map(4000)),
             "larger than the whole cache"
         );
-        assert!(store.remove("a") && !store.remove("a"));
+        assert!(store.remove(&t, "a") && !store.remove(&t, "a"));
+    }
+
+    #[test]
+    fn tenants_see_replace_delete_and_evict_only_their_own() {
+        let size = map(40).heap_bytes() + 1;
+        let mut store = MapStore::new(2 * size + 1);
+        let (a, b) = (Tenant::named("a"), Tenant::named("b"));
+        assert!(store.insert(&a, "m".into(), map(40)));
+        assert!(store.get(&b, "m").is_none(), "b reads a's map");
+        assert!(!store.remove(&b, "m"), "b deletes a's map");
+        assert!(store.insert(&b, "m".into(), map(20)));
+        for i in 0..5 {
+            assert!(store.insert(&b, format!("b{i}"), map(40)));
+        }
+        let kept = store
+            .get(&a, "m")
+            .expect("b's uploads evicted or replaced a's map");
+        assert_eq!(kept.heap_bytes(), map(40).heap_bytes());
+        assert!(
+            store.get(&b, "m").is_none(),
+            "b's own oldest map was evicted"
+        );
     }
 }

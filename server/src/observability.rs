@@ -6,7 +6,7 @@
 //! `request_seconds` (by `outcome`) (histograms); `requests_total` (prediction calls, by
 //! `protocol` and `outcome`: ok, invalid, queue_full, deadline, cancelled, unknown_map,
 //! internal, unavailable; each call counted exactly once), `map_cache_total` (by `result`: hit,
-//! miss) (counters).
+//! miss), `unauthenticated_total` (calls refused for want of a valid token) (counters).
 
 use std::{sync::OnceLock, time::Instant};
 
@@ -140,6 +140,10 @@ impl Drop for RequestOutcome {
 pub(crate) fn request(protocol: Protocol, outcome: &'static str) {
     counter!("amp_requests_total", "protocol" => protocol.label(), "outcome" => outcome)
         .increment(1);
+}
+
+pub(crate) fn unauthenticated() {
+    counter!("amp_unauthenticated_total").increment(1);
 }
 
 pub(crate) fn map_cache(hit: bool) {

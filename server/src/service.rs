@@ -16,6 +16,7 @@ use amp_scene::{
 use tokio::sync::{Semaphore, mpsc};
 
 use crate::{
+    auth::Tenant,
     config::DecodeModes,
     convert,
     error::ServeError,
@@ -28,7 +29,7 @@ use crate::{
 /// What the serving core is set to, from the server's flags.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ServiceConfig {
-    /// Memory for uploaded maps, bytes.
+    /// Memory for each tenant's uploaded maps, bytes.
     pub map_cache_bytes: usize,
     /// Deadline for requests that bring none.
     pub default_timeout: Option<Duration>,
@@ -173,6 +174,7 @@ impl Service {
     /// (here if refused, else by its events).
     pub async fn predict(
         self: &Arc<Self>,
+        tenant: Tenant,
         call: impl Call,
         protocol: Protocol,
     ) -> Result<Events, ServeError> {
@@ -186,7 +188,7 @@ impl Service {
                         "the server is not ready (warming up or shutting down)",
                     ));
                 }
-                service.queue(&request, timeout)
+                service.queue(&tenant, &request, timeout)
             })
             .await;
         match queued {
@@ -229,11 +231,15 @@ impl Service {
             scene: Some(scene.to_proto()),
             options: None,
         };
-        self.queue(&request, None)?.prediction().await.map(|_| ())
+        self.queue(&Tenant::anonymous(), &request, None)?
+            .prediction()
+            .await
+            .map(|_| ())
     }
 
     fn queue(
         &self,
+        tenant: &Tenant,
         request: &pb::PredictRequest,
         timeout: Option<Duration>,
     ) -> Result<Events, ServeError> {
@@ -242,7 +248,11 @@ impl Service {
         let tokens = match &scene.map {
             SceneMap::Inline(map) => SceneTokens::new(&scene, map, &self.model),
             SceneMap::Stored(id) => {
-                let found = self.maps.lock().ok().and_then(|mut maps| maps.get(id));
+                let found = self
+                    .maps
+                    .lock()
+                    .ok()
+                    .and_then(|mut maps| maps.get(tenant, id));
                 observability::map_cache(found.is_some());
                 let map = found.ok_or_else(|| ServeError::UnknownMap(id.clone()))?;
                 SceneTokens::with_encoded_map(&scene, &map, &self.model)
@@ -296,14 +306,19 @@ impl Service {
     /// Decodes, validates, encodes and stores a map, off the async workers.
     pub async fn put_map(
         self: &Arc<Self>,
+        tenant: Tenant,
         request: impl FnOnce() -> Result<pb::PutMapRequest, ServeError> + Send + 'static,
     ) -> Result<pb::PutMapResponse, ServeError> {
         let service = self.clone();
-        self.off_the_workers(move || service.store_map(&request()?))
+        self.off_the_workers(move || service.store_map(&tenant, &request()?))
             .await
     }
 
-    fn store_map(&self, request: &pb::PutMapRequest) -> Result<pb::PutMapResponse, ServeError> {
+    fn store_map(
+        &self,
+        tenant: &Tenant,
+        request: &pb::PutMapRequest,
+    ) -> Result<pb::PutMapResponse, ServeError> {
         let id = parse_map_id(&request.map_id, "map_id")?;
         let map = request
             .map
@@ -316,7 +331,7 @@ impl Service {
             .maps
             .lock()
             .map_err(|_| ServeError::Internal("map cache poisoned".into()))?;
-        if !maps.insert(id.clone(), encoded) {
+        if !maps.insert(tenant, id.clone(), encoded) {
             return Err(ServeError::Invalid(SceneError::new(
                 "map",
                 "is larger than the whole map cache (--map-cache-mib)",
@@ -325,10 +340,18 @@ impl Service {
         Ok(pb::PutMapResponse { map_id: id, tokens })
     }
 
-    /// Removes a stored map.
-    pub fn delete_map(&self, map_id: &str) -> Result<pb::DeleteMapResponse, ServeError> {
+    /// Removes one of `tenant`'s stored maps.
+    pub fn delete_map(
+        &self,
+        tenant: &Tenant,
+        map_id: &str,
+    ) -> Result<pb::DeleteMapResponse, ServeError> {
         let id = parse_map_id(map_id, "map_id")?;
-        let deleted = self.maps.lock().map(|mut m| m.remove(&id)).unwrap_or(false);
+        let deleted = self
+            .maps
+            .lock()
+            .map(|mut m| m.remove(tenant, &id))
+            .unwrap_or(false);
         Ok(pb::DeleteMapResponse { deleted })
     }
 

@@ -13,6 +13,7 @@ use futures::Stream;
 use tonic::{Request, Response, Status};
 
 use crate::{
+    auth::Tenant,
     error::{ErrorKind, ServeError},
     observability::{self, Protocol},
     service::{Events, PredictEvent, Service},
@@ -32,11 +33,26 @@ impl GrpcApi {
 
     /// Queues a prediction under the call's deadline.
     async fn submit(&self, request: Request<pb::PredictRequest>) -> Result<Events, Status> {
+        let tenant = tenant(&request)?;
         let timeout = grpc_timeout(&request);
         let request = request.into_inner();
         let call = move || Ok((request, timeout?));
-        Ok(self.service.predict(call, Protocol::Grpc).await?)
+        Ok(self.service.predict(tenant, call, Protocol::Grpc).await?)
     }
+}
+
+/// The tenant the token layer found (none only if the layer was bypassed: refused).
+fn tenant<T>(request: &Request<T>) -> Result<Tenant, ServeError> {
+    request
+        .extensions()
+        .get::<Tenant>()
+        .cloned()
+        .ok_or(ServeError::Unauthenticated)
+}
+
+/// The answer to a call without a valid token.
+pub fn unauthenticated() -> http::Response<tonic::body::Body> {
+    Status::from(ServeError::Unauthenticated).into_http()
 }
 
 /// The client's own timer cuts a call at its `grpc-timeout`, counting from before the request
@@ -155,6 +171,7 @@ pub fn code(kind: ErrorKind) -> tonic::Code {
         ErrorKind::UnknownMap => tonic::Code::NotFound,
         ErrorKind::Internal => tonic::Code::Internal,
         ErrorKind::Unavailable => tonic::Code::Unavailable,
+        ErrorKind::Unauthenticated => tonic::Code::Unauthenticated,
     }
 }
 
@@ -209,9 +226,10 @@ impl MotionPredictor for GrpcApi {
         &self,
         request: Request<pb::PutMapRequest>,
     ) -> Result<Response<pb::PutMapResponse>, Status> {
+        let tenant = tenant(&request)?;
         let request = request.into_inner();
         Ok(Response::new(
-            self.service.put_map(move || Ok(request)).await?,
+            self.service.put_map(tenant, move || Ok(request)).await?,
         ))
     }
 
@@ -219,9 +237,10 @@ impl MotionPredictor for GrpcApi {
         &self,
         request: Request<pb::DeleteMapRequest>,
     ) -> Result<Response<pb::DeleteMapResponse>, Status> {
-        Ok(Response::new(
-            self.service.delete_map(&request.get_ref().map_id)?,
-        ))
+        Ok(Response::new(self.service.delete_map(
+            &tenant(&request)?,
+            &request.get_ref().map_id,
+        )?))
     }
 
     async fn get_model_info(

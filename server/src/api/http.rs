@@ -29,6 +29,7 @@ use super::{bodies::Bodies, openapi};
 use amp_scene::SceneError;
 
 use crate::{
+    auth::Tenant,
     error::{ErrorKind, ServeError},
     observability::Protocol,
     service::{Events, PredictEvent, Service},
@@ -77,6 +78,7 @@ pub fn status(kind: ErrorKind) -> StatusCode {
         ErrorKind::UnknownMap => StatusCode::NOT_FOUND,
         ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
         ErrorKind::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
+        ErrorKind::Unauthenticated => StatusCode::UNAUTHORIZED,
     }
 }
 
@@ -93,6 +95,7 @@ pub(super) fn meaning(kind: ErrorKind) -> &'static str {
         ErrorKind::UnknownMap => "unknown map_id",
         ErrorKind::Internal => "the model failed on this request's batch",
         ErrorKind::Unavailable => "not ready or shutting down",
+        ErrorKind::Unauthenticated => "no valid bearer token (the server checks --api-keys)",
     }
 }
 
@@ -187,6 +190,7 @@ fn json_problem(error: &serde_json::Error) -> String {
 /// call, refused or not).
 async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> {
     let (parts, body) = request.into_parts();
+    let tenant = tenant(&parts.extensions)?;
     let body = app.bodies.read(&parts.headers, body).await;
     let headers = parts.headers;
     let call = move || {
@@ -194,7 +198,24 @@ async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> 
         let request = decode::<pb::PredictRequest>(&headers, &body.bytes)?;
         Ok((request, timeout(&headers)?))
     };
-    app.service.predict(call, Protocol::Http).await
+    app.service.predict(tenant, call, Protocol::Http).await
+}
+
+/// The tenant the token layer found (none only if the layer was bypassed: refused).
+fn tenant(extensions: &axum::http::Extensions) -> Result<Tenant, ServeError> {
+    extensions
+        .get::<Tenant>()
+        .cloned()
+        .ok_or(ServeError::Unauthenticated)
+}
+
+/// The answer to a call without a valid token.
+pub fn unauthenticated() -> Response {
+    let mut response = ServeError::Unauthenticated.into_response();
+    response
+        .headers_mut()
+        .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+    response
 }
 
 async fn predict(
@@ -237,6 +258,7 @@ async fn put_map(
     request: Request,
 ) -> Result<Json<pb::PutMapResponse>, ServeError> {
     let (parts, body) = request.into_parts();
+    let tenant = tenant(&parts.extensions)?;
     let body = app.bodies.read(&parts.headers, body).await?;
     let request = move || {
         Ok(pb::PutMapRequest {
@@ -244,14 +266,17 @@ async fn put_map(
             map: Some(decode(&parts.headers, &body.bytes)?),
         })
     };
-    Ok(Json(app.service.put_map(request).await?))
+    Ok(Json(app.service.put_map(tenant, request).await?))
 }
 
 async fn delete_map(
     State(app): State<AppState>,
     Path(id): Path<String>,
+    request: Request,
 ) -> Result<Response, ServeError> {
-    let response = app.service.delete_map(&id)?;
+    let response = app
+        .service
+        .delete_map(&tenant(request.extensions())?, &id)?;
     let status = if response.deleted {
         StatusCode::OK
     } else {

@@ -1,0 +1,149 @@
+//! Bearer tokens on both ports (`--api-keys`): a call without a valid token is refused with 401
+//! / UNAUTHENTICATED, the probes stay open, and each tenant's uploaded maps are its own (another
+//! tenant can neither use, replace nor delete them).
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use amp_proto::amp::v1 as pb;
+use amp_server::RunningServer;
+use amp_test_kit::server::{by_map_id, grpc, http_url, request, server};
+use serde_json::Value;
+
+const ALPHA: &str = "alpha-token";
+const BETA: &str = "beta-token";
+
+/// SHA-256 digests of the two tokens, as `sha256sum` prints them.
+const KEYS: &str = "# tenant digest\n\
+    alpha a336d9b1d8b8647875238537ca5087b0ea335afd2032936aecdffc3e4b13f720\n\
+    beta 863d63c0bd3a94bfca84ed2063a7355a226faff82ca50b90158bf183aa1a9e61\n";
+
+async fn secured() -> (RunningServer, tempfile::TempDir, tempfile::TempDir) {
+    let keys = tempfile::tempdir().unwrap();
+    let path = keys.path().join("keys");
+    std::fs::write(&path, KEYS).unwrap();
+    let (server, dir) = server(&[&format!("--api-keys={}", path.display())]).await;
+    (server, dir, keys)
+}
+
+fn call(
+    http: &reqwest::Client,
+    method: reqwest::Method,
+    server: &RunningServer,
+    path: &str,
+    token: Option<&str>,
+) -> reqwest::RequestBuilder {
+    let builder = http.request(method, http_url(server, path));
+    match token {
+        Some(token) => builder.bearer_auth(token),
+        None => builder,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn calls_without_a_valid_token_are_refused_on_both_ports() {
+    let (server, _dir, _keys) = secured().await;
+    let http = reqwest::Client::new();
+    let body = request(1, 1);
+    for token in [None, Some("wrong"), Some("")] {
+        let r = call(&http, reqwest::Method::POST, &server, "/v1/predict", token)
+            .json(&body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 401, "token {token:?}");
+        assert_eq!(r.headers()["www-authenticate"], "Bearer");
+        let error: Value = r.json().await.unwrap();
+        assert_eq!(error["error"]["code"], "UNAUTHENTICATED");
+    }
+    for open in ["/health", "/ready"] {
+        let r = call(&http, reqwest::Method::GET, &server, open, None)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200, "{open} is open to the probes");
+    }
+    let metrics = call(&http, reqwest::Method::GET, &server, "/metrics", None)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(metrics.status(), 401, "metrics need a token");
+
+    let mut client = grpc(&server).await;
+    let status = client.predict(body.clone()).await.unwrap_err();
+    assert_eq!(status.code(), tonic::Code::Unauthenticated);
+    let mut with_token = tonic::Request::new(body);
+    with_token
+        .metadata_mut()
+        .insert("authorization", format!("Bearer {ALPHA}").parse().unwrap());
+    let prediction = client.predict(with_token).await.unwrap().into_inner();
+    assert_eq!(prediction.agents.len(), 1);
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tenant_cannot_use_replace_or_delete_another_tenants_map() {
+    let (server, _dir, _keys) = secured().await;
+    let http = reqwest::Client::new();
+    let mut scene = request(2, 2);
+    let map = by_map_id(&mut scene, "shared-name");
+    let put = |token: &'static str, map: &pb::Map| {
+        call(
+            &http,
+            reqwest::Method::PUT,
+            &server,
+            "/v1/maps/shared-name",
+            Some(token),
+        )
+        .json(map)
+        .send()
+    };
+    let predict = |token: &'static str| {
+        call(
+            &http,
+            reqwest::Method::POST,
+            &server,
+            "/v1/predict",
+            Some(token),
+        )
+        .json(&scene)
+        .send()
+    };
+    let delete = |token: &'static str| {
+        call(
+            &http,
+            reqwest::Method::DELETE,
+            &server,
+            "/v1/maps/shared-name",
+            Some(token),
+        )
+        .send()
+    };
+
+    assert_eq!(put(ALPHA, &map).await.unwrap().status(), 200);
+    assert_eq!(predict(ALPHA).await.unwrap().status(), 200);
+    assert_eq!(
+        predict(BETA).await.unwrap().status(),
+        404,
+        "beta used alpha's map"
+    );
+    assert_eq!(
+        delete(BETA).await.unwrap().status(),
+        404,
+        "beta deleted alpha's map"
+    );
+    assert_eq!(predict(ALPHA).await.unwrap().status(), 200);
+
+    // Beta's map of the same name is beta's; alpha deleting its own leaves beta's.
+    let mut other = map.clone();
+    other.polylines.truncate(3);
+    let stored: Value = put(BETA, &other).await.unwrap().json().await.unwrap();
+    let alpha_again: Value = put(ALPHA, &map).await.unwrap().json().await.unwrap();
+    assert_ne!(
+        stored["tokens"], alpha_again["tokens"],
+        "the two tenants' maps differ"
+    );
+    assert_eq!(delete(ALPHA).await.unwrap().status(), 200);
+    assert_eq!(predict(ALPHA).await.unwrap().status(), 404);
+    assert_eq!(predict(BETA).await.unwrap().status(), 200);
+    server.shutdown().await.unwrap();
+}
