@@ -59,6 +59,10 @@ pub struct ServerConfig {
     /// HTTP listen address (port 0 picks a free port).
     #[arg(long, env = "AMP_HTTP_ADDR", default_value = "0.0.0.0:8080")]
     pub http_addr: SocketAddr,
+    /// Admin listen address: `/metrics` (and `/health`) there, without a token, and no
+    /// longer on the HTTP port [default: none: `/metrics` is on the HTTP port].
+    #[arg(long, env = "AMP_ADMIN_ADDR")]
+    pub admin_addr: Option<SocketAddr>,
     /// CPU device of the model.
     #[arg(long, env = "AMP_DEVICE", value_enum, default_value_t = DeviceKind::Flex)]
     pub device: DeviceKind,
@@ -190,6 +194,14 @@ impl ServerConfig {
             return Err(format!(
                 "--body-budget-mib ({} MiB) must hold at least one body of --max-request-bytes ({} bytes)",
                 self.body_budget_mib, self.max_request_bytes
+            ));
+        }
+        if let Some(admin) = self.admin_addr
+            && admin.port() != 0
+            && (admin == self.grpc_addr || admin == self.http_addr)
+        {
+            return Err(format!(
+                "--admin-addr {admin} is also the gRPC or HTTP address"
             ));
         }
         if self.grpc_addr == self.http_addr && self.grpc_addr.port() != 0 {

@@ -16,6 +16,9 @@ pub enum ServeError {
     /// A JSON value does not fit its field (wrong type, or out of the type's range).
     #[error("malformed request: {}: {}", .0.field, .0.problem)]
     Mistyped(SceneError),
+    /// The body is neither JSON nor protobuf (by its Content-Type).
+    #[error("unsupported content-type {0:?}: send application/json or application/x-protobuf")]
+    UnsupportedMediaType(String),
     /// The body or message is larger than the server takes.
     #[error("request too large: the limit is {limit} bytes (--max-request-bytes)")]
     TooLarge {
@@ -57,6 +60,7 @@ impl ServeError {
             Self::Invalid(_) => ErrorKind::Invalid,
             Self::Malformed(_) | Self::Mistyped(_) => ErrorKind::Malformed,
             Self::TooLarge { .. } => ErrorKind::TooLarge,
+            Self::UnsupportedMediaType(_) => ErrorKind::UnsupportedMediaType,
             Self::QueueFull { .. } => ErrorKind::QueueFull,
             Self::DeadlineExceeded { .. } => ErrorKind::DeadlineExceeded,
             Self::UnknownMap(_) => ErrorKind::UnknownMap,
@@ -92,6 +96,8 @@ pub enum ErrorKind {
     Malformed,
     /// The body is over the size limit.
     TooLarge,
+    /// The body's content type is not one the server reads.
+    UnsupportedMediaType,
     /// The queue is full.
     QueueFull,
     /// The deadline passed.
@@ -108,10 +114,11 @@ pub enum ErrorKind {
 
 impl ErrorKind {
     /// Every kind, for documents generated from the mappings.
-    pub const ALL: [Self; 9] = [
+    pub const ALL: [Self; 10] = [
         Self::Invalid,
         Self::Malformed,
         Self::TooLarge,
+        Self::UnsupportedMediaType,
         Self::QueueFull,
         Self::DeadlineExceeded,
         Self::UnknownMap,
@@ -124,7 +131,7 @@ impl ErrorKind {
     /// error bodies carry as well so that clients of both protocols branch on one value.
     pub fn code_name(self) -> &'static str {
         match self {
-            Self::Invalid | Self::Malformed => "INVALID_ARGUMENT",
+            Self::Invalid | Self::Malformed | Self::UnsupportedMediaType => "INVALID_ARGUMENT",
             Self::TooLarge | Self::QueueFull => "RESOURCE_EXHAUSTED",
             Self::DeadlineExceeded => "DEADLINE_EXCEEDED",
             Self::UnknownMap => "NOT_FOUND",
@@ -137,7 +144,9 @@ impl ErrorKind {
     /// A short outcome label for metrics.
     pub fn outcome(self) -> &'static str {
         match self {
-            Self::Invalid | Self::Malformed | Self::TooLarge => "invalid",
+            Self::Invalid | Self::Malformed | Self::TooLarge | Self::UnsupportedMediaType => {
+                "invalid"
+            }
             Self::QueueFull => "queue_full",
             Self::DeadlineExceeded => "deadline",
             Self::UnknownMap => "unknown_map",

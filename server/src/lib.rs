@@ -50,6 +50,8 @@ pub struct RunningServer {
     pub grpc_addr: SocketAddr,
     /// Where HTTP listens.
     pub http_addr: SocketAddr,
+    /// Where the admin port listens, if it does.
+    pub admin_addr: Option<SocketAddr>,
     service: Arc<Service>,
     lifecycle: Lifecycle,
     servers: Vec<JoinHandle<()>>,
@@ -138,9 +140,32 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         Protocols::Http2,
         stopped(lifecycle.clone()),
     ));
+    let admin = match config.admin_addr {
+        Some(addr) => Some(
+            TcpListener::bind(addr)
+                .await
+                .with_context(|| format!("binding the admin port on {addr}"))?,
+        ),
+        None => None,
+    };
+    let admin_addr = admin.as_ref().map(TcpListener::local_addr).transpose()?;
+    let mut servers = Vec::new();
+    let api_metrics = match admin {
+        Some(admin) => {
+            servers.push(tokio::spawn(connections::serve(
+                admin,
+                api::http::admin_router(metrics),
+                limits,
+                Protocols::Any,
+                stopped(lifecycle.clone()),
+            )));
+            None
+        }
+        None => metrics,
+    };
     let router = api::http::router(
         service.clone(),
-        metrics,
+        api_metrics,
         config.max_request_bytes,
         config.body_budget_mib * 1024 * 1024,
     );
@@ -151,6 +176,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         Protocols::Any,
         stopped(lifecycle.clone()),
     ));
+    servers.extend([grpc_server, http_server]);
     service.warm_up().await.context("the warm-up prediction")?;
     lifecycle.advance(Phase::Ready);
     health
@@ -162,7 +188,8 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         http_addr,
         service,
         lifecycle,
-        servers: vec![grpc_server, http_server],
+        admin_addr,
+        servers,
         health,
         drain_timeout: Duration::from_secs_f64(config.drain_timeout_s),
     })

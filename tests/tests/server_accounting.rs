@@ -120,6 +120,7 @@ async fn every_prediction_call_is_counted_once_with_its_outcome() {
     assert_eq!(late.status(), 504);
     let big = http
         .post(http_url(&server, "/v1/predict"))
+        .header("content-type", "application/json")
         .body(vec![b' '; 2_000_000])
         .send()
         .await

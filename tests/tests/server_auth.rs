@@ -17,11 +17,14 @@ const KEYS: &str = "# tenant digest\n\
     alpha a336d9b1d8b8647875238537ca5087b0ea335afd2032936aecdffc3e4b13f720\n\
     beta 863d63c0bd3a94bfca84ed2063a7355a226faff82ca50b90158bf183aa1a9e61\n";
 
-async fn secured() -> (RunningServer, tempfile::TempDir, tempfile::TempDir) {
+async fn secured(extra: &[&str]) -> (RunningServer, tempfile::TempDir, tempfile::TempDir) {
     let keys = tempfile::tempdir().unwrap();
     let path = keys.path().join("keys");
     std::fs::write(&path, KEYS).unwrap();
-    let (server, dir) = server(&[&format!("--api-keys={}", path.display())]).await;
+    let mut flags = vec![format!("--api-keys={}", path.display())];
+    flags.extend(extra.iter().map(|f| (*f).to_owned()));
+    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
+    let (server, dir) = server(&flags).await;
     (server, dir, keys)
 }
 
@@ -41,7 +44,7 @@ fn call(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn calls_without_a_valid_token_are_refused_on_both_ports() {
-    let (server, _dir, _keys) = secured().await;
+    let (server, _dir, _keys) = secured(&[]).await;
     let http = reqwest::Client::new();
     let body = request(1, 1);
     for token in [None, Some("wrong"), Some("")] {
@@ -82,7 +85,7 @@ async fn calls_without_a_valid_token_are_refused_on_both_ports() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tenant_cannot_use_replace_or_delete_another_tenants_map() {
-    let (server, _dir, _keys) = secured().await;
+    let (server, _dir, _keys) = secured(&[]).await;
     let http = reqwest::Client::new();
     let mut scene = request(2, 2);
     let map = by_map_id(&mut scene, "shared-name");
@@ -145,5 +148,38 @@ async fn a_tenant_cannot_use_replace_or_delete_another_tenants_map() {
     assert_eq!(delete(ALPHA).await.unwrap().status(), 200);
     assert_eq!(predict(ALPHA).await.unwrap().status(), 404);
     assert_eq!(predict(BETA).await.unwrap().status(), 200);
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_move_to_the_admin_port_without_a_token() {
+    let (server, _dir, _keys) = secured(&["--admin-addr=127.0.0.1:0"]).await;
+    let admin = server.admin_addr.expect("an admin port was asked for");
+    let http = reqwest::Client::new();
+    let scraped = http
+        .get(format!("http://{admin}/metrics"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(scraped.status(), 200);
+    assert!(scraped.text().await.unwrap().contains("amp_"));
+    let api = call(
+        &http,
+        reqwest::Method::GET,
+        &server,
+        "/metrics",
+        Some(ALPHA),
+    )
+    .send()
+    .await
+    .unwrap();
+    assert_eq!(api.status(), 404, "metrics left the API port");
+    let predict = http
+        .post(format!("http://{admin}/v1/predict"))
+        .json(&request(1, 1))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(predict.status(), 404, "the admin port serves no API");
     server.shutdown().await.unwrap();
 }

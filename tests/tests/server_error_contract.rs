@@ -113,6 +113,32 @@ async fn http_refusals_are_json_errors_naming_the_field_and_the_limit() {
             "{body}"
         );
     }
+    // Only JSON and protobuf are read: a cross-origin form or text/plain post must not predict.
+    for content_type in [
+        Some("text/plain"),
+        Some("application/x-www-form-urlencoded"),
+        None,
+    ] {
+        let mut post = http
+            .post(http_url(&server, "/v1/predict"))
+            .body(serde_json::to_vec(&valid).unwrap());
+        if let Some(content_type) = content_type {
+            post = post.header("content-type", content_type);
+        }
+        let r = post.send().await.unwrap();
+        assert_eq!(r.status(), 415, "{content_type:?}");
+        let body: Value = r.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "INVALID_ARGUMENT", "{body}");
+    }
+    let charset = http
+        .post(http_url(&server, "/v1/predict"))
+        .header("content-type", "application/json; charset=utf-8")
+        .body(serde_json::to_vec(&valid).unwrap())
+        .send()
+        .await
+        .unwrap();
+    assert_ne!(charset.status(), 415, "JSON with a charset is JSON");
+
     // A field of the wrong type names its path as written.
     let mut bad = valid.clone();
     bad["options"] = serde_json::json!({ "horizon_tokens": "soon" });

@@ -165,6 +165,7 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
     // Malformed bodies: 400.
     let r = http
         .post(http_url(&server, "/v1/predict"))
+        .header("content-type", "application/json")
         .body("{\"scene\": [")
         .send()
         .await
@@ -180,6 +181,7 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
     assert_eq!(r.status(), 400);
     let r = http
         .post(http_url(&server, "/v1/predict"))
+        .header("content-type", "application/json")
         .body("{\"unknownField\": 1}")
         .send()
         .await
@@ -190,6 +192,7 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
     let started = Instant::now();
     let r = http
         .post(http_url(&server, "/v1/predict"))
+        .header("content-type", "application/json")
         .body(vec![b' '; 100 * 1024 * 1024])
         .send()
         .await;

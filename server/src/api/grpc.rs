@@ -165,7 +165,9 @@ fn client_error(headers: &mut http::HeaderMap) -> Option<ErrorKind> {
 /// The gRPC status code of each kind of error.
 pub fn code(kind: ErrorKind) -> tonic::Code {
     match kind {
-        ErrorKind::Invalid | ErrorKind::Malformed => tonic::Code::InvalidArgument,
+        ErrorKind::Invalid | ErrorKind::Malformed | ErrorKind::UnsupportedMediaType => {
+            tonic::Code::InvalidArgument
+        }
         ErrorKind::TooLarge | ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
         ErrorKind::DeadlineExceeded => tonic::Code::DeadlineExceeded,
         ErrorKind::UnknownMap => tonic::Code::NotFound,

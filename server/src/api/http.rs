@@ -73,6 +73,7 @@ pub fn status(kind: ErrorKind) -> StatusCode {
         ErrorKind::Invalid => StatusCode::UNPROCESSABLE_ENTITY,
         ErrorKind::Malformed => StatusCode::BAD_REQUEST,
         ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
+        ErrorKind::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
         ErrorKind::QueueFull => StatusCode::TOO_MANY_REQUESTS,
         ErrorKind::DeadlineExceeded => StatusCode::GATEWAY_TIMEOUT,
         ErrorKind::UnknownMap => StatusCode::NOT_FOUND,
@@ -90,6 +91,9 @@ pub(super) fn meaning(kind: ErrorKind) -> &'static str {
         }
         ErrorKind::Malformed => "malformed JSON or protobuf",
         ErrorKind::TooLarge => "body over the server's --max-request-bytes",
+        ErrorKind::UnsupportedMediaType => {
+            "Content-Type neither application/json nor application/x-protobuf"
+        }
         ErrorKind::QueueFull => "queue full; see Retry-After",
         ErrorKind::DeadlineExceeded => "deadline (X-Timeout-Ms) exceeded",
         ErrorKind::UnknownMap => "unknown map_id",
@@ -138,19 +142,41 @@ fn timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
     }
 }
 
+/// How a body is encoded, by its Content-Type. Nothing else is read: a browser's cross-origin
+/// form or `text/plain` post (which needs no CORS preflight) must not predict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Format {
+    Json,
+    Protobuf,
+}
+
+fn format(headers: &HeaderMap) -> Result<Format, ServeError> {
+    let value = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .map(|v| {
+            v.split(';')
+                .next()
+                .unwrap_or_default()
+                .trim()
+                .to_ascii_lowercase()
+        });
+    match value.as_deref() {
+        Some("application/json") => Ok(Format::Json),
+        Some("application/x-protobuf" | "application/protobuf") => Ok(Format::Protobuf),
+        other => Err(ServeError::UnsupportedMediaType(
+            other.unwrap_or("(none)").to_owned(),
+        )),
+    }
+}
+
 /// A JSON or binary protobuf body as a message. A JSON error inside the message names the
 /// field it is in, as written (`options.horizonTokens`).
 fn decode<T: Message + Default + DeserializeOwned>(
-    headers: &HeaderMap,
+    format: Format,
     body: &Bytes,
 ) -> Result<T, ServeError> {
-    let binary = headers
-        .get(header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| {
-            v.starts_with("application/x-protobuf") || v.starts_with("application/protobuf")
-        });
-    if binary {
+    if format == Format::Protobuf {
         T::decode(body.as_ref()).map_err(|e| ServeError::Malformed(format!("protobuf body: {e}")))
     } else {
         let mut json = serde_json::Deserializer::from_slice(body);
@@ -191,11 +217,18 @@ fn json_problem(error: &serde_json::Error) -> String {
 async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> {
     let (parts, body) = request.into_parts();
     let tenant = tenant(&parts.extensions)?;
-    let body = app.bodies.read(&parts.headers, body).await;
+    let body = match format(&parts.headers) {
+        Ok(format) => app
+            .bodies
+            .read(&parts.headers, body)
+            .await
+            .map(|b| (format, b)),
+        Err(error) => Err(error),
+    };
     let headers = parts.headers;
     let call = move || {
-        let body = body?;
-        let request = decode::<pb::PredictRequest>(&headers, &body.bytes)?;
+        let (format, body) = body?;
+        let request = decode::<pb::PredictRequest>(format, &body.bytes)?;
         Ok((request, timeout(&headers)?))
     };
     app.service.predict(tenant, call, Protocol::Http).await
@@ -259,11 +292,12 @@ async fn put_map(
 ) -> Result<Json<pb::PutMapResponse>, ServeError> {
     let (parts, body) = request.into_parts();
     let tenant = tenant(&parts.extensions)?;
+    let format = format(&parts.headers)?;
     let body = app.bodies.read(&parts.headers, body).await?;
     let request = move || {
         Ok(pb::PutMapRequest {
             map_id: id,
-            map: Some(decode(&parts.headers, &body.bytes)?),
+            map: Some(decode(format, &body.bytes)?),
         })
     };
     Ok(Json(app.service.put_map(tenant, request).await?))
@@ -298,8 +332,30 @@ async fn ready(State(app): State<AppState>) -> (StatusCode, &'static str) {
 }
 
 async fn metrics_text(State(app): State<AppState>) -> Response {
-    match &app.metrics {
+    render(app.metrics.as_ref())
+}
+
+fn render(metrics: Option<&PrometheusHandle>) -> Response {
+    match metrics {
         Some(handle) => handle.render().into_response(),
-        None => (StatusCode::NOT_FOUND, "metrics are disabled").into_response(),
+        None => (
+            StatusCode::NOT_FOUND,
+            "metrics are not served on this port (see --admin-addr)",
+        )
+            .into_response(),
     }
+}
+
+/// The admin port's router (`--admin-addr`): `/metrics` and `/health`, without a token, for
+/// the scraper and the operator; bind it where only they reach.
+pub fn admin_router(metrics: Option<PrometheusHandle>) -> Router {
+    Router::new()
+        .route(
+            "/metrics",
+            get(move || {
+                let metrics = metrics.clone();
+                async move { render(metrics.as_ref()) }
+            }),
+        )
+        .route("/health", get(|| async { "ok" }))
 }
