@@ -11,7 +11,11 @@ use amp_proto::amp::v1::{
     self as pb, motion_predictor_client::MotionPredictorClient, predict_stream_response::Event,
 };
 use futures::{StreamExt, stream::BoxStream};
-use tonic::{Code, Status, transport::Channel};
+use tonic::{
+    Code, Status,
+    metadata::{Ascii, MetadataValue},
+    transport::Channel,
+};
 
 use crate::{balance::Endpoints, config::ClientConfig, error::ClientError, retry::retryable};
 
@@ -36,6 +40,8 @@ pub struct Client {
 #[derive(Debug)]
 struct Inner {
     config: ClientConfig,
+    /// `Bearer <token>`, checked once.
+    authorization: Option<MetadataValue<Ascii>>,
     endpoints: Endpoints,
     /// Maps put through this client: a server that answers NOT_FOUND for one (it restarted,
     /// or never had it) gets it again before the retry.
@@ -47,9 +53,19 @@ impl Client {
     /// server restarts), so this only fails on a configuration that cannot work.
     pub async fn connect(config: ClientConfig) -> Result<Self, ClientError> {
         let endpoints = Endpoints::new(&config)?;
+        let authorization = config
+            .token
+            .as_ref()
+            .map(|token| {
+                format!("Bearer {token}")
+                    .parse::<MetadataValue<Ascii>>()
+                    .map_err(|_| ClientError::Token)
+            })
+            .transpose()?;
         Ok(Self {
             inner: Arc::new(Inner {
                 config,
+                authorization,
                 endpoints,
                 maps: Mutex::new(HashMap::new()),
             }),
@@ -197,11 +213,16 @@ impl Client {
             .map_err(|status| status_error(endpoint, status))
     }
 
-    /// A message with this client's deadline.
+    /// A message with this client's deadline and token.
     fn request<T>(&self, message: T) -> tonic::Request<T> {
         let mut request = tonic::Request::new(message);
         if let Some(timeout) = self.inner.config.request_timeout {
             request.set_timeout(timeout);
+        }
+        if let Some(authorization) = &self.inner.authorization {
+            request
+                .metadata_mut()
+                .insert("authorization", authorization.clone());
         }
         request
     }

@@ -14,6 +14,8 @@ pub struct ClientConfig {
     pub request_timeout: Option<Duration>,
     /// Retries on UNAVAILABLE and RESOURCE_EXHAUSTED.
     pub retry: RetryPolicy,
+    /// Bearer token sent with every call, for a server started with `--api-keys`.
+    pub token: Option<String>,
 }
 
 impl ClientConfig {
@@ -24,6 +26,7 @@ impl ClientConfig {
             connect_timeout: Duration::from_secs(2),
             request_timeout: Some(Duration::from_secs(30)),
             retry: RetryPolicy::default(),
+            token: None,
         }
     }
 }

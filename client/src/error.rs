@@ -14,6 +14,9 @@ pub enum ClientError {
         /// What is wrong with it.
         source: tonic::transport::Error,
     },
+    /// The token cannot be sent as a header.
+    #[error("the token is not a valid header value (printable ASCII only)")]
+    Token,
     /// The server answered with an error status (after any retries).
     #[error("{endpoint}: {:?}: {}", .status.code(), .status.message())]
     Status {

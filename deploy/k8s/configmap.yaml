@@ -20,4 +20,8 @@ data:
   AMP_KEEPALIVE_S: "30"
   # HTTP bodies held at once, MiB: well inside the pod's memory limit.
   AMP_BODY_BUDGET_MIB: "256"
+  # Secure by default in the cluster: bearer tokens from the amp-serve-keys Secret (see
+  # deploy/README.md, "Security"), metrics on their own port for the scraper.
+  AMP_API_KEYS: /etc/amp/keys/keys
+  AMP_ADMIN_ADDR: 0.0.0.0:9090
   AMP_LOG_FORMAT: json

@@ -18,7 +18,7 @@ spec:
         app: amp-serve
       annotations:
         prometheus.io/scrape: "true"
-        prometheus.io/port: "8080"
+        prometheus.io/port: "9090"
         prometheus.io/path: /metrics
     spec:
       terminationGracePeriodSeconds: 45
@@ -40,6 +40,14 @@ spec:
             - name: http
               containerPort: 8080
               protocol: TCP
+            # /metrics (no token): for the Prometheus scraper only; no Service exposes it.
+            - name: admin
+              containerPort: 9090
+              protocol: TCP
+          volumeMounts:
+            - name: keys
+              mountPath: /etc/amp/keys
+              readOnly: true
           # Ready only once the model is loaded and a warm-up prediction ran; unready again
           # as soon as SIGTERM starts the drain, so new calls go elsewhere.
           readinessProbe:
@@ -80,3 +88,8 @@ spec:
             readOnlyRootFilesystem: true
             capabilities:
               drop: ["ALL"]
+      volumes:
+        # Tenant names and SHA-256 digests of their tokens (deploy/README.md, "Security").
+        - name: keys
+          secret:
+            secretName: amp-serve-keys

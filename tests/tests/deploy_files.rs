@@ -92,6 +92,25 @@ fn probes_ports_and_image_match_the_server() {
             "deployment.yaml lacks {needle}"
         );
     }
+    // Authentication on, and the scraper pointed at the admin port the config opens.
+    let config = read("k8s/configmap.yaml");
+    let admin_port = config
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("AMP_ADMIN_ADDR: "))
+        .and_then(|addr| addr.rsplit(':').next())
+        .expect("the configmap opens an admin port")
+        .to_owned();
+    assert!(deployment.contains(&format!("containerPort: {admin_port}")));
+    assert!(deployment.contains(&format!("prometheus.io/port: \"{admin_port}\"")));
+    let keys = config
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("AMP_API_KEYS: "))
+        .expect("the configmap turns authentication on");
+    let mount = deployment
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("mountPath: "))
+        .expect("the keys Secret is mounted");
+    assert!(keys.starts_with(mount), "{keys} is not under {mount}");
     let dockerfile = read("Dockerfile");
     assert!(
         dockerfile.contains("target/release/amp-server")
@@ -99,7 +118,6 @@ fn probes_ports_and_image_match_the_server() {
     );
     assert!(dockerfile.contains("/src/model/weights/small.ampw"));
     assert!(deploy().join("../model/weights/small.ampw").exists());
-    let config = read("k8s/configmap.yaml");
     let drain: f64 = config
         .lines()
         .find_map(|l| l.trim().strip_prefix("AMP_DRAIN_TIMEOUT_S: "))

@@ -183,3 +183,24 @@ async fn metrics_move_to_the_admin_port_without_a_token() {
     assert_eq!(predict.status(), 404, "the admin port serves no API");
     server.shutdown().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_client_library_sends_its_token() {
+    let (server, _dir, _keys) = secured(&[]).await;
+    let endpoint = amp_test_kit::server::grpc_endpoint(&server);
+    let config = |token: Option<&str>| amp_client::ClientConfig {
+        token: token.map(str::to_owned),
+        ..amp_client::ClientConfig::new([endpoint.clone()])
+    };
+    let with = amp_client::Client::connect(config(Some(BETA)))
+        .await
+        .unwrap();
+    let prediction = with.predict(request(5, 1)).await.unwrap();
+    assert_eq!(prediction.agents.len(), 1);
+    let without = amp_client::Client::connect(config(None)).await.unwrap();
+    let refused = without.predict(request(5, 1)).await.unwrap_err();
+    assert_eq!(refused.code(), Some(tonic::Code::Unauthenticated));
+    let unsendable = amp_client::Client::connect(config(Some("line\nbreak"))).await;
+    assert!(matches!(unsendable, Err(amp_client::ClientError::Token)));
+    server.shutdown().await.unwrap();
+}

@@ -49,6 +49,10 @@ struct Connection {
     /// the server as it answers).
     #[arg(long, env = "AMP_RETRIES", global = true)]
     retries: Option<u32>,
+    /// Bearer token, for a server started with --api-keys (prefer the environment variable:
+    /// a flag shows in the process list).
+    #[arg(long, env = "AMP_TOKEN", global = true, hide_env_values = true)]
+    token: Option<String>,
 }
 
 impl Connection {
@@ -62,6 +66,7 @@ impl Connection {
                 max_attempts: retries.saturating_add(1),
                 ..RetryPolicy::default()
             },
+            token: self.token.clone(),
         };
         Ok(Client::connect(config).await?)
     }
