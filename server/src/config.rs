@@ -88,6 +88,12 @@ pub struct ServerConfig {
     /// [default: all the model's modes].
     #[arg(long, env = "AMP_MAX_DECODE_MODES")]
     pub max_decode_modes: Option<usize>,
+    /// TLS on both ports: the certificate chain, PEM (with --tls-key).
+    #[arg(long, env = "AMP_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS on both ports: the certificate's private key, PEM (with --tls-cert).
+    #[arg(long, env = "AMP_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
     /// Bearer tokens required on both ports (except the health probes): a file of
     /// `tenant sha256-hex-of-token` lines. Each tenant's uploaded maps are its own. Off when
     /// absent (local use).

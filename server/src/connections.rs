@@ -37,6 +37,7 @@ use tokio::{
     task::JoinSet,
     time::Sleep,
 };
+use tokio_rustls::TlsAcceptor;
 
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
@@ -72,14 +73,15 @@ pub enum Protocols {
     Http2,
 }
 
-/// Serves `service` on every connection `listener` accepts until `stop` resolves; then stops
-/// accepting, lets each connection finish what is in flight on it, and returns when all are
-/// closed.
+/// Serves `service` on every connection `listener` accepts (over TLS with `tls`) until `stop`
+/// resolves; then stops accepting, lets each connection finish what is in flight on it, and
+/// returns when all are closed.
 pub async fn serve<S, B>(
     listener: TcpListener,
     service: S,
     limits: ConnectionLimits,
     protocols: Protocols,
+    tls: Option<TlsAcceptor>,
     stop: impl Future<Output = ()>,
 ) where
     S: tower_service::Service<
@@ -116,6 +118,7 @@ pub async fn serve<S, B>(
                 backoff = MIN_ACCEPT_BACKOFF;
                 connections.spawn(connection(
                     tcp,
+                    tls.clone(),
                     Tracked::new(service.clone(), limits.body_timeout),
                     builder.clone(),
                     limits,
@@ -156,13 +159,15 @@ fn builder(limits: &ConnectionLimits, protocols: Protocols) -> auto::Builder<Tok
     builder
 }
 
-/// Serves one connection until it ends, times out, or the port closes.
+/// Serves one connection (after its TLS handshake, on a TLS port) until it ends, times out,
+/// or the port closes.
 async fn connection<S, B>(
     tcp: TcpStream,
+    tls: Option<TlsAcceptor>,
     service: Tracked<S>,
     builder: auto::Builder<TokioExecutor>,
     limits: ConnectionLimits,
-    mut closing: watch::Receiver<bool>,
+    closing: watch::Receiver<bool>,
     _permit: OwnedSemaphorePermit,
 ) where
     S: tower_service::Service<
@@ -180,8 +185,39 @@ async fn connection<S, B>(
     if let Err(e) = tcp.set_nodelay(true) {
         tracing::debug!(error = %e, "could not set TCP_NODELAY");
     }
+    let Some(acceptor) = tls else {
+        return drive(TokioIo::new(tcp), service, &builder, &limits, closing).await;
+    };
+    // The handshake counts against the header timeout: a client that stalls in it is one that
+    // never sends its request.
+    match tokio::time::timeout(limits.header_timeout, acceptor.accept(tcp)).await {
+        Ok(Ok(stream)) => drive(TokioIo::new(stream), service, &builder, &limits, closing).await,
+        Ok(Err(e)) => tracing::debug!(error = %e, "TLS handshake failed"),
+        Err(_) => tracing::debug!("TLS handshake did not finish within the header timeout"),
+    }
+}
+
+/// Runs HTTP on an open connection under the limits.
+async fn drive<I, S, B>(
+    io: I,
+    service: Tracked<S>,
+    builder: &auto::Builder<TokioExecutor>,
+    limits: &ConnectionLimits,
+    mut closing: watch::Receiver<bool>,
+) where
+    I: hyper::rt::Read + hyper::rt::Write + Unpin + Send + 'static,
+    S: tower_service::Service<
+            Request<Timed<Incoming>>,
+            Response = Response<B>,
+            Error = Infallible,
+            Future: Send,
+        > + Clone
+        + Send
+        + 'static,
+    B: Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static,
+{
     let activity = service.activity.clone();
-    let mut conn = pin!(builder.serve_connection(TokioIo::new(tcp), service));
+    let mut conn = pin!(builder.serve_connection(io, service));
     let check = (limits.header_timeout.min(limits.idle_timeout) / 4)
         .clamp(Duration::from_millis(20), Duration::from_secs(1));
     let mut ticks = tokio::time::interval(check);
@@ -198,7 +234,7 @@ async fn connection<S, B>(
                 draining = true;
                 conn.as_mut().graceful_shutdown();
             }
-            _ = ticks.tick() => match activity.verdict(&limits, draining) {
+            _ = ticks.tick() => match activity.verdict(limits, draining) {
                 Verdict::Keep => {}
                 Verdict::Close => return,
                 Verdict::Drain => {

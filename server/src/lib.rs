@@ -11,6 +11,7 @@
 //! - [`error`]: the serving error, free of protocols (each front end maps its kind).
 //! - [`lifecycle`]: the one phase value readiness, admission and shutdown read.
 //! - [`observability`]: Prometheus metrics and logs.
+//! - [`tls`]: the optional TLS of both ports.
 //!
 //! [`start`] brings a server up (model loaded, warm-up prediction run, both ports bound) and
 //! [`RunningServer::shutdown`] drains it: unready, new work refused, in-flight requests
@@ -27,6 +28,7 @@ pub mod maps;
 pub mod observability;
 pub mod scheduler;
 pub mod service;
+pub mod tls;
 
 use std::{net::SocketAddr, sync::Arc, time::Duration};
 
@@ -124,6 +126,12 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         .transpose()
         .map_err(anyhow::Error::msg)?
         .map(Arc::new);
+    let tls = |protocols| match (&config.tls_cert, &config.tls_key) {
+        (Some(cert), Some(key)) => tls::acceptor(cert, key, protocols).map(Some),
+        _ => Ok(None),
+    };
+    let grpc_tls = tls(Protocols::Http2).map_err(anyhow::Error::msg)?;
+    let http_tls = tls(Protocols::Any).map_err(anyhow::Error::msg)?;
     let grpc_routes = api::grpc::ClientErrors(
         tonic::service::Routes::new(health_service)
             .add_service(reflection_v1)
@@ -138,6 +146,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         Authenticated::new(grpc_routes, keys.clone(), api::grpc::unauthenticated),
         limits,
         Protocols::Http2,
+        grpc_tls,
         stopped(lifecycle.clone()),
     ));
     let admin = match config.admin_addr {
@@ -157,6 +166,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
                 api::http::admin_router(metrics),
                 limits,
                 Protocols::Any,
+                None,
                 stopped(lifecycle.clone()),
             )));
             None
@@ -174,6 +184,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         Authenticated::new(router, keys, api::http::unauthenticated),
         limits,
         Protocols::Any,
+        http_tls,
         stopped(lifecycle.clone()),
     ));
     servers.extend([grpc_server, http_server]);

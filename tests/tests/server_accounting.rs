@@ -118,14 +118,17 @@ async fn every_prediction_call_is_counted_once_with_its_outcome() {
         .await
         .unwrap();
     assert_eq!(late.status(), 504);
+    // Refused as soon as its headers arrive: the client may still be writing the body when the
+    // server answers and closes, and then sees a reset instead of the 413. Counted either way.
     let big = http
         .post(http_url(&server, "/v1/predict"))
         .header("content-type", "application/json")
         .body(vec![b' '; 2_000_000])
         .send()
-        .await
-        .unwrap();
-    assert_eq!(big.status(), 413);
+        .await;
+    if let Ok(big) = big {
+        assert_eq!(big.status(), 413);
+    }
     let bad = http
         .post(http_url(&server, "/v1/predict"))
         .header("x-timeout-ms", "soon")
