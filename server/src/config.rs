@@ -94,6 +94,10 @@ pub struct ServerConfig {
     /// TLS on both ports: the certificate's private key, PEM (with --tls-cert).
     #[arg(long, env = "AMP_TLS_KEY", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// Browser origins allowed to call the HTTP API cross-origin (CORS), comma-separated
+    /// (`https://viewer.example:8443`); none by default, so browsers refuse cross-origin calls.
+    #[arg(long, env = "AMP_CORS_ORIGINS", value_delimiter = ',')]
+    pub cors_origins: Vec<String>,
     /// Bearer tokens required on both ports (except the health probes): a file of
     /// `tenant sha256-hex-of-token` lines. Each tenant's uploaded maps are its own. Off when
     /// absent (local use).
@@ -209,6 +213,18 @@ impl ServerConfig {
             return Err(format!(
                 "--admin-addr {admin} is also the gRPC or HTTP address"
             ));
+        }
+        for origin in &self.cors_origins {
+            let (scheme, rest) = origin.split_once("://").unwrap_or_default();
+            let fine = matches!(scheme, "http" | "https")
+                && !rest.is_empty()
+                && !rest.contains('/')
+                && origin.is_ascii();
+            if !fine {
+                return Err(format!(
+                    "--cors-origins: {origin:?} is not an origin (scheme://host[:port], no path)"
+                ));
+            }
         }
         if self.grpc_addr == self.http_addr && self.grpc_addr.port() != 0 {
             return Err(format!(

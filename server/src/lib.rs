@@ -37,6 +37,7 @@ use amp_proto::amp::v1::motion_predictor_server::MotionPredictorServer;
 use anyhow::Context;
 use burn::{module::Module, prelude::Device};
 use tokio::{net::TcpListener, task::JoinHandle};
+use tower_layer::Layer;
 
 use auth::Authenticated;
 use config::{DeviceKind, ServerConfig};
@@ -181,7 +182,11 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     );
     let http_server = tokio::spawn(connections::serve(
         http,
-        Authenticated::new(router, keys, api::http::unauthenticated),
+        api::http::cors(&config.cors_origins).layer(Authenticated::new(
+            router,
+            keys,
+            api::http::unauthenticated,
+        )),
         limits,
         Protocols::Any,
         http_tls,

@@ -204,3 +204,75 @@ async fn the_client_library_sends_its_token() {
     assert!(matches!(unsendable, Err(amp_client::ClientError::Token)));
     server.shutdown().await.unwrap();
 }
+
+async fn preflight(
+    http: &reqwest::Client,
+    server: &RunningServer,
+    origin: &str,
+) -> reqwest::Response {
+    http.request(reqwest::Method::OPTIONS, http_url(server, "/v1/predict"))
+        .header("origin", origin)
+        .header("access-control-request-method", "POST")
+        .header(
+            "access-control-request-headers",
+            "authorization,content-type",
+        )
+        .send()
+        .await
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn browsers_may_call_cross_origin_only_from_the_configured_origins() {
+    let http = reqwest::Client::new();
+    let (closed, _dir, _keys) = secured(&[]).await;
+    let denied = preflight(&http, &closed, "https://viewer.example").await;
+    assert!(
+        denied
+            .headers()
+            .get("access-control-allow-origin")
+            .is_none(),
+        "no origin is allowed unless configured"
+    );
+    closed.shutdown().await.unwrap();
+
+    let (open, _dir, _keys) = secured(&["--cors-origins=https://viewer.example"]).await;
+    let allowed = preflight(&http, &open, "https://viewer.example").await;
+    assert_eq!(allowed.status(), 200, "the preflight needs no token");
+    assert_eq!(
+        allowed.headers()["access-control-allow-origin"],
+        "https://viewer.example"
+    );
+    let headers = allowed.headers()["access-control-allow-headers"]
+        .to_str()
+        .unwrap()
+        .to_ascii_lowercase();
+    assert!(headers.contains("authorization"), "{headers}");
+    let other = preflight(&http, &open, "https://evil.example").await;
+    assert!(other.headers().get("access-control-allow-origin").is_none());
+    let call = http
+        .post(http_url(&open, "/v1/predict"))
+        .header("origin", "https://viewer.example")
+        .bearer_auth(ALPHA)
+        .json(&request(6, 1))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(call.status(), 200);
+    assert_eq!(
+        call.headers()["access-control-allow-origin"],
+        "https://viewer.example"
+    );
+    open.shutdown().await.unwrap();
+
+    let dir = tempfile::tempdir().unwrap();
+    let model = amp_test_kit::server::tiny_model(dir.path());
+    let config = <amp_server::config::ServerConfig as clap::Parser>::try_parse_from([
+        "amp-server".to_owned(),
+        format!("--model={}", model.display()),
+        "--cors-origins=viewer.example/path".to_owned(),
+    ])
+    .unwrap();
+    let error = amp_server::start(config).await.unwrap_err().to_string();
+    assert!(error.contains("--cors-origins"), "{error}");
+}

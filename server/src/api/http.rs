@@ -14,7 +14,7 @@ use axum::{
     Json, Router,
     body::Bytes,
     extract::{Path, Request, State},
-    http::{HeaderMap, HeaderValue, StatusCode, header},
+    http::{HeaderMap, HeaderName, HeaderValue, Method, StatusCode, header},
     response::{
         Html, IntoResponse, Response,
         sse::{Event, Sse},
@@ -24,6 +24,7 @@ use axum::{
 use metrics_exporter_prometheus::PrometheusHandle;
 use prost::Message;
 use serde::de::DeserializeOwned;
+use tower_http::cors::{AllowOrigin, CorsLayer};
 
 use super::{bodies::Bodies, openapi};
 use amp_scene::SceneError;
@@ -65,6 +66,25 @@ pub fn router(
             metrics,
             bodies: Arc::new(Bodies::new(body_budget_bytes, max_body_bytes)),
         })
+}
+
+/// The CORS policy: cross-origin calls from `origins` only (validated by the config), with
+/// the headers the API reads. Outside the token check, so a browser's preflight (which carries
+/// no token) is answered; with no origins every preflight is answered without permission.
+pub fn cors(origins: &[String]) -> CorsLayer {
+    let origins: Vec<HeaderValue> = origins
+        .iter()
+        .filter_map(|o| HeaderValue::from_str(o).ok())
+        .collect();
+    CorsLayer::new()
+        .allow_origin(AllowOrigin::list(origins))
+        .allow_methods([Method::GET, Method::POST, Method::PUT, Method::DELETE])
+        .allow_headers([
+            header::CONTENT_TYPE,
+            header::AUTHORIZATION,
+            HeaderName::from_static("x-timeout-ms"),
+        ])
+        .max_age(Duration::from_secs(600))
 }
 
 /// The HTTP status of each kind of error.
