@@ -1,11 +1,12 @@
 //! Client-side balancing: one lazily connected channel per endpoint, calls taken round-robin.
 //! A retry goes to the next endpoint, so a server that is down costs an attempt, not the call.
 //! Lazy channels reconnect by themselves, so a restarted server is used again without help.
+//! `https://` endpoints speak TLS, trusting the public roots and the configured CA.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use amp_proto::amp::v1::motion_predictor_client::MotionPredictorClient;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 
 use crate::{config::ClientConfig, error::ClientError};
 
@@ -26,13 +27,21 @@ impl Endpoints {
             .endpoints
             .iter()
             .map(|name| {
-                let endpoint = Endpoint::from_shared(name.clone())
-                    .map_err(|source| ClientError::Endpoint {
-                        endpoint: name.clone(),
-                        source,
-                    })?
+                let invalid = |source| ClientError::Endpoint {
+                    endpoint: name.clone(),
+                    source,
+                };
+                let mut endpoint = Endpoint::from_shared(name.clone())
+                    .map_err(invalid)?
                     .connect_timeout(config.connect_timeout)
                     .tcp_nodelay(true);
+                if name.starts_with("https://") {
+                    let mut tls = ClientTlsConfig::new().with_webpki_roots();
+                    if let Some(pem) = &config.ca_certificate {
+                        tls = tls.ca_certificate(Certificate::from_pem(pem));
+                    }
+                    endpoint = endpoint.tls_config(tls).map_err(invalid)?;
+                }
                 Ok((name.clone(), endpoint.connect_lazy()))
             })
             .collect::<Result<_, ClientError>>()?;

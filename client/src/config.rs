@@ -16,6 +16,9 @@ pub struct ClientConfig {
     pub retry: RetryPolicy,
     /// Bearer token sent with every call, for a server started with `--api-keys`.
     pub token: Option<String>,
+    /// For `https://` endpoints: a CA certificate (PEM) to trust besides the public roots, such
+    /// as the one that signed a private server's certificate.
+    pub ca_certificate: Option<Vec<u8>>,
 }
 
 impl ClientConfig {
@@ -27,6 +30,7 @@ impl ClientConfig {
             request_timeout: Some(Duration::from_secs(30)),
             retry: RetryPolicy::default(),
             token: None,
+            ca_certificate: None,
         }
     }
 }

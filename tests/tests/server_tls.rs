@@ -24,6 +24,14 @@ fn certificate() -> (tempfile::TempDir, CertificateDer<'static>) {
     (dir, cert.der().clone())
 }
 
+async fn tls_server(dir: &tempfile::TempDir) -> (amp_server::RunningServer, tempfile::TempDir) {
+    server(&[
+        &format!("--tls-cert={}", dir.path().join("cert.pem").display()),
+        &format!("--tls-key={}", dir.path().join("key.pem").display()),
+    ])
+    .await
+}
+
 async fn tls(
     addr: SocketAddr,
     root: &CertificateDer<'static>,
@@ -49,11 +57,7 @@ async fn tls(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn both_ports_speak_tls_with_the_given_certificate() {
     let (dir, root) = certificate();
-    let (server, _model) = server(&[
-        &format!("--tls-cert={}", dir.path().join("cert.pem").display()),
-        &format!("--tls-key={}", dir.path().join("key.pem").display()),
-    ])
-    .await;
+    let (server, _model) = tls_server(&dir).await;
 
     let mut https = tls(server.http_addr, &root, b"http/1.1").await;
     https
@@ -115,4 +119,37 @@ async fn a_missing_certificate_stops_the_start_with_the_flag_named() {
         "--tls-cert=cert.pem",
     ]);
     assert!(alone.is_err(), "--tls-cert without --tls-key is refused");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_client_library_predicts_over_tls_trusting_the_given_ca() {
+    let (dir, _) = certificate();
+    let (server, _model) = tls_server(&dir).await;
+    let endpoint = format!("https://localhost:{}", server.grpc_addr.port());
+    let config = |ca: Option<Vec<u8>>| amp_client::ClientConfig {
+        ca_certificate: ca,
+        retry: amp_client::RetryPolicy {
+            max_attempts: 1,
+            ..amp_client::RetryPolicy::default()
+        },
+        ..amp_client::ClientConfig::new([endpoint.clone()])
+    };
+    let pem = std::fs::read(dir.path().join("cert.pem")).unwrap();
+    let trusting = amp_client::Client::connect(config(Some(pem)))
+        .await
+        .unwrap();
+    let prediction = trusting
+        .predict(amp_test_kit::server::request(7, 1))
+        .await
+        .unwrap();
+    assert_eq!(prediction.agents.len(), 1);
+    let doubting = amp_client::Client::connect(config(None)).await.unwrap();
+    assert!(
+        doubting
+            .predict(amp_test_kit::server::request(7, 1))
+            .await
+            .is_err(),
+        "a certificate no trusted root signed was accepted"
+    );
+    server.shutdown().await.unwrap();
 }

@@ -53,6 +53,9 @@ struct Connection {
     /// a flag shows in the process list).
     #[arg(long, env = "AMP_TOKEN", global = true, hide_env_values = true)]
     token: Option<String>,
+    /// For https:// endpoints: a CA certificate (PEM) to trust besides the public roots.
+    #[arg(long, env = "AMP_CA_CERT", global = true)]
+    ca_cert: Option<std::path::PathBuf>,
 }
 
 impl Connection {
@@ -67,6 +70,14 @@ impl Connection {
                 ..RetryPolicy::default()
             },
             token: self.token.clone(),
+            ca_certificate: self
+                .ca_cert
+                .as_ref()
+                .map(|path| {
+                    std::fs::read(path)
+                        .map_err(|e| anyhow::anyhow!("--ca-cert {}: {e}", path.display()))
+                })
+                .transpose()?,
         };
         Ok(Client::connect(config).await?)
     }
