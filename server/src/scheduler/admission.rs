@@ -1,9 +1,40 @@
 //! Which waiting jobs join the running batch this iteration: plain data in, plain data out,
 //! so the rule is tested without a model or a thread.
 
-use std::{collections::VecDeque, time::Instant};
+use std::{
+    collections::VecDeque,
+    time::{Duration, Instant},
+};
 
 use super::{Job, Outcome};
+
+/// The fastest prefill and decode step the engine has done: a lower bound on what a job will
+/// take, so that one whose deadline falls before even that bound is not started (it would
+/// spend a prefill and steps on an answer nobody waits for).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct Pace {
+    prefill: Option<Duration>,
+    step: Option<Duration>,
+}
+
+impl Pace {
+    /// A prefill call took `took`.
+    pub(super) fn prefilled(&mut self, took: Duration) {
+        self.prefill = Some(self.prefill.map_or(took, |p| p.min(took)));
+    }
+
+    /// A decode step took `took`.
+    pub(super) fn stepped(&mut self, took: Duration) {
+        self.step = Some(self.step.map_or(took, |s| s.min(took)));
+    }
+
+    /// The least `job` can take from admission to its last step (nothing before the engine's
+    /// first calls).
+    fn least(&self, job: &Job) -> Duration {
+        let steps = job.options.horizon_tokens.saturating_sub(1) as u32;
+        self.prefill.unwrap_or_default() + self.step.unwrap_or_default() * steps
+    }
+}
 
 /// What one iteration may admit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,12 +58,13 @@ pub(super) struct Admission {
 }
 
 /// Takes jobs from the front of `waiting` while the budget allows, `active_sequences` being
-/// what already decodes. A job larger than the whole budget is admitted alone when nothing
+/// what already decodes; a job that cannot finish by its deadline at `pace` leaves expired. A job larger than the whole budget is admitted alone when nothing
 /// else runs, so it is never starved.
 pub(super) fn admit(
     waiting: &mut VecDeque<Job>,
     active_sequences: usize,
     budget: Budget,
+    pace: Pace,
     now: Instant,
 ) -> Admission {
     let mut admission = Admission::default();
@@ -41,7 +73,7 @@ pub(super) fn admit(
         let Some(job) = waiting.front() else { break };
         let dropped = if job.is_cancelled() {
             Some(Outcome::Cancelled)
-        } else if job.is_expired(now) {
+        } else if job.is_expired(now + pace.least(job)) {
             Some(Outcome::Expired)
         } else {
             None
@@ -88,7 +120,7 @@ mod tests {
         let (b, _rb) = job("b", 40, None);
         let (c, _rc) = job("c", 40, None);
         let mut waiting = VecDeque::from([a, b, c]);
-        let admission = admit(&mut waiting, 0, BUDGET, now);
+        let admission = admit(&mut waiting, 0, BUDGET, Pace::default(), now);
         assert_eq!(ids(&admission.admitted), ["a", "b"]);
         assert!(admission.held, "c does not fit beside a and b");
         assert_eq!(
@@ -96,9 +128,9 @@ mod tests {
             ["c"],
             "c stays at the front"
         );
-        let admission = admit(&mut waiting, 80, BUDGET, now);
+        let admission = admit(&mut waiting, 80, BUDGET, Pace::default(), now);
         assert!(admission.admitted.is_empty() && admission.held);
-        let admission = admit(&mut waiting, 60, BUDGET, now);
+        let admission = admit(&mut waiting, 60, BUDGET, Pace::default(), now);
         assert_eq!(ids(&admission.admitted), ["c"]);
         assert!(!admission.held && waiting.is_empty());
     }
@@ -108,7 +140,7 @@ mod tests {
         let (big, _r1) = job("big", 90, None);
         let (small, _r2) = job("small", 10, None);
         let mut waiting = VecDeque::from([big, small]);
-        let admission = admit(&mut waiting, 20, BUDGET, Instant::now());
+        let admission = admit(&mut waiting, 20, BUDGET, Pace::default(), Instant::now());
         assert!(admission.admitted.is_empty());
         assert!(admission.held);
         assert_eq!(ids(waiting.make_contiguous()), ["big", "small"]);
@@ -123,7 +155,7 @@ mod tests {
             waiting.push_back(j);
             receivers.push(r);
         }
-        let admission = admit(&mut waiting, 0, BUDGET, Instant::now());
+        let admission = admit(&mut waiting, 0, BUDGET, Pace::default(), Instant::now());
         assert_eq!(ids(&admission.admitted), ["s0", "s1", "s2", "s3"]);
         assert!(
             !admission.held,
@@ -140,7 +172,7 @@ mod tests {
         let (late, _r1) = job("late", 90, Some(now - Duration::from_millis(1)));
         let (fine, _r2) = job("fine", 90, Some(now + Duration::from_secs(60)));
         let mut waiting = VecDeque::from([gone, late, fine]);
-        let admission = admit(&mut waiting, 0, BUDGET, now);
+        let admission = admit(&mut waiting, 0, BUDGET, Pace::default(), now);
         let dropped: Vec<(&str, Outcome)> = admission
             .dropped
             .iter()
@@ -155,11 +187,41 @@ mod tests {
     }
 
     #[test]
+    fn a_job_that_cannot_finish_by_its_deadline_is_not_started() {
+        let now = Instant::now();
+        let mut pace = Pace::default();
+        pace.prefilled(Duration::from_millis(80));
+        pace.prefilled(Duration::from_millis(50));
+        pace.stepped(Duration::from_millis(20));
+        // 16 tokens: at least 50 + 15 x 20 = 350 ms.
+        let (hopeless, _r1) = job("hopeless", 1, Some(now + Duration::from_millis(300)));
+        let (tight, _r2) = job("tight", 1, Some(now + Duration::from_millis(400)));
+        let (open, _r3) = job("open", 1, None);
+        let mut waiting = VecDeque::from([hopeless, tight, open]);
+        let admission = admit(&mut waiting, 0, BUDGET, pace, now);
+        let dropped: Vec<(&str, Outcome)> = admission
+            .dropped
+            .iter()
+            .map(|(j, o)| (j.scene_id.as_str(), *o))
+            .collect();
+        assert_eq!(dropped, [("hopeless", Outcome::Expired)]);
+        assert_eq!(ids(&admission.admitted), ["tight", "open"]);
+        let (early, _r4) = job("early", 1, Some(now + Duration::from_millis(1)));
+        let mut waiting = VecDeque::from([early]);
+        let admission = admit(&mut waiting, 0, BUDGET, Pace::default(), now);
+        assert_eq!(
+            ids(&admission.admitted),
+            ["early"],
+            "before any engine call nothing is known"
+        );
+    }
+
+    #[test]
     fn a_job_larger_than_the_budget_runs_alone_when_nothing_is_active() {
         let (huge, _r1) = job("huge", 500, None);
         let (next, _r2) = job("next", 1, None);
         let mut waiting = VecDeque::from([huge, next]);
-        let admission = admit(&mut waiting, 0, BUDGET, Instant::now());
+        let admission = admit(&mut waiting, 0, BUDGET, Pace::default(), Instant::now());
         assert_eq!(ids(&admission.admitted), ["huge"], "alone, never starved");
         assert!(
             admission.held,
@@ -167,7 +229,7 @@ mod tests {
         );
         let (huge, _r3) = job("huge", 500, None);
         let mut waiting = VecDeque::from([huge]);
-        let admission = admit(&mut waiting, 1, BUDGET, Instant::now());
+        let admission = admit(&mut waiting, 1, BUDGET, Pace::default(), Instant::now());
         assert!(
             admission.admitted.is_empty(),
             "it waits while anything runs"

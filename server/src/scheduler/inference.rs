@@ -12,7 +12,7 @@ use burn::prelude::Device;
 
 use super::{
     Job, JobEvent, SchedulerConfig, Timing,
-    admission::{Budget, admit},
+    admission::{Budget, Pace, admit},
     queue::JobQueue,
     retirement::{Active, Outcome, retire, settle},
 };
@@ -39,6 +39,7 @@ pub(super) fn run(
         max_prefill_scenes: config.max_prefill_scenes,
     };
     let mut active: Vec<Scene> = Vec::new();
+    let mut pace = Pace::default();
     loop {
         let now = Instant::now();
         for (scene, outcome) in retire(&mut active, now) {
@@ -50,13 +51,13 @@ pub(super) fn run(
         let sequences: usize = active.iter().map(|a| a.state.sequences()).sum();
         let idle = active.is_empty().then_some(IDLE_POLL);
         let admission = queue.take(idle, |waiting| {
-            admit(waiting, sequences, budget, Instant::now())
+            admit(waiting, sequences, budget, pace, Instant::now())
         });
         for (job, outcome) in &admission.dropped {
             settle(job, *outcome, Instant::now());
         }
         if !admission.admitted.is_empty() {
-            prefill(&engine, admission.admitted, &mut active);
+            prefill(&engine, admission.admitted, &mut active, &mut pace);
         }
         observability::active(
             active.len(),
@@ -68,7 +69,7 @@ pub(super) fn run(
             }
             continue;
         }
-        step(&engine, &mut active);
+        step(&engine, &mut active, &mut pace);
     }
 }
 
@@ -106,7 +107,7 @@ fn answer(scene: &Scene, nms_distance: f32, now: Instant) {
     });
 }
 
-fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>) {
+fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &mut Pace) {
     let span = tracing::info_span!("prefill", scenes = jobs.len());
     for job in &jobs {
         span.follows_from(job.span.id());
@@ -122,6 +123,7 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>) {
         .collect();
     match engine.prefill(&requests) {
         Ok(states) => {
+            pace.prefilled(started.elapsed());
             let prefill_ms = started.elapsed().as_secs_f64() * 1000.0;
             observability::step_duration("prefill", started, jobs.len());
             let now = Instant::now();
@@ -141,7 +143,7 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>) {
     }
 }
 
-fn step(engine: &Engine<'_>, active: &mut Vec<Scene>) {
+fn step(engine: &Engine<'_>, active: &mut Vec<Scene>, pace: &mut Pace) {
     let mut running: Vec<&mut Scene> = active
         .iter_mut()
         .filter(|a| !a.state.is_finished())
@@ -170,6 +172,7 @@ fn step(engine: &Engine<'_>, active: &mut Vec<Scene>) {
     let scenes = states.len();
     match engine.step(&mut states) {
         Ok(outputs) => {
+            pace.stepped(started.elapsed());
             observability::step_duration("decode", started, scenes);
             let now = Instant::now();
             for ((job, last), output) in jobs.into_iter().zip(outputs) {
