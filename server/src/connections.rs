@@ -41,6 +41,37 @@ use tokio_rustls::TlsAcceptor;
 
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
+/// What a port serves: an HTTP service (an axum router, tonic's routes) over request bodies
+/// held to the body timeout.
+pub trait PortService<B>:
+    tower_service::Service<
+        Request<Timed<Incoming>>,
+        Response = Response<B>,
+        Error = Infallible,
+        Future: Send,
+    > + Clone
+    + Send
+    + 'static
+{
+}
+
+impl<S, B> PortService<B> for S where
+    S: tower_service::Service<
+            Request<Timed<Incoming>>,
+            Response = Response<B>,
+            Error = Infallible,
+            Future: Send,
+        > + Clone
+        + Send
+        + 'static
+{
+}
+
+/// A response body a port can send.
+pub trait PortBody: Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static {}
+
+impl<B> PortBody for B where B: Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static {}
+
 /// The first wait after a failed accept; it doubles up to [`MAX_ACCEPT_BACKOFF`].
 const MIN_ACCEPT_BACKOFF: Duration = Duration::from_millis(10);
 /// The longest wait after failed accepts in a row.
@@ -84,15 +115,8 @@ pub async fn serve<S, B>(
     tls: Option<TlsAcceptor>,
     stop: impl Future<Output = ()>,
 ) where
-    S: tower_service::Service<
-            Request<Timed<Incoming>>,
-            Response = Response<B>,
-            Error = Infallible,
-            Future: Send,
-        > + Clone
-        + Send
-        + 'static,
-    B: Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static,
+    S: PortService<B>,
+    B: PortBody,
 {
     let builder = builder(&limits, protocols);
     let permits = Arc::new(Semaphore::new(limits.max_connections));
@@ -170,15 +194,8 @@ async fn connection<S, B>(
     closing: watch::Receiver<bool>,
     _permit: OwnedSemaphorePermit,
 ) where
-    S: tower_service::Service<
-            Request<Timed<Incoming>>,
-            Response = Response<B>,
-            Error = Infallible,
-            Future: Send,
-        > + Clone
-        + Send
-        + 'static,
-    B: Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static,
+    S: PortService<B>,
+    B: PortBody,
 {
     // Each streamed step is a small write: without TCP_NODELAY, Nagle's algorithm holds it
     // until the client's delayed ACK (~40 ms) arrives.
@@ -206,15 +223,8 @@ async fn drive<I, S, B>(
     mut closing: watch::Receiver<bool>,
 ) where
     I: hyper::rt::Read + hyper::rt::Write + Unpin + Send + 'static,
-    S: tower_service::Service<
-            Request<Timed<Incoming>>,
-            Response = Response<B>,
-            Error = Infallible,
-            Future: Send,
-        > + Clone
-        + Send
-        + 'static,
-    B: Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static,
+    S: PortService<B>,
+    B: PortBody,
 {
     let activity = service.activity.clone();
     let mut conn = pin!(builder.serve_connection(io, service));

@@ -445,24 +445,23 @@ fn saved_weights_reload_bit_identical_and_damage_is_refused() {
         edited[at] = to;
         load(&edited)
     };
-    let nms = 12 + find(&bytes[12..payload_len_at], b"\"nms_distance\":") + 15;
-    let digit = (nms..payload_len_at)
-        .find(|&i| bytes[i].is_ascii_digit())
-        .unwrap();
-    let other_digit = if bytes[digit] == b'9' {
-        b'8'
-    } else {
-        bytes[digit] + 1
+    // The first digit of a config field's value, and another digit to put there.
+    let digit_of = |field: &[u8]| {
+        let value = 12 + find(&bytes[12..payload_len_at], field) + field.len();
+        let at = (value..payload_len_at)
+            .find(|&i| bytes[i].is_ascii_digit())
+            .unwrap();
+        (
+            at,
+            if bytes[at] == b'9' {
+                b'8'
+            } else {
+                bytes[at] + 1
+            },
+        )
     };
-    let contexts = 12 + find(&bytes[12..payload_len_at], b"\"max_context_agents\":") + 21;
-    let context_digit = (contexts..payload_len_at)
-        .find(|&i| bytes[i].is_ascii_digit())
-        .unwrap();
-    let other_context = if bytes[context_digit] == b'9' {
-        b'8'
-    } else {
-        bytes[context_digit] + 1
-    };
+    let (digit, other_digit) = digit_of(b"\"nms_distance\":");
+    let (context_digit, other_context) = digit_of(b"\"max_context_agents\":");
     for (field, at, to) in [
         ("magic", 0, b'X'),
         ("config length", 8, bytes[8].wrapping_add(1)),
