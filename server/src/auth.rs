@@ -17,6 +17,8 @@ use std::{
 use sha2::{Digest, Sha256};
 use subtle::ConstantTimeEq;
 
+use crate::error::ServeError;
+
 /// Who a request is from: the tenant of its token, or [`Tenant::anonymous`] when
 /// authentication is off.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -33,9 +35,10 @@ impl Tenant {
         Self(Arc::from(name))
     }
 
-    /// Its name from the key file (empty for the anonymous tenant).
-    pub fn name(&self) -> &str {
-        &self.0
+    /// The tenant the token layer put in a request's extensions; none only if the layer was
+    /// bypassed, which is refused.
+    pub fn required(found: Option<&Tenant>) -> Result<Self, ServeError> {
+        found.cloned().ok_or(ServeError::Unauthenticated)
     }
 }
 
@@ -183,8 +186,8 @@ mod tests {
             digest("b-token")
         ))
         .unwrap();
-        assert_eq!(keys.tenant("a-token").unwrap().name(), "alpha");
-        assert_eq!(keys.tenant("b-token").unwrap().name(), "beta");
+        assert_eq!(keys.tenant("a-token"), Some(Tenant::named("alpha")));
+        assert_eq!(keys.tenant("b-token"), Some(Tenant::named("beta")));
         assert!(keys.tenant("a-token ").is_none());
         assert!(keys.tenant("").is_none());
     }

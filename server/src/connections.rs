@@ -15,10 +15,7 @@ use std::{
     convert::Infallible,
     future::Future,
     pin::{Pin, pin},
-    sync::{
-        Arc, Mutex,
-        atomic::{AtomicUsize, Ordering},
-    },
+    sync::{Arc, Mutex},
     task::{Context, Poll},
     time::{Duration, Instant},
 };
@@ -269,35 +266,41 @@ enum Verdict {
 /// Requests in flight on one connection, and since when it has had none.
 #[derive(Debug)]
 struct Activity {
-    in_flight: AtomicUsize,
     opened: Instant,
+    state: Mutex<Counts>,
+}
+
+/// What [`Activity`] guards, together so that the two always agree.
+#[derive(Debug, Default)]
+struct Counts {
+    in_flight: usize,
     /// When the last request in flight finished; `None` until a request has been made.
-    idle_since: Mutex<Option<Instant>>,
+    idle_since: Option<Instant>,
 }
 
 impl Activity {
     fn new() -> Self {
         Self {
-            in_flight: AtomicUsize::new(0),
             opened: Instant::now(),
-            idle_since: Mutex::new(None),
+            state: Mutex::default(),
         }
     }
 
+    fn counts(&self) -> std::sync::MutexGuard<'_, Counts> {
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
     fn began(self: &Arc<Self>) -> InFlight {
-        self.in_flight.fetch_add(1, Ordering::SeqCst);
+        self.counts().in_flight += 1;
         InFlight(self.clone())
     }
 
     fn verdict(&self, limits: &ConnectionLimits, draining: bool) -> Verdict {
-        if self.in_flight.load(Ordering::SeqCst) > 0 {
-            return Verdict::Keep;
-        }
-        let idle_since = *self
-            .idle_since
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        match idle_since {
+        let counts = self.counts();
+        match counts.idle_since {
+            _ if counts.in_flight > 0 => Verdict::Keep,
             _ if draining => Verdict::Close,
             None if self.opened.elapsed() >= limits.header_timeout => Verdict::Close,
             Some(since) if since.elapsed() >= limits.idle_timeout => Verdict::Drain,
@@ -312,13 +315,10 @@ struct InFlight(Arc<Activity>);
 
 impl Drop for InFlight {
     fn drop(&mut self) {
-        let mut idle_since = self
-            .0
-            .idle_since
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        if self.0.in_flight.fetch_sub(1, Ordering::SeqCst) == 1 {
-            *idle_since = Some(Instant::now());
+        let mut counts = self.0.counts();
+        counts.in_flight -= 1;
+        if counts.in_flight == 0 {
+            counts.idle_since = Some(Instant::now());
         }
     }
 }

@@ -127,12 +127,21 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         .transpose()
         .map_err(anyhow::Error::msg)?
         .map(Arc::new);
-    let tls = |protocols| match (&config.tls_cert, &config.tls_key) {
-        (Some(cert), Some(key)) => tls::acceptor(cert, key, protocols).map(Some),
-        _ => Ok(None),
+    let identity = match (&config.tls_cert, &config.tls_key) {
+        (Some(cert), Some(key)) => {
+            Some(tls::Identity::load(cert, key).map_err(anyhow::Error::msg)?)
+        }
+        _ => None,
     };
-    let grpc_tls = tls(Protocols::Http2).map_err(anyhow::Error::msg)?;
-    let http_tls = tls(Protocols::Any).map_err(anyhow::Error::msg)?;
+    let acceptor = |protocols| {
+        identity
+            .as_ref()
+            .map(|identity| identity.acceptor(protocols))
+            .transpose()
+            .map_err(anyhow::Error::msg)
+    };
+    let grpc_tls = acceptor(Protocols::Http2)?;
+    let http_tls = acceptor(Protocols::Any)?;
     let grpc_routes = api::grpc::ClientErrors(
         tonic::service::Routes::new(health_service)
             .add_service(reflection_v1)

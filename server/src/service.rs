@@ -180,17 +180,18 @@ impl Service {
     ) -> Result<Events, ServeError> {
         let mut outcome = RequestOutcome::new(protocol);
         let service = self.clone();
-        let queued = self
-            .off_the_workers(move || {
+        // Checked before any decoding: a draining server spends nothing on new calls.
+        let queued = if self.lifecycle.is_ready() {
+            self.off_the_workers(move || {
                 let (request, timeout) = call()?;
-                if !service.lifecycle.is_ready() {
-                    return Err(ServeError::Unavailable(
-                        "the server is not ready (warming up or shutting down)",
-                    ));
-                }
                 service.queue(&tenant, &request, timeout)
             })
-            .await;
+            .await
+        } else {
+            Err(ServeError::Unavailable(
+                "the server is not ready (warming up or shutting down)",
+            ))
+        };
         match queued {
             Ok(events) => Ok(Events { outcome, ..events }),
             Err(error) => {

@@ -265,14 +265,6 @@ async fn browsers_may_call_cross_origin_only_from_the_configured_origins() {
     );
     open.shutdown().await.unwrap();
 
-    let dir = tempfile::tempdir().unwrap();
-    let model = amp_test_kit::server::tiny_model(dir.path());
-    let config = <amp_server::config::ServerConfig as clap::Parser>::try_parse_from([
-        "amp-server".to_owned(),
-        format!("--model={}", model.display()),
-        "--cors-origins=viewer.example/path".to_owned(),
-    ])
-    .unwrap();
-    let error = amp_server::start(config).await.unwrap_err().to_string();
+    let error = amp_test_kit::server::start_error(&["--cors-origins=viewer.example/path"]).await;
     assert!(error.contains("--cors-origins"), "{error}");
 }

@@ -74,16 +74,19 @@ async fn grpc_refusals_before_the_handler_are_client_errors() {
 async fn http_refusals_are_json_errors_naming_the_field_and_the_limit() {
     let (server, _dir) = server(&["--max-request-bytes=32768"]).await;
     let http = reqwest::Client::new();
+    let post = |content_type: Option<&str>, body: Vec<u8>| {
+        let mut post = http.post(http_url(&server, "/v1/predict")).body(body);
+        if let Some(content_type) = content_type {
+            post = post.header("content-type", content_type);
+        }
+        async move { post.send().await.unwrap() }
+    };
+    const JSON: Option<&str> = Some("application/json");
+    let error = |r: reqwest::Response| async move { r.json::<Value>().await.unwrap() };
 
-    let r = http
-        .post(http_url(&server, "/v1/predict"))
-        .header("content-type", "application/json")
-        .body(vec![b' '; 40_000])
-        .send()
-        .await
-        .unwrap();
+    let r = post(JSON, vec![b' '; 40_000]).await;
     assert_eq!(r.status(), 413);
-    let body: Value = r.json().await.unwrap();
+    let body = error(r).await;
     assert_eq!(body["error"]["code"], "RESOURCE_EXHAUSTED", "{body}");
     assert!(
         body["error"]["message"].as_str().unwrap().contains("32768"),
@@ -93,17 +96,19 @@ async fn http_refusals_are_json_errors_naming_the_field_and_the_limit() {
     let mut small = request(1, 1);
     small.scene.as_mut().unwrap().map_source = None;
     let valid = serde_json::to_value(&small).unwrap();
-    for horizon in [serde_json::json!(-1), serde_json::json!(1u64 << 40)] {
+    let with_options = |options: Value| {
         let mut bad = valid.clone();
-        bad["options"] = serde_json::json!({ "horizonTokens": horizon });
-        let r = http
-            .post(http_url(&server, "/v1/predict"))
-            .json(&bad)
-            .send()
-            .await
-            .unwrap();
+        bad["options"] = options;
+        serde_json::to_vec(&bad).unwrap()
+    };
+    for horizon in [serde_json::json!(-1), serde_json::json!(1u64 << 40)] {
+        let r = post(
+            JSON,
+            with_options(serde_json::json!({ "horizonTokens": horizon })),
+        )
+        .await;
         assert_eq!(r.status(), 400, "horizon {horizon}");
-        let body: Value = r.json().await.unwrap();
+        let body = error(r).await;
         assert_eq!(body["error"]["field"], "options.horizonTokens", "{body}");
         assert!(
             !body["error"]["message"]
@@ -114,42 +119,28 @@ async fn http_refusals_are_json_errors_naming_the_field_and_the_limit() {
         );
     }
     // Only JSON and protobuf are read: a cross-origin form or text/plain post must not predict.
+    let valid_bytes = serde_json::to_vec(&valid).unwrap();
     for content_type in [
         Some("text/plain"),
         Some("application/x-www-form-urlencoded"),
         None,
     ] {
-        let mut post = http
-            .post(http_url(&server, "/v1/predict"))
-            .body(serde_json::to_vec(&valid).unwrap());
-        if let Some(content_type) = content_type {
-            post = post.header("content-type", content_type);
-        }
-        let r = post.send().await.unwrap();
+        let r = post(content_type, valid_bytes.clone()).await;
         assert_eq!(r.status(), 415, "{content_type:?}");
-        let body: Value = r.json().await.unwrap();
+        let body = error(r).await;
         assert_eq!(body["error"]["code"], "INVALID_ARGUMENT", "{body}");
     }
-    let charset = http
-        .post(http_url(&server, "/v1/predict"))
-        .header("content-type", "application/json; charset=utf-8")
-        .body(serde_json::to_vec(&valid).unwrap())
-        .send()
-        .await
-        .unwrap();
+    let charset = post(Some("application/json; charset=utf-8"), valid_bytes).await;
     assert_ne!(charset.status(), 415, "JSON with a charset is JSON");
 
     // A field of the wrong type names its path as written.
-    let mut bad = valid.clone();
-    bad["options"] = serde_json::json!({ "horizon_tokens": "soon" });
-    let r = http
-        .post(http_url(&server, "/v1/predict"))
-        .json(&bad)
-        .send()
-        .await
-        .unwrap();
+    let r = post(
+        JSON,
+        with_options(serde_json::json!({ "horizon_tokens": "soon" })),
+    )
+    .await;
     assert_eq!(r.status(), 400);
-    let body: Value = r.json().await.unwrap();
+    let body = error(r).await;
     assert_eq!(body["error"]["field"], "options.horizon_tokens", "{body}");
     assert_eq!(body["error"]["code"], "INVALID_ARGUMENT", "{body}");
     server.shutdown().await.unwrap();

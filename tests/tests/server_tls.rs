@@ -102,17 +102,11 @@ async fn both_ports_speak_tls_with_the_given_certificate() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_missing_certificate_stops_the_start_with_the_flag_named() {
     let dir = tempfile::tempdir().unwrap();
-    let model = amp_test_kit::server::tiny_model(dir.path());
-    let config = <amp_server::config::ServerConfig as clap::Parser>::try_parse_from([
-        "amp-server".to_owned(),
-        format!("--model={}", model.display()),
-        "--grpc-addr=127.0.0.1:0".to_owned(),
-        "--http-addr=127.0.0.1:0".to_owned(),
-        format!("--tls-cert={}", dir.path().join("none.pem").display()),
-        format!("--tls-key={}", dir.path().join("none.key").display()),
+    let error = amp_test_kit::server::start_error(&[
+        &format!("--tls-cert={}", dir.path().join("none.pem").display()),
+        &format!("--tls-key={}", dir.path().join("none.key").display()),
     ])
-    .unwrap();
-    let error = amp_server::start(config).await.unwrap_err().to_string();
+    .await;
     assert!(error.contains("--tls-cert"), "{error}");
     let alone = <amp_server::config::ServerConfig as clap::Parser>::try_parse_from([
         "amp-server",

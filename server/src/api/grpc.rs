@@ -41,13 +41,8 @@ impl GrpcApi {
     }
 }
 
-/// The tenant the token layer found (none only if the layer was bypassed: refused).
 fn tenant<T>(request: &Request<T>) -> Result<Tenant, ServeError> {
-    request
-        .extensions()
-        .get::<Tenant>()
-        .cloned()
-        .ok_or(ServeError::Unauthenticated)
+    Tenant::required(request.extensions().get())
 }
 
 /// The answer to a call without a valid token.

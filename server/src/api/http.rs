@@ -236,15 +236,12 @@ fn json_problem(error: &serde_json::Error) -> String {
 /// call, refused or not).
 async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> {
     let (parts, body) = request.into_parts();
-    let tenant = tenant(&parts.extensions)?;
-    let body = match format(&parts.headers) {
-        Ok(format) => app
-            .bodies
-            .read(&parts.headers, body)
-            .await
-            .map(|b| (format, b)),
-        Err(error) => Err(error),
-    };
+    let tenant = Tenant::required(parts.extensions.get())?;
+    let body = async {
+        let format = format(&parts.headers)?;
+        Ok::<_, ServeError>((format, app.bodies.read(&parts.headers, body).await?))
+    }
+    .await;
     let headers = parts.headers;
     let call = move || {
         let (format, body) = body?;
@@ -252,14 +249,6 @@ async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> 
         Ok((request, timeout(&headers)?))
     };
     app.service.predict(tenant, call, Protocol::Http).await
-}
-
-/// The tenant the token layer found (none only if the layer was bypassed: refused).
-fn tenant(extensions: &axum::http::Extensions) -> Result<Tenant, ServeError> {
-    extensions
-        .get::<Tenant>()
-        .cloned()
-        .ok_or(ServeError::Unauthenticated)
 }
 
 /// The answer to a call without a valid token.
@@ -311,7 +300,7 @@ async fn put_map(
     request: Request,
 ) -> Result<Json<pb::PutMapResponse>, ServeError> {
     let (parts, body) = request.into_parts();
-    let tenant = tenant(&parts.extensions)?;
+    let tenant = Tenant::required(parts.extensions.get())?;
     let format = format(&parts.headers)?;
     let body = app.bodies.read(&parts.headers, body).await?;
     let request = move || {
@@ -330,7 +319,7 @@ async fn delete_map(
 ) -> Result<Response, ServeError> {
     let response = app
         .service
-        .delete_map(&tenant(request.extensions())?, &id)?;
+        .delete_map(&Tenant::required(request.extensions().get())?, &id)?;
     let status = if response.deleted {
         StatusCode::OK
     } else {

@@ -40,6 +40,18 @@ pub async fn seeded_server(
     grpc_addr: &str,
     extra: &[&str],
 ) -> (RunningServer, tempfile::TempDir) {
+    let (config, dir) = config(seed, grpc_addr, extra);
+    (start(config).await.unwrap(), dir)
+}
+
+/// Why a server with `extra` flags (which parse) refuses to start.
+pub async fn start_error(extra: &[&str]) -> String {
+    let (config, _dir) = config(7, "127.0.0.1:0", extra);
+    start(config).await.unwrap_err().to_string()
+}
+
+/// The flags of a server with the tiny model of `seed`, and the directory holding the model.
+fn config(seed: u64, grpc_addr: &str, extra: &[&str]) -> (ServerConfig, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let model = seeded_tiny_model(dir.path(), seed);
     let mut args = vec![
@@ -49,8 +61,7 @@ pub async fn seeded_server(
         "--http-addr=127.0.0.1:0".to_owned(),
     ];
     args.extend(extra.iter().map(|s| (*s).to_owned()));
-    let config = ServerConfig::try_parse_from(args).unwrap();
-    (start(config).await.unwrap(), dir)
+    (ServerConfig::try_parse_from(args).unwrap(), dir)
 }
 
 /// A generated scene as a request.
