@@ -10,7 +10,12 @@
 
 use std::path::Path;
 
-use burn::{module::Module, prelude::Device, store::ModuleRecord, tensor::Bytes};
+use burn::{
+    module::Module,
+    prelude::Device,
+    store::ModuleRecord,
+    tensor::{Bytes, DType},
+};
 
 use crate::{detokenizer::Anchors, model::AmpNetwork};
 use amp_scene::config::AmpConfig;
@@ -162,6 +167,7 @@ pub fn from_bytes(bytes: &[u8], file: &str, device: &Device) -> Result<AmpNetwor
         file: file.to_owned(),
         problem,
     })?;
+    only_f32(payload).map_err(corrupt)?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(payload.to_vec()))
         .map_err(|e| corrupt(format!("payload: {e}")))?;
     AmpNetwork::new(&config, &Anchors::spread(&config), device)
@@ -170,6 +176,22 @@ pub fn from_bytes(bytes: &[u8], file: &str, device: &Device) -> Result<AmpNetwor
             file: file.to_owned(),
             problem: e.to_string(),
         })
+}
+
+/// Refuses a payload with a tensor that is not f32, which is all the network holds: burn 0.22
+/// panics on loading such a record ("Expected float dtype, got I32", found by the `weights`
+/// fuzz target) instead of returning its error.
+fn only_f32(payload: &[u8]) -> Result<(), String> {
+    let tensors = burn_pack::Reader::from_bytes(Bytes::from_bytes_vec(payload.to_vec()))
+        .and_then(burn_pack::Reader::into_tensors)
+        .map_err(|e| format!("payload: {e}"))?;
+    match tensors.iter().find(|t| t.dtype != DType::F32) {
+        Some(t) => Err(format!(
+            "payload: tensor {} is {:?}; the network's parameters are F32",
+            t.name, t.dtype
+        )),
+        None => Ok(()),
+    }
 }
 
 /// The checksum of a file whose bytes before the checksum field are `header`.

@@ -2,6 +2,7 @@
 //! reflection) and HTTP (axum, JSON and SSE).
 
 mod bodies;
+pub mod formats;
 pub mod grpc;
 pub mod http;
 mod openapi;
