@@ -117,6 +117,11 @@ pub struct ServerConfig {
     /// [default: the number of cores].
     #[arg(long, env = "AMP_DECODE_WORKERS")]
     pub decode_workers: Option<usize>,
+    /// Nice value (0 to 19) of the threads that compute: the model's and the request
+    /// decoders'. Above 0, the async workers that answer probes, refusals and streamed steps
+    /// get a core before them; 0 leaves every thread alike.
+    #[arg(long, env = "AMP_COMPUTE_NICE", default_value_t = 10)]
+    pub compute_nice: i32,
     /// Deadline for requests that bring none, milliseconds (none by default).
     #[arg(long, env = "AMP_DEFAULT_TIMEOUT_MS")]
     pub default_timeout_ms: Option<u64>,
@@ -230,6 +235,12 @@ impl ServerConfig {
             return Err(format!(
                 "--grpc-addr and --http-addr are both {}",
                 self.grpc_addr
+            ));
+        }
+        if !(0..=19).contains(&self.compute_nice) {
+            return Err(format!(
+                "--compute-nice must be in 0..=19, got {}",
+                self.compute_nice
             ));
         }
         if !(self.drain_timeout_s.is_finite() && self.drain_timeout_s >= 0.0) {

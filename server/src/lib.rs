@@ -26,6 +26,7 @@ pub mod error;
 pub mod lifecycle;
 pub mod maps;
 pub mod observability;
+pub mod priority;
 pub mod scheduler;
 pub mod service;
 pub mod tls;
@@ -65,6 +66,8 @@ pub struct RunningServer {
 /// Loads the model, starts the scheduler, binds both ports, runs the warm-up prediction and
 /// marks the server ready.
 pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
+    // Before the model is loaded: loading runs on rayon's pool, which starts then.
+    priority::lower_compute_pool(config.compute_nice);
     let device = match config.device {
         DeviceKind::Flex => Device::flex(),
         #[allow(deprecated)]
@@ -85,6 +88,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             max_active_sequences: config.max_active_sequences,
             max_prefill_scenes: config.max_prefill_scenes,
             retry_after_s: config.retry_after_s,
+            compute_nice: config.compute_nice,
         },
         lifecycle.clone(),
     )?;
@@ -96,6 +100,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             default_timeout: config.default_timeout_ms.map(Duration::from_millis),
             decode_modes: config.decode_modes(&model),
             decode_workers: config.decode_workers(),
+            compute_nice: config.compute_nice,
         },
         model,
         parameters,

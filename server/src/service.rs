@@ -23,6 +23,7 @@ use crate::{
     lifecycle::Lifecycle,
     maps::MapStore,
     observability::{self, Protocol, RequestOutcome},
+    priority,
     scheduler::{Job, JobEvent, Scheduler},
 };
 
@@ -37,6 +38,8 @@ pub struct ServiceConfig {
     pub decode_modes: DecodeModes,
     /// Requests decoded, validated and tokenized at once at most, each on a blocking thread.
     pub decode_workers: usize,
+    /// Nice value of those threads (see [`crate::priority`]).
+    pub compute_nice: i32,
 }
 
 /// The serving core the gRPC and HTTP front ends share.
@@ -51,6 +54,7 @@ pub struct Service {
     default_timeout: Option<Duration>,
     decode_modes: DecodeModes,
     decoders: Semaphore,
+    compute_nice: i32,
 }
 
 /// A prediction call as its front end decoded it: the request and its deadline, or why not.
@@ -166,6 +170,7 @@ impl Service {
             default_timeout: config.default_timeout,
             decode_modes: config.decode_modes,
             decoders: Semaphore::new(config.decode_workers.max(1)),
+            compute_nice: config.compute_nice,
         }
     }
 
@@ -180,17 +185,19 @@ impl Service {
     ) -> Result<Events, ServeError> {
         let mut outcome = RequestOutcome::new(protocol);
         let service = self.clone();
-        // Checked before any decoding: a draining server spends nothing on new calls.
-        let queued = if self.lifecycle.is_ready() {
+        // Checked before any decoding: a draining or full server spends nothing on new calls.
+        let queued = if !self.lifecycle.is_ready() {
+            Err(ServeError::Unavailable(
+                "the server is not ready (warming up or shutting down)",
+            ))
+        } else if let Err(full) = self.scheduler.has_room() {
+            Err(full)
+        } else {
             self.off_the_workers(move || {
                 let (request, timeout) = call()?;
                 service.queue(&tenant, &request, timeout)
             })
             .await
-        } else {
-            Err(ServeError::Unavailable(
-                "the server is not ready (warming up or shutting down)",
-            ))
         };
         match queued {
             Ok(events) => Ok(Events { outcome, ..events }),
@@ -213,9 +220,13 @@ impl Service {
             .acquire()
             .await
             .map_err(|_| ServeError::Unavailable("shutting down"))?;
-        tokio::task::spawn_blocking(work)
-            .await
-            .map_err(|e| ServeError::Internal(format!("decoding a request: {e}")))?
+        let nice = self.compute_nice;
+        tokio::task::spawn_blocking(move || {
+            priority::lower_this_thread(nice);
+            work()
+        })
+        .await
+        .map_err(|e| ServeError::Internal(format!("decoding a request: {e}")))?
     }
 
     /// Runs one prediction of a generated scene through the whole path, before readiness.

@@ -1,11 +1,11 @@
-//! The real binary under SIGTERM: unready at once, new work refused, the in-flight stream
-//! completes, exit status 0.
+//! The real binary: under SIGTERM unready at once, new work refused, the in-flight stream
+//! completes, exit status 0; and its computing threads niced below the async workers.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
 use std::{
     io::{BufRead, BufReader},
-    process::{Command, Stdio},
+    process::{Child, Command, Stdio},
     time::Duration,
 };
 
@@ -19,35 +19,7 @@ use burn::prelude::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_drains_in_flight_streams_and_refuses_new_ones() {
-    let dir = tempfile::tempdir().unwrap();
-    let config = AmpConfig::small();
-    let network = AmpNetwork::new(&config, &Anchors::spread(&config), &Device::flex());
-    let model = dir.path().join("small.ampw");
-    weights::save(&network, &model).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_amp-server"))
-        .args([
-            &format!("--model={}", model.display()),
-            "--grpc-addr=127.0.0.1:0",
-            "--http-addr=127.0.0.1:0",
-        ])
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let ready = lines
-        .by_ref()
-        .map(Result::unwrap)
-        .find(|l| l.contains("ready. gRPC on"))
-        .unwrap();
-    let grpc_addr = ready
-        .split("gRPC on ")
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .next()
-        .unwrap()
-        .to_owned();
-    std::thread::spawn(move || for _ in lines {});
+    let (mut child, grpc_addr, _dir) = start_server();
     let mut client = MotionPredictorClient::connect(format!("http://{grpc_addr}"))
         .await
         .unwrap();
@@ -99,4 +71,101 @@ async fn sigterm_drains_in_flight_streams_and_refuses_new_ones() {
     );
     let status = child.wait().unwrap();
     assert!(status.success(), "exit status {status}");
+}
+
+/// The binary serving a random `small` model on free ports: the child, its gRPC address and
+/// the directory holding the model.
+fn start_server() -> (Child, String, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap();
+    let config = AmpConfig::small();
+    let network = AmpNetwork::new(&config, &Anchors::spread(&config), &Device::flex());
+    let model = dir.path().join("small.ampw");
+    weights::save(&network, &model).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_amp-server"))
+        .args([
+            &format!("--model={}", model.display()),
+            "--grpc-addr=127.0.0.1:0",
+            "--http-addr=127.0.0.1:0",
+        ])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let ready = lines
+        .by_ref()
+        .map(Result::unwrap)
+        .find(|l| l.contains("ready. gRPC on"))
+        .unwrap();
+    let grpc_addr = ready
+        .split("gRPC on ")
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .to_owned();
+    std::thread::spawn(move || for _ in lines {});
+    (child, grpc_addr, dir)
+}
+
+/// The nice value of each thread of process `pid`, by thread name.
+fn thread_nice(pid: u32) -> Vec<(String, i32)> {
+    std::fs::read_dir(format!("/proc/{pid}/task"))
+        .unwrap()
+        .map(|task| {
+            let task = task.unwrap().path();
+            let name = std::fs::read_to_string(task.join("comm")).unwrap();
+            let stat = std::fs::read_to_string(task.join("stat")).unwrap();
+            // Fields after the parenthesised name start at the third; nice is the 19th.
+            let fields: Vec<&str> = stat
+                .rsplit_once(')')
+                .unwrap()
+                .1
+                .split_whitespace()
+                .collect();
+            (name.trim().to_owned(), fields[16].parse().unwrap())
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn computing_threads_run_below_the_async_workers() {
+    let (mut child, grpc_addr, _dir) = start_server();
+    let mut client = MotionPredictorClient::connect(format!("http://{grpc_addr}"))
+        .await
+        .unwrap();
+    // A prediction puts a request decoder (a blocking thread) to work as well.
+    let scene = womd_like_scene(
+        3,
+        SceneSize {
+            focal: 1,
+            others: 4,
+            polylines: 16,
+        },
+    );
+    let request = pb::PredictRequest {
+        scene: Some(scene.to_proto()),
+        options: Some(pb::PredictOptions {
+            horizon_tokens: Some(1),
+            ..Default::default()
+        }),
+    };
+    client.predict(request).await.unwrap();
+    let threads = thread_nice(child.id());
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let nice_of = |prefix: &str| -> Vec<i32> {
+        threads
+            .iter()
+            .filter(|(n, _)| n.starts_with(prefix))
+            .map(|(_, v)| *v)
+            .collect()
+    };
+    let compute = nice_of("amp-compute-");
+    assert!(!compute.is_empty(), "no amp-compute threads in {threads:?}");
+    assert!(compute.iter().all(|&n| n == 10), "{threads:?}");
+    assert_eq!(nice_of("amp-inference"), vec![10], "{threads:?}");
+    // Async workers stay at 0; the blocking thread that decoded the request is at 10.
+    let tokio = nice_of("tokio-");
+    assert!(tokio.contains(&0) && tokio.contains(&10), "{threads:?}");
 }

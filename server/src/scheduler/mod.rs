@@ -24,7 +24,7 @@ use std::{sync::Arc, thread::JoinHandle};
 use amp_network::AmpNetwork;
 use burn::prelude::Device;
 
-use crate::{error::ServeError, lifecycle::Lifecycle};
+use crate::{error::ServeError, lifecycle::Lifecycle, priority};
 pub use job::{Job, JobEvent, Timing};
 use queue::JobQueue;
 use retirement::Outcome;
@@ -40,6 +40,8 @@ pub struct SchedulerConfig {
     pub max_prefill_scenes: usize,
     /// What a refused client is told to wait, seconds.
     pub retry_after_s: u64,
+    /// Nice value of the inference thread (see [`crate::priority`]).
+    pub compute_nice: i32,
 }
 
 /// The handle request handlers submit through.
@@ -64,13 +66,22 @@ impl Scheduler {
             .name("amp-inference".into())
             .spawn({
                 let (queue, lifecycle) = (queue.clone(), lifecycle.clone());
-                move || inference::run(&network, device, &config, &queue, &lifecycle)
+                move || {
+                    priority::lower_this_thread(config.compute_nice);
+                    inference::run(&network, device, &config, &queue, &lifecycle)
+                }
             })?;
         Ok(Self {
             queue,
             lifecycle,
             thread: std::sync::Mutex::new(Some(thread)),
         })
+    }
+
+    /// Refuses at once when the queue is full: checked before a request is decoded, so that a
+    /// full server spends nothing on the requests it sheds. [`Self::submit`] checks again.
+    pub fn has_room(&self) -> Result<(), ServeError> {
+        self.queue.has_room()
     }
 
     /// Queues a job, or refuses it at once (full queue, draining, or no thread).

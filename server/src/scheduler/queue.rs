@@ -55,15 +55,25 @@ impl JobQueue {
         if waiting.stopped {
             return Err(ServeError::Unavailable("the inference thread has stopped"));
         }
+        self.room(&waiting)?;
+        waiting.jobs.push_back(job);
+        observability::queue_size(waiting.jobs.len());
+        self.arrived.notify_one();
+        Ok(())
+    }
+
+    /// Refuses when the queue is full.
+    pub(super) fn has_room(&self) -> Result<(), ServeError> {
+        self.room(&self.lock())
+    }
+
+    fn room(&self, waiting: &Waiting) -> Result<(), ServeError> {
         if waiting.jobs.len() >= self.capacity {
             return Err(ServeError::QueueFull {
                 capacity: self.capacity,
                 retry_after_s: self.retry_after_s,
             });
         }
-        waiting.jobs.push_back(job);
-        observability::queue_size(waiting.jobs.len());
-        self.arrived.notify_one();
         Ok(())
     }
 
