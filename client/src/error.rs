@@ -37,6 +37,17 @@ pub enum ClientError {
 }
 
 impl ClientError {
+    /// Whether the same call may succeed if made again: the server was unreachable, draining
+    /// or full, or the connection broke mid-call (a stream ended early is one). The client
+    /// retries these itself while its attempts last.
+    pub fn is_transient(&self) -> bool {
+        match self {
+            Self::Status { status, .. } => crate::retry::retryable(status),
+            Self::Truncated { .. } => true,
+            _ => false,
+        }
+    }
+
     /// The gRPC code of a status error; `None` for errors that never reached a server.
     pub fn code(&self) -> Option<tonic::Code> {
         match self {

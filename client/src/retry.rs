@@ -7,10 +7,28 @@ use tonic::{Code, Status};
 
 use crate::config::RetryPolicy;
 
-/// Whether a status is worth retrying: the server was unreachable, draining, or full. Every
-/// other code is an answer (a bad request stays bad; a deadline is spent).
+/// Whether a status is worth retrying: the server was unreachable, draining, or full, or the
+/// connection broke before the answer (a server killed mid-call). Every other code is an
+/// answer: a bad request stays bad, a deadline is spent. Predictions change nothing on the
+/// server, so sending one again is safe.
 pub(crate) fn retryable(status: &Status) -> bool {
-    matches!(status.code(), Code::Unavailable | Code::ResourceExhausted)
+    matches!(status.code(), Code::Unavailable | Code::ResourceExhausted) || broken(status)
+}
+
+/// A status this client made from a broken connection: tonic keeps the transport error as
+/// its source (a server's status, read from its trailers, has none); its code is whatever the
+/// HTTP/2 reset said (`Unknown`, `Cancelled`, `Internal`). The client's own timeout is also a
+/// local `Cancelled`, and is not one.
+fn broken(status: &Status) -> bool {
+    let Some(source) = std::error::Error::source(status) else {
+        return false;
+    };
+    let timed_out = std::iter::successors(Some(source), |e| e.source())
+        .any(|e| e.is::<tonic::TimeoutExpired>());
+    matches!(
+        status.code(),
+        Code::Unknown | Code::Cancelled | Code::Internal
+    ) && !timed_out
 }
 
 /// The server's `retry-after` (whole seconds), where it sent one.
@@ -75,6 +93,17 @@ mod tests {
             .metadata_mut()
             .insert("retry-after", MetadataValue::from_static("3600"));
         assert_eq!(policy.wait(0, &status), policy.max_backoff);
+    }
+
+    #[test]
+    fn a_broken_connection_is_retried_but_not_a_timeout_or_a_server_status() {
+        let reset = Status::from_error(Box::new(std::io::Error::other("connection reset")));
+        assert_eq!(reset.code(), Code::Unknown);
+        assert!(retryable(&reset));
+        let timeout = Status::from_error(Box::new(tonic::TimeoutExpired(())));
+        assert!(!retryable(&timeout), "{timeout:?}");
+        assert!(!retryable(&Status::unknown("a server's own UNKNOWN")));
+        assert!(!retryable(&Status::internal("model failure")));
     }
 
     #[test]

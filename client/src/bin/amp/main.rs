@@ -59,8 +59,7 @@ struct Connection {
 }
 
 impl Connection {
-    async fn client(&self, default_retries: u32) -> anyhow::Result<Client> {
-        let retries = self.retries.unwrap_or(default_retries);
+    async fn client(&self, retries: u32) -> anyhow::Result<Client> {
         let config = ClientConfig {
             endpoints: self.endpoints.clone(),
             connect_timeout: Duration::from_millis(self.connect_timeout_ms),
@@ -108,16 +107,17 @@ async fn main() -> std::process::ExitCode {
 
 async fn run(cli: Cli) -> anyhow::Result<()> {
     // A load test measures the server as it answers; people's calls ride out a restart.
-    let retries = if matches!(cli.command, Command::Load(_)) {
+    let default_retries = if matches!(cli.command, Command::Load(_)) {
         0
     } else {
         4
     };
+    let retries = cli.connection.retries.unwrap_or(default_retries);
     let client = cli.connection.client(retries).await?;
     match &cli.command {
         Command::Predict(args) => calls::predict(&client, args).await,
         Command::PutMap(args) => calls::put_map(&client, args).await,
         Command::Info(args) => calls::info(&client, args).await,
-        Command::Load(args) => load::run(&client, args).await,
+        Command::Load(args) => load::run(&client, args, retries).await,
     }
 }

@@ -13,7 +13,8 @@ use std::{
 
 use amp_client::{Client, StreamEvent};
 use amp_proto::amp::v1 as api;
-use amp_support::seeded::Uniform;
+use amp_scene::MAX_HORIZON_TOKENS;
+use amp_support::seeded::{Uniform, mix};
 use futures::StreamExt;
 use tokio::task::JoinSet;
 
@@ -35,19 +36,34 @@ impl Stop {
     }
 }
 
+/// What a run does to requests besides sending them: the faults a reliability run injects.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Faults {
+    /// Fraction of requests whose stream is dropped after a random number of its steps
+    /// (none to all but the last), as a simulator that quits or crashes does.
+    pub(crate) disconnect: f64,
+    /// Seed of which requests are dropped and after how many steps.
+    pub(crate) seed: u64,
+    /// Times a request whose stream broke (server gone, connection cut) is sent again, to
+    /// the next server: `--retries`.
+    pub(crate) resends: u32,
+}
+
 /// What every run shares: the client, the scenes (taken in turn), and the finished outcomes.
 #[derive(Clone, Debug)]
 pub(crate) struct Load {
     client: Client,
+    faults: Faults,
     requests: Arc<Vec<api::PredictRequest>>,
     outcomes: Arc<Mutex<Vec<Outcome>>>,
     sent: Arc<AtomicUsize>,
 }
 
 impl Load {
-    pub(crate) fn new(client: Client, requests: Vec<api::PredictRequest>) -> Self {
+    pub(crate) fn new(client: Client, requests: Vec<api::PredictRequest>, faults: Faults) -> Self {
         Self {
             client,
+            faults,
             requests: Arc::new(requests),
             outcomes: Arc::default(),
             sent: Arc::default(),
@@ -66,8 +82,23 @@ impl Load {
 
     /// Streams request `n` and records how it went.
     async fn one(&self, n: usize) {
-        let request = self.requests[n % self.requests.len()].clone();
-        let outcome = streamed(&self.client, request).await;
+        let request = &self.requests[n % self.requests.len()];
+        let mut draw = Uniform::new(mix(self.faults.seed ^ n as u64));
+        let steps = request
+            .options
+            .as_ref()
+            .and_then(|o| o.horizon_tokens)
+            .map_or(MAX_HORIZON_TOKENS, |t| t as usize);
+        let drop_after = (draw.next_f64() < self.faults.disconnect)
+            .then(|| (draw.next_f64() * steps as f64) as usize);
+        let start = Instant::now();
+        let mut resends = 0;
+        let outcome = loop {
+            match streamed(&self.client, request.clone(), drop_after, start).await {
+                Attempt::Broken(_) if resends < self.faults.resends => resends += 1,
+                Attempt::Broken(outcome) | Attempt::Finished(outcome) => break outcome,
+            }
+        };
         self.outcomes
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
@@ -164,22 +195,49 @@ impl Load {
     }
 }
 
-/// One streamed prediction, timed: first step, gaps between steps, the prediction.
-async fn streamed(client: &Client, request: api::PredictRequest) -> Outcome {
-    let start = Instant::now();
-    let failed = |error: amp_client::ClientError| {
-        Outcome::Failed(
-            error
+/// How one attempt at a request ended.
+enum Attempt {
+    /// With an answer, a refusal or a deliberate drop.
+    Finished(Outcome),
+    /// The stream broke after the server accepted it, in a way that sending the request
+    /// again may mend (the server went away): the outcome if it is not sent again.
+    Broken(Outcome),
+}
+
+/// One streamed prediction, timed from `start`: first step, gaps between steps, the
+/// prediction; dropped after `drop_after` steps when that is set.
+async fn streamed(
+    client: &Client,
+    request: api::PredictRequest,
+    drop_after: Option<usize>,
+    start: Instant,
+) -> Attempt {
+    let failed = |error: amp_client::ClientError, accepted: bool| {
+        let outcome = Outcome::Failed {
+            code: error
                 .code()
                 .map_or_else(|| "client".to_owned(), |c| format!("{c:?}")),
-        )
+            accepted,
+            after: start.elapsed(),
+        };
+        if accepted && error.is_transient() {
+            Attempt::Broken(outcome)
+        } else {
+            Attempt::Finished(outcome)
+        }
     };
     let mut stream = match client.predict_stream(request).await {
         Ok(stream) => stream,
-        Err(error) => return failed(error),
+        Err(error) => return failed(error, false),
     };
     let (mut first_step, mut last, mut inter_step) = (None, None::<Instant>, Vec::new());
-    while let Some(event) = stream.next().await {
+    loop {
+        if drop_after == Some(inter_step.len() + usize::from(first_step.is_some())) {
+            return Attempt::Finished(Outcome::Disconnected);
+        }
+        let Some(event) = stream.next().await else {
+            break;
+        };
         match event {
             Ok(StreamEvent::Step(_)) => {
                 let now = Instant::now();
@@ -191,14 +249,18 @@ async fn streamed(client: &Client, request: api::PredictRequest) -> Outcome {
             }
             Ok(StreamEvent::Prediction(_)) => {
                 let latency = start.elapsed();
-                return Outcome::Ok {
+                return Attempt::Finished(Outcome::Ok {
                     first_step: first_step.unwrap_or(latency),
                     inter_step,
                     latency,
-                };
+                });
             }
-            Err(error) => return failed(error),
+            Err(error) => return failed(error, true),
         }
     }
-    Outcome::Failed("Unavailable".to_owned())
+    Attempt::Broken(Outcome::Failed {
+        code: "client".to_owned(),
+        accepted: true,
+        after: start.elapsed(),
+    })
 }

@@ -15,7 +15,7 @@ use amp_proto::amp::v1 as api;
 use amp_womd::{pb, read_scenarios};
 use anyhow::{Context, bail};
 
-use drive::{Load, Stop};
+use drive::{Faults, Load, Stop};
 use report::{Report, Shape};
 
 #[derive(Debug, clap::Args)]
@@ -41,7 +41,7 @@ pub(crate) struct LoadArgs {
     /// Goodput counts predictions finished within this many milliseconds.
     #[arg(long, default_value_t = 2_000.0)]
     latency_target_ms: f64,
-    /// Seed of the Poisson arrivals.
+    /// Seed of the Poisson arrivals and of --disconnect's choices.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Print the report as JSON.
@@ -65,6 +65,10 @@ pub(crate) struct LoadArgs {
     /// Goal modes decoded per focal agent; the server's default when absent.
     #[arg(long)]
     decode_modes: Option<u32>,
+    /// Fraction of requests (0 to 1) whose stream is dropped after a random number of its
+    /// steps, chosen by --seed: a reliability run's client disconnects.
+    #[arg(long, default_value_t = 0.0)]
+    disconnect: f64,
 }
 
 impl LoadArgs {
@@ -111,8 +115,15 @@ impl LoadArgs {
     }
 }
 
-pub(crate) async fn run(client: &Client, args: &LoadArgs) -> anyhow::Result<()> {
+/// Runs the load; a stream that breaks in transit is sent again up to `retries` times.
+pub(crate) async fn run(client: &Client, args: &LoadArgs, retries: u32) -> anyhow::Result<()> {
     let stop = args.stop()?;
+    if !(0.0..=1.0).contains(&args.disconnect) {
+        bail!(
+            "--disconnect must be a fraction from 0 to 1, got {}",
+            args.disconnect
+        );
+    }
     let latency_target = args.latency_target()?;
     if let Some(rate) = args.rate
         && !(rate.is_finite() && rate > 0.0)
@@ -133,7 +144,12 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs) -> anyhow::Result<()> 
     if requests.is_empty() {
         bail!("{} holds no scenarios", args.scenarios.display());
     }
-    let load = Load::new(client.clone(), requests);
+    let faults = Faults {
+        disconnect: args.disconnect,
+        seed: args.seed,
+        resends: retries,
+    };
+    let load = Load::new(client.clone(), requests, faults);
     if let (Some(fractions), Some(out)) = (&args.sweep, &args.out) {
         let callers = args.concurrency.unwrap_or(32);
         let reports =

@@ -17,8 +17,16 @@ pub(crate) enum Outcome {
         /// Until the prediction.
         latency: Duration,
     },
-    /// The call failed with this code (its gRPC name; `client` for local failures).
-    Failed(String),
+    /// The call failed with this code (its gRPC name; `client` for local failures), `after`
+    /// it was sent. `accepted`: the server had opened the stream first, so it had queued the
+    /// request; such a failure is a lost request.
+    Failed {
+        code: String,
+        accepted: bool,
+        after: Duration,
+    },
+    /// The load generator dropped the stream on purpose after some steps (`--disconnect`).
+    Disconnected,
 }
 
 /// Percentiles of one timing, milliseconds.
@@ -60,8 +68,14 @@ pub(crate) struct Report {
     /// From the first request to the last answer.
     pub(crate) elapsed_s: f64,
     pub(crate) sent: usize,
+    /// Requests the server queued (it opened their streams).
+    pub(crate) accepted: usize,
     pub(crate) ok: usize,
     pub(crate) failed: usize,
+    /// Accepted requests that ended without their prediction (not dropped on purpose).
+    pub(crate) lost: usize,
+    /// Streams the load generator dropped mid-way (`--disconnect`).
+    pub(crate) disconnected: usize,
     pub(crate) errors: BTreeMap<String, usize>,
     /// Completed predictions per second.
     pub(crate) throughput_rps: f64,
@@ -71,6 +85,9 @@ pub(crate) struct Report {
     pub(crate) first_step_ms: Percentiles,
     pub(crate) inter_step_ms: Percentiles,
     pub(crate) latency_ms: Percentiles,
+    /// Time to a refusal (a failure before the server accepted the request): how fast a
+    /// full server says no.
+    pub(crate) refused_ms: Percentiles,
 }
 
 /// The settings a report is made under.
@@ -109,6 +126,7 @@ impl Report {
     pub(crate) fn new(shape: &Shape, outcomes: &[Outcome], elapsed: Duration) -> Self {
         let mut errors = BTreeMap::new();
         let (mut first, mut inter, mut latency) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut refused, mut lost, mut disconnected) = (Vec::new(), 0, 0);
         for outcome in outcomes {
             match outcome {
                 Outcome::Ok {
@@ -120,7 +138,19 @@ impl Report {
                     inter.extend_from_slice(inter_step);
                     latency.push(*l);
                 }
-                Outcome::Failed(code) => *errors.entry(code.clone()).or_insert(0) += 1,
+                Outcome::Failed {
+                    code,
+                    accepted,
+                    after,
+                } => {
+                    *errors.entry(code.clone()).or_insert(0) += 1;
+                    if *accepted {
+                        lost += 1;
+                    } else {
+                        refused.push(*after);
+                    }
+                }
+                Outcome::Disconnected => disconnected += 1,
             }
         }
         let seconds = elapsed.as_secs_f64().max(1e-9);
@@ -134,8 +164,11 @@ impl Report {
             concurrency: shape.concurrency,
             elapsed_s: elapsed.as_secs_f64(),
             sent: outcomes.len(),
+            accepted: outcomes.len() - refused.len(),
             ok: latency.len(),
-            failed: outcomes.len() - latency.len(),
+            failed: outcomes.len() - latency.len() - disconnected,
+            lost,
+            disconnected,
             errors,
             throughput_rps: latency.len() as f64 / seconds,
             goodput_rps: good as f64 / seconds,
@@ -143,6 +176,7 @@ impl Report {
             first_step_ms: Percentiles::of(&first),
             inter_step_ms: Percentiles::of(&inter),
             latency_ms: Percentiles::of(&latency),
+            refused_ms: Percentiles::of(&refused),
         }
     }
 
@@ -160,10 +194,13 @@ impl Report {
             )
         };
         let mut out = format!(
-            "{load}: {} sent, {} ok, {} failed in {:.1} s\n  throughput {:.2} req/s, goodput {:.2} req/s (within {:.0} ms)\n",
+            "{load}: {} sent, {} accepted, {} ok, {} failed, {} lost, {} disconnected in {:.1} s\n  throughput {:.2} req/s, goodput {:.2} req/s (within {:.0} ms)\n",
             self.sent,
+            self.accepted,
             self.ok,
             self.failed,
+            self.lost,
+            self.disconnected,
             self.elapsed_s,
             self.throughput_rps,
             self.goodput_rps,
@@ -172,6 +209,9 @@ impl Report {
         out += &row("first step", &self.first_step_ms);
         out += &row("inter-step", &self.inter_step_ms);
         out += &row("end to end", &self.latency_ms);
+        if self.refused_ms.count > 0 {
+            out += &row("refusal", &self.refused_ms);
+        }
         for (code, count) in &self.errors {
             out += &format!("  error {code}: {count}\n");
         }
@@ -185,6 +225,14 @@ mod tests {
 
     fn ms(v: u64) -> Duration {
         Duration::from_millis(v)
+    }
+
+    fn refused(after: u64) -> Outcome {
+        Outcome::Failed {
+            code: "ResourceExhausted".into(),
+            accepted: false,
+            after: ms(after),
+        }
     }
 
     #[test]
@@ -206,13 +254,24 @@ mod tests {
         let outcomes = vec![
             ok(100),
             ok(300),
-            Outcome::Failed("ResourceExhausted".into()),
+            refused(2),
             ok(900),
-            Outcome::Failed("ResourceExhausted".into()),
+            refused(4),
+            Outcome::Disconnected,
+            Outcome::Failed {
+                code: "Unavailable".into(),
+                accepted: true,
+                after: ms(50),
+            },
         ];
         let shape = Shape::open(2.0, ms(500));
         let report = Report::new(&shape, &outcomes, Duration::from_secs(2));
-        assert_eq!((report.sent, report.ok, report.failed), (5, 3, 2));
+        assert_eq!((report.sent, report.ok, report.failed), (7, 3, 3));
+        assert_eq!(
+            (report.accepted, report.lost, report.disconnected),
+            (5, 1, 1)
+        );
+        assert_eq!((report.refused_ms.count, report.refused_ms.p99), (2, 4.0));
         assert_eq!(report.errors["ResourceExhausted"], 2);
         assert!((report.throughput_rps - 1.5).abs() < 1e-9);
         assert!((report.goodput_rps - 1.0).abs() < 1e-9);
