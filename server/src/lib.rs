@@ -174,6 +174,10 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     };
     let admin_addr = admin.as_ref().map(TcpListener::local_addr).transpose()?;
     let mut servers = Vec::new();
+    if let Some(handle) = metrics.clone() {
+        let stopped = stopped(lifecycle.clone());
+        servers.push(tokio::spawn(observability::upkeep(handle, stopped)));
+    }
     let api_metrics = match admin {
         Some(admin) => {
             servers.push(tokio::spawn(connections::serve(

@@ -8,7 +8,10 @@
 //! internal, unavailable; each call counted exactly once), `map_cache_total` (by `result`: hit,
 //! miss), `unauthenticated_total` (calls refused for want of a valid token) (counters).
 
-use std::{sync::OnceLock, time::Instant};
+use std::{
+    sync::OnceLock,
+    time::{Duration, Instant},
+};
 
 use metrics::{counter, gauge, histogram};
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
@@ -67,6 +70,24 @@ pub(crate) fn step_duration(phase: &'static str, started: Instant, scenes: usize
 
 pub(crate) fn first_step(received: Instant, now: Instant) {
     histogram!("amp_time_to_first_step_seconds").record(now.duration_since(received).as_secs_f64());
+}
+
+/// How often histogram samples are folded into their buckets.
+const UPKEEP_INTERVAL: Duration = Duration::from_secs(5);
+
+/// Folds recorded histogram samples into their buckets every few seconds until `stopped`.
+/// The recorder keeps each sample until a scrape or an upkeep drains it, so a server nobody
+/// scraped (run locally, or an admin port Prometheus does not reach) grew by every step it
+/// timed: a 30-minute soak's mean RSS rose 9%.
+pub async fn upkeep(handle: PrometheusHandle, stopped: impl Future<Output = ()>) {
+    let mut tick = tokio::time::interval(UPKEEP_INTERVAL);
+    tokio::pin!(stopped);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => handle.run_upkeep(),
+            () = &mut stopped => return,
+        }
+    }
 }
 
 pub(crate) fn inter_step(previous: Instant, now: Instant) {
