@@ -166,7 +166,9 @@ def disconnects():
 
 def sigterm():
     server = Server(2)
-    running = start_load([server.endpoint], "--concurrency", "8", "--duration", "25")
+    # The load ends soon after the signal: callers whose server is gone fail at once, again
+    # and again, which says nothing more.
+    running = start_load([server.endpoint], "--concurrency", "8", "--duration", "12")
     time.sleep(10)
     signalled = time.time()
     code = server.stop()
@@ -208,12 +210,24 @@ def soak(seconds):
     report = finished(running)
     gauges = settle(server)
     server.stop()
-    warm = next((rss for t, rss in samples if t >= 120), samples[0][1])
-    growth = 100 * (samples[-1][1] - warm) / warm
-    record = {"load": report, "rss_mib": samples, "growth_percent": growth, "gauges_after": gauges}
+    # RSS moves by tens of MiB from sample to sample as the allocator keeps and returns
+    # memory, so growth compares means: the first third after a 2-minute warm-up against the
+    # last third, with the least-squares slope over the same span.
+    warm = [(t, rss) for t, rss in samples if t >= 120] or samples
+    third = max(len(warm) // 3, 1)
+    first = sum(r for _, r in warm[:third]) / third
+    last = sum(r for _, r in warm[-third:]) / third
+    growth = 100 * (last - first) / first
+    mean_t = sum(t for t, _ in warm) / len(warm)
+    mean_r = sum(r for _, r in warm) / len(warm)
+    spread = sum((t - mean_t) ** 2 for t, _ in warm) or 1
+    slope = 600 * sum((t - mean_t) * (r - mean_r) for t, r in warm) / spread
+    record = {"load": report, "rss_mib": samples, "growth_percent": growth,
+              "slope_mib_per_10_min": slope, "gauges_after": gauges}
     print(f"soak: {seconds} s, {report['ok']} completed, {report['disconnected']} dropped, "
-          f"{report['lost']} lost; RSS {warm:.0f} MiB at 2 min -> {samples[-1][1]:.0f} MiB at the "
-          f"end ({growth:+.1f}%), max {max(r for _, r in samples):.0f} MiB; gauges after {gauges}")
+          f"{report['lost']} lost; RSS mean {first:.0f} MiB over the first third after 2 min, "
+          f"{last:.0f} MiB over the last ({growth:+.1f}%), slope {slope:+.1f} MiB per 10 min, "
+          f"max {max(r for _, r in samples):.0f} MiB; gauges after {gauges}")
     return record
 
 

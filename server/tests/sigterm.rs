@@ -16,25 +16,17 @@ use amp_scene::{
     synthetic::{SceneSize, womd_like_scene},
 };
 use burn::prelude::*;
+use tonic::transport::Channel;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_drains_in_flight_streams_and_refuses_new_ones() {
-    let (mut child, grpc_addr, _dir) = start_server();
-    let mut client = MotionPredictorClient::connect(format!("http://{grpc_addr}"))
-        .await
-        .unwrap();
-    let scene = womd_like_scene(
-        5,
-        SceneSize {
-            focal: 8,
-            others: 32,
-            polylines: 128,
-        },
-    );
-    let request = pb::PredictRequest {
-        scene: Some(scene.to_proto()),
-        options: None,
+    let (mut child, mut client, _dir) = start_server().await;
+    let size = SceneSize {
+        focal: 8,
+        others: 32,
+        polylines: 128,
     };
+    let request = request(5, size, None);
     let mut stream = client
         .predict_stream(request.clone())
         .await
@@ -73,9 +65,20 @@ async fn sigterm_drains_in_flight_streams_and_refuses_new_ones() {
     assert!(status.success(), "exit status {status}");
 }
 
-/// The binary serving a random `small` model on free ports: the child, its gRPC address and
-/// the directory holding the model.
-fn start_server() -> (Child, String, tempfile::TempDir) {
+/// A generated scene's request, decoding `horizon_tokens` (all when `None`).
+fn request(seed: u64, size: SceneSize, horizon_tokens: Option<u32>) -> pb::PredictRequest {
+    pb::PredictRequest {
+        scene: Some(womd_like_scene(seed, size).to_proto()),
+        options: horizon_tokens.map(|h| pb::PredictOptions {
+            horizon_tokens: Some(h),
+            ..Default::default()
+        }),
+    }
+}
+
+/// The binary serving a random `small` model on free ports: the child, a client of it and the
+/// directory holding the model.
+async fn start_server() -> (Child, MotionPredictorClient<Channel>, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let config = AmpConfig::small();
     let network = AmpNetwork::new(&config, &Anchors::spread(&config), &Device::flex());
@@ -105,7 +108,10 @@ fn start_server() -> (Child, String, tempfile::TempDir) {
         .unwrap()
         .to_owned();
     std::thread::spawn(move || for _ in lines {});
-    (child, grpc_addr, dir)
+    let client = MotionPredictorClient::connect(format!("http://{grpc_addr}"))
+        .await
+        .unwrap();
+    (child, client, dir)
 }
 
 /// The nice value of each thread of process `pid`, by thread name.
@@ -130,27 +136,14 @@ fn thread_nice(pid: u32) -> Vec<(String, i32)> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn computing_threads_run_below_the_async_workers() {
-    let (mut child, grpc_addr, _dir) = start_server();
-    let mut client = MotionPredictorClient::connect(format!("http://{grpc_addr}"))
-        .await
-        .unwrap();
+    let (mut child, mut client, _dir) = start_server().await;
     // A prediction puts a request decoder (a blocking thread) to work as well.
-    let scene = womd_like_scene(
-        3,
-        SceneSize {
-            focal: 1,
-            others: 4,
-            polylines: 16,
-        },
-    );
-    let request = pb::PredictRequest {
-        scene: Some(scene.to_proto()),
-        options: Some(pb::PredictOptions {
-            horizon_tokens: Some(1),
-            ..Default::default()
-        }),
+    let size = SceneSize {
+        focal: 1,
+        others: 4,
+        polylines: 16,
     };
-    client.predict(request).await.unwrap();
+    client.predict(request(3, size, Some(1))).await.unwrap();
     let threads = thread_nice(child.id());
     child.kill().unwrap();
     child.wait().unwrap();
