@@ -2,12 +2,25 @@
 # Fuzzes one target with AFL++ for a while, then prints what it did.
 #
 #   fuzz/run.sh TARGET SECONDS     # TARGET: tfrecord scenario predict-proto predict-json submission weights
+#   fuzz/run.sh report             # a table of every target's totals so far
 #
 # Needs `cargo install cargo-afl` and the driver built once:
 #   cargo afl build --release -p amp-fuzz --features afl --bin amp-fuzz --target-dir target/afl
 # Findings, queue and stats go to target/afl-out/TARGET (a second run resumes from there).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+if [ "${1:-}" = report ]; then
+    echo "| target | executions | seconds | per second | corpus | edges covered | crashes | hangs |"
+    echo "|---|---|---|---|---|---|---|---|"
+    for stats in target/afl-out/*/default/fuzzer_stats; do
+        awk -F' *: ' -v t="$(basename "$(dirname "$(dirname "$stats")")")" '
+            { v[$1] = $2 }
+            END { printf "| %s | %d | %d | %.0f | %d | %s | %d | %d |\n", t, v["execs_done"], v["run_time"],
+                  v["execs_done"] / (v["run_time"] > 0 ? v["run_time"] : 1), v["corpus_count"], v["bitmap_cvg"],
+                  v["saved_crashes"], v["saved_hangs"] }' "$stats"
+    done
+    exit 0
+fi
 target=${1:?usage: fuzz/run.sh TARGET SECONDS}
 seconds=${2:?usage: fuzz/run.sh TARGET SECONDS}
 out=target/afl-out/$target

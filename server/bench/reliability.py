@@ -20,6 +20,7 @@ per phase and writes the whole record as JSON to --out (default target/reliabili
 
 import argparse
 import json
+import os
 import re
 import signal
 import subprocess
@@ -35,6 +36,9 @@ SCENES = ROOT / "../shared/data/womd/metrics/sumo40/scenarios.tfrecord"
 TICK = ["--focal", "1", "--horizon-tokens", "4"]
 # Flags every server gets besides its ports (--server-args).
 SERVER_ARGS = []
+# Nice value of the load generator (--client-nice): below 0 it gets a core before the server,
+# as a load generator on another machine would have its own.
+CLIENT_NICE = [0]
 
 
 class Server:
@@ -104,7 +108,8 @@ def start_load(endpoints, *args, retries=0):
     for endpoint in endpoints:
         command += ["--endpoint", endpoint]
     command += ["load", "--scenarios", str(SCENES), *TICK, "--json", *args]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            preexec_fn=lambda: os.nice(CLIENT_NICE[0]))
 
 
 def finished(running):
@@ -238,8 +243,11 @@ def main():
     parser.add_argument("--soak-s", type=int, default=1800)
     parser.add_argument("--out", default=str(ROOT / "target/reliability.json"))
     parser.add_argument("--server-args", default="", help="more flags for every server")
+    parser.add_argument("--client-nice", type=int, default=0,
+                        help="nice value of amp load (below 0 needs root)")
     args = parser.parse_args()
     SERVER_ARGS.extend(args.server_args.split())
+    CLIENT_NICE[0] = args.client_nice
     for binary in (SERVER, AMP):
         if not binary.exists():
             sys.exit(f"{binary} is missing: cargo build --release -p amp-server -p amp-client")
