@@ -30,7 +30,8 @@ import urllib.request
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-SERVER = ROOT / "target/release/amp-server"
+# The server binary (--server: a baseline build, to compare two commits back to back).
+SERVER = [ROOT / "target/release/amp-server"]
 AMP = ROOT / "target/release/amp"
 SCENES = ROOT / "../shared/data/womd/metrics/sumo40/scenarios.tfrecord"
 TICK = ["--focal", "1", "--horizon-tokens", "4"]
@@ -49,7 +50,7 @@ class Server:
         self.grpc, self.http, self.admin = base, base + 1, base + 2
         self.log = open(ROOT / f"target/reliability-server-{index}.log", "w")
         self.process = subprocess.Popen(
-            [str(SERVER), "--grpc-addr", f"127.0.0.1:{self.grpc}", "--http-addr",
+            [str(SERVER[0]), "--grpc-addr", f"127.0.0.1:{self.grpc}", "--http-addr",
              f"127.0.0.1:{self.http}", "--admin-addr", f"127.0.0.1:{self.admin}", *SERVER_ARGS,
              *flags],
             stdout=self.log, stderr=subprocess.STDOUT)
@@ -242,13 +243,15 @@ def main():
                         default=["saturation", "disconnects", "sigterm", "failover", "soak"])
     parser.add_argument("--soak-s", type=int, default=1800)
     parser.add_argument("--out", default=str(ROOT / "target/reliability.json"))
+    parser.add_argument("--server", type=Path, default=SERVER[0], help="the amp-server binary")
     parser.add_argument("--server-args", default="", help="more flags for every server")
     parser.add_argument("--client-nice", type=int, default=0,
                         help="nice value of amp load (below 0 needs root)")
     args = parser.parse_args()
     SERVER_ARGS.extend(args.server_args.split())
     CLIENT_NICE[0] = args.client_nice
-    for binary in (SERVER, AMP):
+    SERVER[0] = args.server.resolve()
+    for binary in (SERVER[0], AMP):
         if not binary.exists():
             sys.exit(f"{binary} is missing: cargo build --release -p amp-server -p amp-client")
     phases = {"saturation": saturation, "disconnects": disconnects, "sigterm": sigterm,

@@ -40,10 +40,13 @@ use burn::{module::Module, prelude::Device};
 use tokio::{net::TcpListener, task::JoinHandle};
 use tower_layer::Layer;
 
+use api::admission::Admitted;
 use auth::Authenticated;
+use axum::response::IntoResponse;
 use config::{DeviceKind, ServerConfig};
 use connections::Protocols;
 use lifecycle::{Lifecycle, Phase};
+use observability::Protocol;
 use scheduler::{Scheduler, SchedulerConfig};
 use service::{Service, ServiceConfig};
 
@@ -147,13 +150,17 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     };
     let grpc_tls = acceptor(Protocols::Http2)?;
     let http_tls = acceptor(Protocols::Any)?;
-    let grpc_routes = api::grpc::ClientErrors(
+    let grpc_routes = api::grpc::ClientErrors(Admitted::new(
         tonic::service::Routes::new(health_service)
             .add_service(reflection_v1)
             .add_service(reflection_v1alpha)
             .add_service(predictor)
             .prepare(),
-    );
+        service.clone(),
+        Protocol::Grpc,
+        api::grpc::PREDICTIONS,
+        api::grpc::refused,
+    ));
     let limits = config.connection_limits();
     let stopped = |lifecycle: Lifecycle| async move { lifecycle.reached(Phase::Stopped).await };
     let grpc_server = tokio::spawn(connections::serve(
@@ -201,7 +208,13 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let http_server = tokio::spawn(connections::serve(
         http,
         api::http::cors(&config.cors_origins).layer(Authenticated::new(
-            router,
+            Admitted::new(
+                router,
+                service.clone(),
+                Protocol::Http,
+                api::http::PREDICTIONS,
+                IntoResponse::into_response,
+            ),
             keys,
             api::http::unauthenticated,
         )),

@@ -185,19 +185,17 @@ impl Service {
     ) -> Result<Events, ServeError> {
         let mut outcome = RequestOutcome::new(protocol);
         let service = self.clone();
-        // Checked before any decoding: a draining or full server spends nothing on new calls.
-        let queued = if !self.lifecycle.is_ready() {
-            Err(ServeError::Unavailable(
-                "the server is not ready (warming up or shutting down)",
-            ))
-        } else if let Err(full) = self.scheduler.has_room() {
-            Err(full)
-        } else {
-            self.off_the_workers(move || {
-                let (request, timeout) = call()?;
-                service.queue(&tenant, &request, timeout)
-            })
-            .await
+        // Checked again before any decoding (the front ends check before reading the body): a
+        // draining or full server spends nothing on new calls.
+        let queued = match self.room() {
+            Err(refused) => Err(refused),
+            Ok(()) => {
+                self.off_the_workers(move || {
+                    let (request, timeout) = call()?;
+                    service.queue(&tenant, &request, timeout)
+                })
+                .await
+            }
         };
         match queued {
             Ok(events) => Ok(Events { outcome, ..events }),
@@ -206,6 +204,23 @@ impl Service {
                 Err(error)
             }
         }
+    }
+
+    /// Refuses a prediction call from its headers alone, counted, while the server is unready
+    /// or its queue is full (see [`crate::api::admission`]).
+    pub fn admit(&self, protocol: Protocol) -> Result<(), ServeError> {
+        self.room()
+            .inspect_err(|refused| RequestOutcome::new(protocol).finish(refused.kind().outcome()))
+    }
+
+    /// Whether a new prediction call can be taken now.
+    fn room(&self) -> Result<(), ServeError> {
+        if !self.lifecycle.is_ready() {
+            return Err(ServeError::Unavailable(
+                "the server is not ready (warming up or shutting down)",
+            ));
+        }
+        self.scheduler.has_room()
     }
 
     /// Runs CPU-heavy request work (decoding, validation, tokenization, map encoding) on a

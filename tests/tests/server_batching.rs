@@ -153,3 +153,99 @@ async fn beyond_the_queue_bound_requests_are_refused_at_once_and_the_rest_comple
     assert!(client.predict(req).await.is_ok(), "healthy after the burst");
     server.shutdown().await.unwrap();
 }
+
+/// A prediction call whose body starts but never ends, over gRPC's HTTP/2 or HTTP/1.1: it is
+/// answered only if the server answers from the headers. Its HTTP status and `grpc-status`,
+/// or `None` if nothing came within `wait`.
+async fn half_sent(url: String, grpc: bool, wait: Duration) -> Option<(u16, Option<String>)> {
+    let builder = reqwest::Client::builder();
+    let client = if grpc {
+        builder.http2_prior_knowledge()
+    } else {
+        builder
+    }
+    .build()
+    .unwrap();
+    let (mut sender, body) = futures::channel::mpsc::channel::<Result<Vec<u8>, std::io::Error>>(1);
+    sender.try_send(Ok(vec![0; 64])).unwrap();
+    let (content_type, te) = if grpc {
+        ("application/grpc", "trailers")
+    } else {
+        ("application/json", "")
+    };
+    let call = client
+        .post(url)
+        .header("content-type", content_type)
+        .header("te", te)
+        .body(reqwest::Body::wrap_stream(body))
+        .send();
+    let answer = tokio::time::timeout(wait, call).await.ok()?.ok()?;
+    drop(sender);
+    let grpc_status = answer
+        .headers()
+        .get("grpc-status")
+        .map(|v| v.to_str().unwrap().to_owned());
+    Some((answer.status().as_u16(), grpc_status))
+}
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_full_server_refuses_from_the_headers_without_reading_the_body() {
+    let (server, _dir) = server(&["--queue-capacity=1", "--max-prefill-scenes=1"]).await;
+    let http = reqwest::Client::new();
+    let client = grpc(&server).await;
+    let (mut http_refused, mut grpc_refused) = (None, None);
+    // Streams keep the queue full; the probes' bodies never finish, so only a refusal from
+    // the headers answers them. The queue may drain between the gauge and a probe: try again.
+    for _ in 0..10 {
+        let fillers: Vec<_> = (0..12)
+            .map(|seed| {
+                let mut c = client.clone();
+                tokio::spawn(async move { c.predict(request(400 + seed, 8)).await.map(|_| ()) })
+            })
+            .collect();
+        let started = Instant::now();
+        while metric(&metrics(&http, &server).await, "amp_queue_size", "").unwrap_or(0.0) < 1.0
+            && started.elapsed() < Duration::from_secs(5)
+        {
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        let wait = Duration::from_secs(3);
+        if http_refused.is_none() {
+            http_refused = half_sent(http_url(&server, "/v1/predict"), false, wait).await;
+        }
+        if grpc_refused.is_none() {
+            let url = format!("http://{}/amp.v1.MotionPredictor/Predict", server.grpc_addr);
+            grpc_refused = half_sent(url, true, wait).await;
+        }
+        for filler in fillers {
+            let done = filler.await.unwrap();
+            assert!(
+                done.is_ok() || done.as_ref().unwrap_err().code() == tonic::Code::ResourceExhausted,
+                "{done:?}"
+            );
+        }
+        if http_refused.is_some() && grpc_refused.is_some() {
+            break;
+        }
+    }
+    assert_eq!(
+        http_refused,
+        Some((429, None)),
+        "HTTP: no refusal from the headers"
+    );
+    assert_eq!(
+        grpc_refused,
+        Some((200, Some("8".to_owned()))),
+        "gRPC: no RESOURCE_EXHAUSTED from the headers"
+    );
+    let text = metrics(&http, &server).await;
+    assert!(
+        metric(
+            &text,
+            "amp_requests_total",
+            "protocol=\"http\",outcome=\"queue_full\""
+        )
+        .unwrap()
+            >= 1.0
+    );
+    server.shutdown().await.unwrap();
+}

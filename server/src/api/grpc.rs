@@ -47,7 +47,12 @@ fn tenant<T>(request: &Request<T>) -> Result<Tenant, ServeError> {
 
 /// The answer to a call without a valid token.
 pub fn unauthenticated() -> http::Response<tonic::body::Body> {
-    Status::from(ServeError::Unauthenticated).into_http()
+    refused(ServeError::Unauthenticated)
+}
+
+/// The answer to a call refused by a layer, before any handler.
+pub fn refused(error: ServeError) -> http::Response<tonic::body::Body> {
+    Status::from(error).into_http()
 }
 
 /// The client's own timer cuts a call at its `grpc-timeout`, counting from before the request
@@ -131,7 +136,7 @@ where
 }
 
 /// The paths of the prediction calls (what `amp_requests_total` counts).
-const PREDICTIONS: [&str; 2] = [
+pub const PREDICTIONS: &[&str] = &[
     "/amp.v1.MotionPredictor/Predict",
     "/amp.v1.MotionPredictor/PredictStream",
 ];

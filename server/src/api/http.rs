@@ -43,6 +43,9 @@ struct AppState {
     bodies: Arc<Bodies>,
 }
 
+/// The paths of the prediction calls: unary, then server-sent events.
+pub const PREDICTIONS: &[&str] = &["/v1/predict", "/v1/predict/stream"];
+
 /// The router, with bodies of at most `max_body_bytes` each and `body_budget_bytes` held at
 /// once.
 pub fn router(
@@ -52,8 +55,8 @@ pub fn router(
     body_budget_bytes: usize,
 ) -> Router {
     Router::new()
-        .route("/v1/predict", post(predict))
-        .route("/v1/predict/stream", post(predict_stream))
+        .route(PREDICTIONS[0], post(predict))
+        .route(PREDICTIONS[1], post(predict_stream))
         .route("/v1/maps/{id}", put(put_map).delete(delete_map))
         .route("/v1/model", get(model))
         .route("/health", get(|| async { "ok" }))
