@@ -7,3 +7,4 @@ pub mod formats;
 pub mod grpc;
 pub mod http;
 mod openapi;
+mod schemas;

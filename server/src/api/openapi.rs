@@ -1,9 +1,12 @@
 //! The OpenAPI description of the HTTP API and a self-contained page that renders it (no
 //! external assets: the server may run where nothing else can be reached).
 
-use serde_json::{Value, json};
+use serde_json::{Map, Value, json};
 
-use super::http::{meaning, status};
+use super::{
+    http::{meaning, status},
+    schemas,
+};
 use crate::error::ErrorKind;
 
 /// What the HTTP layer answers by itself to a body over `--max-request-bytes`.
@@ -23,25 +26,70 @@ fn errors(kinds: &[ErrorKind], takes_body: bool) -> Vec<(u16, &'static str)> {
     out
 }
 
+/// What a route takes or gives: an `amp.v1` message (JSON or binary protobuf), or a media
+/// type with a description.
+#[derive(Clone, Copy)]
+enum Body {
+    Message(&'static str),
+    Other(&'static str, &'static str),
+}
+
+impl Body {
+    fn content(self) -> Value {
+        match self {
+            Self::Message(name) => json!({
+                "application/json": {"schema": schemas::reference(name)},
+                "application/x-protobuf": {"schema": {"type": "string", "format": "binary", "description": format!("{name}, binary protobuf")}}
+            }),
+            Self::Other(media, description) => {
+                json!({media: {"schema": {"type": "string", "description": description}}})
+            }
+        }
+    }
+}
+
+/// The SSE stream of `/v1/predict/stream`: which event carries which message.
+fn events() -> Body {
+    Body::Other(
+        "text/event-stream",
+        "Server-Sent Events: `event: step` with `data:` an amp.v1.StepEvent per decoded token, then one `event: prediction` (amp.v1.Prediction), or `event: error` (Error) instead. The event schemas are under x-events.",
+    )
+}
+
 fn operation(
     summary: &str,
-    request: Option<&str>,
-    response: &str,
+    request: Option<Body>,
+    response: Body,
     errors: &[(u16, &str)],
 ) -> Value {
-    let mut responses = serde_json::Map::new();
-    responses.insert("200".into(), json!({"description": response}));
+    let mut responses = Map::new();
+    responses.insert(
+        "200".into(),
+        json!({"description": summary, "content": response.content()}),
+    );
     for (code, why) in errors {
         responses.insert(code.to_string(), json!({"description": why, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}));
     }
     let mut op = json!({"summary": summary, "responses": responses});
     if let Some(body) = request {
-        op["requestBody"] = json!({
-            "required": true,
-            "description": body,
-            "content": {"application/json": {"schema": {"type": "object"}}, "application/x-protobuf": {}}
-        });
+        op["requestBody"] = json!({"required": true, "content": body.content()});
     }
+    op
+}
+
+/// A prediction route: its deadline header and its body.
+fn prediction(summary: &str, response: Body, errors: &[(u16, &str)]) -> Value {
+    let mut op = operation(
+        summary,
+        Some(Body::Message("amp.v1.PredictRequest")),
+        response,
+        errors,
+    );
+    op["parameters"] = json!([{
+        "name": "X-Timeout-Ms", "in": "header", "required": false,
+        "description": "Deadline of the call, milliseconds (the server's --default-timeout-ms when absent): a call that cannot finish by then is not started, one that runs past it ends 504.",
+        "schema": {"type": "integer", "minimum": 0}
+    }]);
     op
 }
 
@@ -57,6 +105,19 @@ pub(super) fn document() -> Value {
         true,
     );
     let ready_errors = errors(&[ErrorKind::Unavailable], false);
+    let text = |what| Body::Other("text/plain", what);
+    let mut stream = prediction(
+        "Predict a scene, streaming each decoded token",
+        events(),
+        &predict_errors,
+    );
+    stream["x-events"] = json!({
+        "step": schemas::reference("amp.v1.StepEvent"),
+        "prediction": schemas::reference("amp.v1.Prediction"),
+        "error": {"$ref": "#/components/schemas/Error"}
+    });
+    let mut components = schemas::all();
+    components.insert("Error".into(), error_schema());
     json!({
         "openapi": "3.1.0",
         "info": {
@@ -65,27 +126,34 @@ pub(super) fn document() -> Value {
             "description": "Autoregressive motion prediction. Messages are the amp.v1 protos in the proto3 JSON mapping (the one grpcurl prints); the same service is on gRPC as amp.v1.MotionPredictor."
         },
         "paths": {
-            "/v1/predict": {"post": operation("Predict a scene (amp.v1.PredictRequest -> amp.v1.Prediction)", Some("amp.v1.PredictRequest"), "amp.v1.Prediction", &predict_errors)},
-            "/v1/predict/stream": {"post": operation("Predict a scene, streaming each decoded step as a Server-Sent Event `step` (amp.v1.StepEvent), then `prediction`, or `error`", Some("amp.v1.PredictRequest"), "text/event-stream", &predict_errors)},
+            "/v1/predict": {"post": prediction("Predict a scene", Body::Message("amp.v1.Prediction"), &predict_errors)},
+            "/v1/predict/stream": {"post": stream},
             "/v1/maps/{id}": {
-                "put": operation("Upload a map once (amp.v1.Map); scenes then name it with map_id", Some("amp.v1.Map"), "amp.v1.PutMapResponse", &put_map_errors),
-                "delete": operation("Forget a map", None, "amp.v1.DeleteMapResponse (404 if it was not there)", &[])
+                "parameters": [{"name": "id", "in": "path", "required": true, "schema": {"type": "string"}, "description": "The map's id; scenes name it with mapId"}],
+                "put": operation("Upload a map once; scenes then name it with mapId", Some(Body::Message("amp.v1.Map")), Body::Message("amp.v1.PutMapResponse"), &put_map_errors),
+                "delete": operation("Forget a map (404 if it was not there)", None, Body::Message("amp.v1.DeleteMapResponse"), &[])
             },
-            "/v1/model": {"get": operation("What is served (amp.v1.ModelInfo)", None, "amp.v1.ModelInfo", &[])},
-            "/health": {"get": operation("Liveness", None, "ok", &[])},
-            "/ready": {"get": operation("Readiness: 200 once the model is loaded and warmed up, 503 while draining", None, "ready", &ready_errors)},
-            "/metrics": {"get": operation("Prometheus metrics", None, "text exposition format", &[])},
-            "/openapi.json": {"get": operation("This document", None, "OpenAPI 3.1", &[])},
-            "/docs": {"get": operation("This document as a page", None, "HTML", &[])}
+            "/v1/model": {"get": operation("What is served", None, Body::Message("amp.v1.ModelInfo"), &[])},
+            "/health": {"get": operation("Liveness", None, text("ok"), &[])},
+            "/ready": {"get": operation("Readiness: 200 once the model is loaded and warmed up, 503 while draining", None, text("ready"), &ready_errors)},
+            "/metrics": {"get": operation("Prometheus metrics (on the admin port when --admin-addr is set)", None, text("Prometheus text exposition format"), &[])},
+            "/openapi.json": {"get": operation("This document", None, Body::Other("application/json", "OpenAPI 3.1"), &[])},
+            "/docs": {"get": operation("This document as a page", None, Body::Other("text/html", "HTML"), &[])}
         },
-        "components": {"schemas": {"Error": {
-            "type": "object",
-            "properties": {"error": {"type": "object", "properties": {
-                "code": {"type": "string", "description": "gRPC code name, e.g. INVALID_ARGUMENT"},
-                "status": {"type": "integer"},
-                "message": {"type": "string"},
-                "field": {"type": ["string", "null"], "description": "path of the offending field"}
-            }}}
+        "components": {"schemas": components}
+    })
+}
+
+/// The JSON body of every error answer.
+fn error_schema() -> Value {
+    json!({
+        "type": "object",
+        "required": ["error"],
+        "properties": {"error": {"type": "object", "required": ["code", "status", "message"], "properties": {
+            "code": {"type": "string", "description": "gRPC code name, e.g. INVALID_ARGUMENT"},
+            "status": {"type": "integer"},
+            "message": {"type": "string"},
+            "field": {"type": ["string", "null"], "description": "path of the offending field"}
         }}}
     })
 }
