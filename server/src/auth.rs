@@ -87,8 +87,15 @@ impl ApiKeys {
     }
 }
 
-/// Paths open without a token: the probes.
-const OPEN: [&str; 3] = ["/health", "/ready", "/grpc.health.v1.Health/"];
+/// Paths open without a token: the probes, and the viewer's page (static: everything it
+/// shows comes from calls that need the token).
+const OPEN: [&str; 5] = [
+    "/health",
+    "/ready",
+    "/grpc.health.v1.Health/Check",
+    "/grpc.health.v1.Health/Watch",
+    "/",
+];
 
 /// A port's service behind the token check. Requests that pass carry their [`Tenant`];
 /// the others get `refuse()`, the protocol's own UNAUTHENTICATED answer.
@@ -136,7 +143,7 @@ where
     }
 
     fn call(&mut self, mut request: http::Request<B>) -> Self::Future {
-        let open = OPEN.iter().any(|p| request.uri().path().starts_with(p));
+        let open = OPEN.contains(&request.uri().path());
         let tenant = match &self.keys {
             None => Some(Tenant::anonymous()),
             Some(keys) => bearer(request.headers()).and_then(|token| keys.tenant(token)),

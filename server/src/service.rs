@@ -8,11 +8,12 @@ use std::{
 
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
-    PredictOptions, SceneError, SceneLimits, SceneMap,
+    PolylineChunking, PredictOptions, SceneError, SceneLimits, SceneMap,
     config::AmpConfig,
     parse_map, parse_map_id, parse_request,
     tokens::{EncodedMap, STEP_SECONDS, SceneTokens},
 };
+use amp_womd::{WomdError, decode_scenario, scenario_to_scene, tfrecord::TfRecordReader};
 use tokio::sync::{Semaphore, mpsc};
 
 use crate::{
@@ -40,6 +41,14 @@ pub struct ServiceConfig {
     pub decode_workers: usize,
     /// Nice value of those threads (see [`crate::priority`]).
     pub compute_nice: i32,
+}
+
+/// Scenarios one [`Service::requests_from_womd`] call converts at most.
+pub const MAX_SCENARIOS: usize = 64;
+
+/// A WOMD file that does not read or convert, as the client's mistake.
+fn malformed_file(error: WomdError) -> ServeError {
+    ServeError::Malformed(format!("not a WOMD Scenario TFRecord: {error}"))
 }
 
 /// The serving core the gRPC and HTTP front ends share.
@@ -339,6 +348,37 @@ impl Service {
         let service = self.clone();
         self.off_the_workers(move || service.store_map(&tenant, &request()?))
             .await
+    }
+
+    /// Every scenario of a WOMD `Scenario` TFRecord file as a request for its tracks to
+    /// predict (the viewer's dropped files), decoded off the async workers; at most
+    /// [`MAX_SCENARIOS`] of them.
+    pub async fn requests_from_womd(
+        &self,
+        file: bytes::Bytes,
+    ) -> Result<Vec<pb::PredictRequest>, ServeError> {
+        self.off_the_workers(move || {
+            let mut reader = TfRecordReader::new(file.as_ref(), "body");
+            let mut requests = Vec::new();
+            while let Some(record) = reader.read_record().map_err(malformed_file)? {
+                if requests.len() == MAX_SCENARIOS {
+                    return Err(ServeError::Invalid(SceneError::new(
+                        "body",
+                        format!("holds more than {MAX_SCENARIOS} scenarios"),
+                    )));
+                }
+                let scenario =
+                    decode_scenario(&record.data, "body", record.offset).map_err(malformed_file)?;
+                let scene = scenario_to_scene(&scenario, &PolylineChunking::default())
+                    .map_err(malformed_file)?;
+                requests.push(pb::PredictRequest {
+                    scene: Some(scene.to_proto()),
+                    options: None,
+                });
+            }
+            Ok(requests)
+        })
+        .await
     }
 
     fn store_map(

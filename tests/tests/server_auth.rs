@@ -58,18 +58,31 @@ async fn calls_without_a_valid_token_are_refused_on_both_ports() {
         let error: Value = r.json().await.unwrap();
         assert_eq!(error["error"]["code"], "UNAUTHENTICATED");
     }
-    for open in ["/health", "/ready"] {
+    for open in ["/health", "/ready", "/"] {
         let r = call(&http, reqwest::Method::GET, &server, open, None)
             .send()
             .await
             .unwrap();
-        assert_eq!(r.status(), 200, "{open} is open to the probes");
+        assert_eq!(
+            r.status(),
+            200,
+            "{open} is open (the probes, the viewer's page)"
+        );
     }
-    let metrics = call(&http, reqwest::Method::GET, &server, "/metrics", None)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(metrics.status(), 401, "metrics need a token");
+    // Only those paths exactly: the viewer's data and everything else need the token.
+    for closed in [
+        "/metrics",
+        "/v1/examples",
+        "/v1/examples/readme",
+        "/healthz",
+        "/readyz",
+    ] {
+        let r = call(&http, reqwest::Method::GET, &server, closed, None)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 401, "{closed} needs a token");
+    }
 
     let mut client = grpc(&server).await;
     let status = client.predict(body.clone()).await.unwrap_err();

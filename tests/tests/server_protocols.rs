@@ -237,7 +237,7 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
         .unwrap();
     assert!(openapi["paths"]["/v1/predict/stream"]["post"].is_object());
     let docs = get(&http, &server, "/docs").await.text().await.unwrap();
-    assert!(docs.contains("/v1/maps/{id}"));
+    assert!(docs.contains("fetch('/openapi.json')"), "{docs}");
     let metrics = get(&http, &server, "/metrics").await.text().await.unwrap();
     assert!(metrics.contains("amp_step_seconds_bucket"), "{metrics}");
     assert!(metrics.contains("amp_map_cache_total"));

@@ -26,7 +26,7 @@ use tower_http::cors::{AllowOrigin, CorsLayer};
 use super::{
     bodies::Bodies,
     formats::{decode, format},
-    openapi,
+    openapi, viewer,
 };
 
 use crate::{
@@ -54,6 +54,7 @@ pub fn router(
     max_body_bytes: usize,
     body_budget_bytes: usize,
 ) -> Router {
+    let bodies = Arc::new(Bodies::new(body_budget_bytes, max_body_bytes));
     Router::new()
         .route(PREDICTIONS[0], post(predict))
         .route(PREDICTIONS[1], post(predict_stream))
@@ -63,12 +64,13 @@ pub fn router(
         .route("/ready", get(ready))
         .route("/metrics", get(metrics_text))
         .route("/openapi.json", get(|| async { Json(openapi::document()) }))
-        .route("/docs", get(|| async { Html(openapi::docs_page()) }))
+        .route("/docs", get(|| async { Html(openapi::DOCS_PAGE) }))
         .with_state(AppState {
-            service,
+            service: service.clone(),
             metrics,
-            bodies: Arc::new(Bodies::new(body_budget_bytes, max_body_bytes)),
+            bodies: bodies.clone(),
         })
+        .merge(viewer::routes(service, bodies))
 }
 
 /// The CORS policy: cross-origin calls from `origins` only (validated by the config), with

@@ -8,3 +8,4 @@ pub mod grpc;
 pub mod http;
 mod openapi;
 mod schemas;
+mod viewer;

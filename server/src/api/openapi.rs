@@ -158,47 +158,6 @@ fn error_schema() -> Value {
     })
 }
 
-/// A page listing every route of [`document`].
-pub(super) fn docs_page() -> String {
-    let doc = document();
-    let mut rows = String::new();
-    if let Some(paths) = doc["paths"].as_object() {
-        for (path, methods) in paths {
-            for (method, op) in methods.as_object().into_iter().flatten() {
-                let summary = op["summary"].as_str().unwrap_or_default();
-                let errors: Vec<String> = op["responses"]
-                    .as_object()
-                    .into_iter()
-                    .flatten()
-                    .filter(|(code, _)| code.as_str() != "200")
-                    .map(|(code, r)| {
-                        format!(
-                            "<b>{code}</b> {}",
-                            r["description"].as_str().unwrap_or_default()
-                        )
-                    })
-                    .collect();
-                rows.push_str(&format!(
-                    "<tr><td><code>{} {}</code></td><td>{}</td><td>{}</td></tr>\n",
-                    method.to_uppercase(),
-                    path,
-                    html_escape(summary),
-                    errors.join("<br>")
-                ));
-            }
-        }
-    }
-    format!(
-        "<!doctype html><html><head><meta charset=\"utf-8\"><title>AMP Serve API</title>\
-         <style>body{{font-family:sans-serif;margin:2em}}td{{border-top:1px solid #ddd;padding:6px;vertical-align:top}}</style></head>\
-         <body><h1>AMP Serve HTTP API</h1><p>{}</p><p>Machine-readable: <a href=\"/openapi.json\">/openapi.json</a>. \
-         Deadline header: <code>X-Timeout-Ms</code>.</p><table>{rows}</table></body></html>",
-        html_escape(doc["info"]["description"].as_str().unwrap_or_default())
-    )
-}
-
-fn html_escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
+/// The page of `/docs`: it renders [`document`] in the browser (routes, schemas, a form to
+/// try each route), with nothing loaded from elsewhere.
+pub(super) const DOCS_PAGE: &str = include_str!("docs.html");

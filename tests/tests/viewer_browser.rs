@@ -1,0 +1,71 @@
+//! The viewer in a real browser: headless Chromium (Debian's, driven by Playwright from
+//! `requirements.txt`) opens `GET /` on a real server, runs an example scene and a real WOMD
+//! file through the stream to the end, and checks what a person sees (see
+//! `tests/scripts/viewer_check.py`); an invalid request shows the server's field-naming error;
+//! `/docs` renders the whole OpenAPI document and tries a call.
+//! The screenshots land in `target/viewer/` (CI keeps them as artefacts).
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use std::{path::PathBuf, process::Command};
+
+use amp_test_kit::{data::data, server::server};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Runs the browser check against `base` with `args`; returns what it printed.
+fn browse(base: &str, screenshot: &str, args: &[String]) -> String {
+    let shots = root().join("target/viewer");
+    std::fs::create_dir_all(&shots).unwrap();
+    let out = Command::new("python3")
+        .arg(root().join("tests/scripts/viewer_check.py"))
+        .arg(base)
+        .arg(shots.join(screenshot))
+        .args(args)
+        .output()
+        .expect("python3 runs");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        !text.contains("No module named"),
+        "Playwright is missing: run `python3 -m pip install -r requirements.txt`\n{text}"
+    );
+    assert!(out.status.success(), "{text}");
+    text
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_viewer_draws_streamed_predictions_and_the_servers_errors() {
+    let (server, dir) = server(&[]).await;
+    let base = format!("http://{}", server.http_addr);
+    let example = std::fs::read_to_string(root().join("server/examples/predict.json")).unwrap();
+    let mut invalid: serde_json::Value = serde_json::from_str(&example).unwrap();
+    invalid["options"] = serde_json::json!({"horizonTokens": 99});
+    let invalid_path = dir.path().join("invalid.json");
+    std::fs::write(&invalid_path, invalid.to_string()).unwrap();
+
+    let seen = browse(
+        &base,
+        "example.png",
+        &[
+            "--example-index=1".into(),
+            format!("--invalid={}", invalid_path.display()),
+            "--docs".into(),
+        ],
+    );
+    assert!(seen.contains("6 x "), "{seen}");
+    assert!(
+        seen.contains("the page shows the server's error naming options."),
+        "{seen}"
+    );
+
+    let womd = data("womd/womd_scenario_input.tfrecord");
+    let seen = browse(&base, "womd.png", &[format!("--file={}", womd.display())]);
+    assert!(seen.contains("streamed to the end"), "{seen}");
+    server.shutdown().await.unwrap();
+}
