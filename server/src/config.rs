@@ -156,9 +156,13 @@ pub struct ServerConfig {
 impl ServerConfig {
     /// The weights file to load.
     pub fn model_path(&self) -> PathBuf {
-        self.model
+        let path = self
+            .model
             .clone()
-            .unwrap_or_else(|| PathBuf::from(SHIPPED_MODEL))
+            .unwrap_or_else(|| PathBuf::from(SHIPPED_MODEL));
+        // As logs name it: `.../server/../model/...` spelled out; a path that does not resolve
+        // stays as given, for the load's own error to name.
+        std::fs::canonicalize(&path).unwrap_or(path)
     }
 
     /// The goal modes requests decode, with the defaults filled in from `model`.

@@ -3,6 +3,7 @@
 use std::process::ExitCode;
 
 use amp_server::{config::ServerConfig, observability, start};
+use amp_support::report::one_line;
 use clap::Parser;
 
 /// As in `amp-model`: the engine's large short-lived tensors are far cheaper with mimalloc.
@@ -16,7 +17,7 @@ async fn main() -> ExitCode {
     let server = match start(config).await {
         Ok(server) => server,
         Err(error) => {
-            eprintln!("amp-server: {error:#}");
+            eprintln!("amp-server: {}", one_line(error.as_ref()));
             return ExitCode::FAILURE;
         }
     };
@@ -28,7 +29,7 @@ async fn main() -> ExitCode {
     match server.shutdown().await {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {
-            eprintln!("amp-server: {error:#}");
+            eprintln!("amp-server: {}", one_line(error.as_ref()));
             ExitCode::FAILURE
         }
     }

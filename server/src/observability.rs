@@ -9,6 +9,7 @@
 //! miss), `unauthenticated_total` (calls refused for want of a valid token) (counters).
 
 use std::{
+    io::IsTerminal,
     sync::OnceLock,
     time::{Duration, Instant},
 };
@@ -45,8 +46,10 @@ pub fn metrics_handle() -> Option<PrometheusHandle> {
 pub fn init_logging(format: LogFormat) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // Colours only on a terminal: in a file or a log collector the codes are noise.
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr);
     let _ = match format {
         LogFormat::Text => builder.try_init(),

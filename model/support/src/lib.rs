@@ -3,6 +3,8 @@
 //!
 //! - [`seeded`]: seeded randomness for data generation, training and retry jitter.
 //! - [`plot`]: line charts as SVG (loss curves, load sweeps).
+//! - [`report`]: an error and its causes on one line, for the command-line tools.
 
 pub mod plot;
+pub mod report;
 pub mod seeded;

@@ -99,7 +99,7 @@ async fn main() -> std::process::ExitCode {
     match run(Cli::parse()).await {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(error) => {
-            eprintln!("amp: {error:#}");
+            eprintln!("amp: {}", amp_support::report::one_line(error.as_ref()));
             std::process::ExitCode::FAILURE
         }
     }
