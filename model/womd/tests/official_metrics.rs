@@ -70,6 +70,11 @@ fn reproduces_the_official_metrics_on_sumo_scenarios() {
     assert_reproduces("sumo40");
 }
 
+#[test]
+fn reproduces_the_official_joint_metrics_on_interacting_pairs() {
+    assert_reproduces("joint");
+}
+
 fn real_inputs() -> (Vec<pb::Scenario>, pb::MotionChallengeSubmission) {
     (
         read_scenarios(&data("womd/metrics/real/scenarios.tfrecord")).unwrap(),
@@ -167,6 +172,60 @@ fn submissions_that_do_not_fit_their_scenarios_are_refused_by_name() {
     let err = error_of(&bad_index, &submission);
     assert!(
         err.contains("tracks_to_predict[1].track_index 100000 is outside the 83 tracks"),
+        "{err}"
+    );
+}
+
+fn joint_prediction(submission: &mut pb::MotionChallengeSubmission) -> &mut pb::JointPrediction {
+    match submission.scenario_predictions[0].prediction_set.as_mut() {
+        Some(pb::challenge_scenario_predictions::PredictionSet::JointPrediction(j)) => j,
+        other => panic!("expected a joint prediction, got {other:?}"),
+    }
+}
+
+#[test]
+fn joint_submissions_that_do_not_fit_their_pair_are_refused_by_name() {
+    let scenarios = read_scenarios(&data("womd/metrics/joint/scenarios.tfrecord")).unwrap();
+    let submission = read_submission(&data("womd/metrics/joint/submission.binproto")).unwrap();
+    let refusal = |edit: &dyn Fn(&mut pb::JointPrediction)| {
+        let mut edited = submission.clone();
+        edit(joint_prediction(&mut edited));
+        error_of(&scenarios, &edited)
+    };
+
+    let err = refusal(&|j| {
+        j.joint_trajectories[0].trajectories.pop();
+    });
+    assert!(
+        err.contains("sumo_000000") && err.contains("the tracks to predict are"),
+        "{err}"
+    );
+    let err = refusal(&|j| j.joint_trajectories[0].trajectories.clear());
+    assert!(
+        err.contains("joint_trajectories[0] has no trajectories"),
+        "{err}"
+    );
+    let err = refusal(&|j| j.joint_trajectories[2].trajectories.reverse());
+    assert!(err.contains("joint_trajectories[2] is of objects"), "{err}");
+    let err = refusal(&|j| j.joint_trajectories[0].trajectories[1].object_id = Some(-7));
+    assert!(
+        err.contains("object -7, which is not a track to predict"),
+        "{err}"
+    );
+    let err = refusal(&|j| {
+        let t = j.joint_trajectories[1].trajectories[0]
+            .trajectory
+            .as_mut()
+            .unwrap();
+        t.center_x.pop();
+    });
+    assert!(
+        err.contains("joint_trajectories[1].trajectories[0] has 15 x and 16 y positions"),
+        "{err}"
+    );
+    let err = refusal(&|j| j.joint_trajectories.clear());
+    assert!(
+        err.contains("joint_prediction has no joint_trajectories"),
         "{err}"
     );
 }

@@ -171,6 +171,21 @@ impl TrajectoryType {
         }
     }
 
+    /// Which type a joint prediction's bucket takes when its agents' differ: the official
+    /// priority, not the bucket order.
+    pub(super) fn significance(self) -> u8 {
+        match self {
+            Self::Stationary => 0,
+            Self::Straight => 1,
+            Self::StraightRight => 2,
+            Self::StraightLeft => 3,
+            Self::RightTurn => 4,
+            Self::LeftTurn => 5,
+            Self::LeftUTurn => 6,
+            Self::RightUTurn => 7,
+        }
+    }
+
     /// The bucket index; right U-turns are scored with right turns.
     pub(super) fn bucket(self) -> usize {
         match self {

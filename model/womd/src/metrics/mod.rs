@@ -1,7 +1,7 @@
 //! The WOMD motion metrics, computed exactly as the official `motion_metrics` op does.
 //!
-//! For every object to predict and every scored horizon (3, 5 and 8 s in the challenge
-//! configuration): minADE and minFDE over the first six trajectories, the miss rate with
+//! For every prediction (of one object to predict, or jointly of the interacting pair) and
+//! every scored horizon (3, 5 and 8 s in the challenge configuration): minADE and minFDE over the first six trajectories, the miss rate with
 //! speed-scaled lateral/longitudinal thresholds in the ground truth's heading frame, the overlap
 //! rate of the most confident trajectory with the other objects' logged boxes, and mAP over
 //! trajectory-type buckets. Results are broken down by object type; `-1` marks a breakdown
@@ -81,7 +81,7 @@ pub fn compute_metrics(
         for object in &objects {
             for step in &config.step_configurations {
                 stats
-                    .entry((object.track.object_type, step.measurement_step))
+                    .entry((object.object_type(), step.measurement_step))
                     .or_default()
                     .add(config, step, object, &others);
             }
@@ -91,20 +91,64 @@ pub fn compute_metrics(
     Ok(MetricsReport::new(config, scenario_ids, &stats))
 }
 
-/// The objects to predict of one scenario with their predictions, checked against each other.
+/// The predictions of one scenario, checked against its objects to predict: one per object
+/// (the motion challenge), or one joint prediction of them all (the interaction challenge).
 fn scenario_objects(
     config: &MetricsConfig,
     scenario: &pb::Scenario,
     predictions: &pb::ChallengeScenarioPredictions,
 ) -> Result<Vec<ObjectPrediction>, String> {
     use pb::challenge_scenario_predictions::PredictionSet;
-    let set = match &predictions.prediction_set {
-        Some(PredictionSet::SinglePredictions(set)) => set,
-        Some(PredictionSet::JointPrediction(_)) => {
-            return Err("joint (interaction) predictions are not scored".to_owned());
+    let required = required_tracks(config, scenario)?;
+    match &predictions.prediction_set {
+        Some(PredictionSet::SinglePredictions(set)) => single_objects(config, required, set),
+        Some(PredictionSet::JointPrediction(joint)) => {
+            joint_objects(config, required, joint).map(|p| vec![p])
         }
-        None => return Err("has no prediction set".to_owned()),
-    };
+        None => Err("has no prediction set".to_owned()),
+    }
+}
+
+/// The joint prediction of all the objects to predict.
+fn joint_objects(
+    config: &MetricsConfig,
+    required: HashMap<i32, GtTrack>,
+    joint: &pb::JointPrediction,
+) -> Result<ObjectPrediction, String> {
+    let first = joint
+        .joint_trajectories
+        .first()
+        .ok_or("joint_prediction has no joint_trajectories")?;
+    if first.trajectories.is_empty() {
+        return Err("joint_trajectories[0] has no trajectories".to_owned());
+    }
+    let mut ids: Vec<i32> = first.trajectories.iter().map(|t| t.object_id()).collect();
+    let tracks = ids
+        .iter()
+        .map(|id| {
+            required.get(id).cloned().ok_or_else(|| {
+                format!("joint_trajectories[0] has object {id}, which is not a track to predict")
+            })
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    ids.sort_unstable();
+    ids.dedup();
+    if ids.len() != required.len() || ids.len() != tracks.len() {
+        let mut wanted: Vec<i32> = required.keys().copied().collect();
+        wanted.sort_unstable();
+        return Err(format!(
+            "joint_trajectories[0] is of objects {:?}, the tracks to predict are {wanted:?}",
+            tracks.iter().map(|t| t.id).collect::<Vec<_>>()
+        ));
+    }
+    ObjectPrediction::joint(config, tracks, joint)
+}
+
+/// The tracks to predict by object id, each with the states the metrics need.
+fn required_tracks(
+    config: &MetricsConfig,
+    scenario: &pb::Scenario,
+) -> Result<HashMap<i32, GtTrack>, String> {
     let mut required: HashMap<i32, GtTrack> = HashMap::new();
     for (i, required_track) in scenario.tracks_to_predict.iter().enumerate() {
         let index = required_track.track_index();
@@ -127,6 +171,15 @@ fn scenario_objects(
         }
         required.insert(track.id(), GtTrack::of(track));
     }
+    Ok(required)
+}
+
+/// One prediction per object to predict.
+fn single_objects(
+    config: &MetricsConfig,
+    required: HashMap<i32, GtTrack>,
+    set: &pb::PredictionSet,
+) -> Result<Vec<ObjectPrediction>, String> {
     let mut seen = HashSet::new();
     let mut objects = Vec::with_capacity(set.predictions.len());
     for (p, prediction) in set.predictions.iter().enumerate() {
@@ -135,7 +188,12 @@ fn scenario_objects(
             format!("predictions[{p}] is for object {object_id}, which is not a track to predict")
         })?;
         seen.insert(object_id);
-        objects.push(ObjectPrediction::new(config, track.clone(), prediction, p)?);
+        objects.push(ObjectPrediction::single(
+            config,
+            track.clone(),
+            prediction,
+            p,
+        )?);
     }
     let mut missing: Vec<i32> = required
         .keys()
