@@ -84,48 +84,104 @@ pub fn motion_submission(
     }
 }
 
-/// Every single-object trajectory must hold exactly 16 finite positions.
+/// An interaction submission: one joint prediction (modes of one trajectory per object of the
+/// pair, each with its confidence) per scenario id.
+pub fn interaction_submission(
+    method: &str,
+    scenarios: Vec<(String, Vec<pb::ScoredJointTrajectory>)>,
+) -> pb::MotionChallengeSubmission {
+    use pb::challenge_scenario_predictions::PredictionSet;
+    pb::MotionChallengeSubmission {
+        scenario_predictions: scenarios
+            .into_iter()
+            .map(
+                |(id, joint_trajectories)| pb::ChallengeScenarioPredictions {
+                    scenario_id: Some(id),
+                    prediction_set: Some(PredictionSet::JointPrediction(pb::JointPrediction {
+                        joint_trajectories,
+                    })),
+                },
+            )
+            .collect(),
+        submission_type: Some(
+            pb::motion_challenge_submission::SubmissionType::InteractionPrediction as i32,
+        ),
+        unique_method_name: Some(method.to_owned()),
+        ..Default::default()
+    }
+}
+
+/// Every trajectory, single or joint, must hold exactly 16 finite positions.
 fn check(submission: &pb::MotionChallengeSubmission, file: &str) -> Result<(), WomdError> {
     use pb::challenge_scenario_predictions::PredictionSet;
     for (s, scenario) in submission.scenario_predictions.iter().enumerate() {
-        let Some(PredictionSet::SinglePredictions(set)) = &scenario.prediction_set else {
-            continue;
+        let trajectories: Vec<(String, Option<&pb::Trajectory>)> = match &scenario.prediction_set {
+            Some(PredictionSet::SinglePredictions(set)) => set
+                .predictions
+                .iter()
+                .enumerate()
+                .flat_map(|(p, prediction)| {
+                    prediction.trajectories.iter().enumerate().map(move |(t, scored)| {
+                        (
+                            format!("scenario_predictions[{s}].single_predictions.predictions[{p}].trajectories[{t}]"),
+                            scored.trajectory.as_ref(),
+                        )
+                    })
+                })
+                .collect(),
+            Some(PredictionSet::JointPrediction(joint)) => joint
+                .joint_trajectories
+                .iter()
+                .enumerate()
+                .flat_map(|(m, mode)| {
+                    mode.trajectories.iter().enumerate().map(move |(a, object)| {
+                        (
+                            format!("scenario_predictions[{s}].joint_prediction.joint_trajectories[{m}].trajectories[{a}]"),
+                            object.trajectory.as_ref(),
+                        )
+                    })
+                })
+                .collect(),
+            None => Vec::new(),
         };
-        for (p, prediction) in set.predictions.iter().enumerate() {
-            for (t, scored) in prediction.trajectories.iter().enumerate() {
-                let field = format!(
-                    "scenario_predictions[{s}].single_predictions.predictions[{p}].trajectories[{t}]"
-                );
-                let fail = |field: String, problem: String| WomdError::Submission {
+        for (field, trajectory) in trajectories {
+            check_trajectory(&field, trajectory).map_err(|(field, problem)| {
+                WomdError::Submission {
                     file: file.to_owned(),
                     field,
                     problem,
-                };
-                let trajectory = scored
-                    .trajectory
-                    .as_ref()
-                    .ok_or_else(|| fail(format!("{field}.trajectory"), "is required".to_owned()))?;
-                for (name, values) in [
-                    ("center_x", &trajectory.center_x),
-                    ("center_y", &trajectory.center_y),
-                ] {
-                    if values.len() != SUBMISSION_POINTS {
-                        return Err(fail(
-                            format!("{field}.trajectory.{name}"),
-                            format!(
-                                "expected {SUBMISSION_POINTS} positions at 2 Hz, got {}",
-                                values.len()
-                            ),
-                        ));
-                    }
-                    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-                        return Err(fail(
-                            format!("{field}.trajectory.{name}[{i}]"),
-                            format!("must be finite, got {}", values[i]),
-                        ));
-                    }
                 }
-            }
+            })?;
+        }
+    }
+    Ok(())
+}
+
+/// One trajectory at `field`: present, 16 positions, all finite; else the field and why.
+fn check_trajectory(
+    field: &str,
+    trajectory: Option<&pb::Trajectory>,
+) -> Result<(), (String, String)> {
+    let trajectory =
+        trajectory.ok_or_else(|| (format!("{field}.trajectory"), "is required".to_owned()))?;
+    for (name, values) in [
+        ("center_x", &trajectory.center_x),
+        ("center_y", &trajectory.center_y),
+    ] {
+        if values.len() != SUBMISSION_POINTS {
+            return Err((
+                format!("{field}.trajectory.{name}"),
+                format!(
+                    "expected {SUBMISSION_POINTS} positions at 2 Hz, got {}",
+                    values.len()
+                ),
+            ));
+        }
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err((
+                format!("{field}.trajectory.{name}[{i}]"),
+                format!("must be finite, got {}", values[i]),
+            ));
         }
     }
     Ok(())

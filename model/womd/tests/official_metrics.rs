@@ -176,6 +176,51 @@ fn submissions_that_do_not_fit_their_scenarios_are_refused_by_name() {
     );
 }
 
+#[test]
+fn the_joint_baselines_predict_the_pair_and_spread_beats_copies() {
+    use amp_womd::baseline::Baseline;
+    let scenarios = read_scenarios(&data("womd/metrics/joint/scenarios.tfrecord")).unwrap();
+    let config = MetricsConfig::challenge();
+    let [copies, spread] = Baseline::all().map(|baseline| {
+        let submission = baseline.joint_submission(&scenarios);
+        for scenario in &submission.scenario_predictions {
+            let Some(pb::challenge_scenario_predictions::PredictionSet::JointPrediction(joint)) =
+                &scenario.prediction_set
+            else {
+                panic!("{}: not a joint prediction", scenario.scenario_id());
+            };
+            let scores: Vec<f32> = joint
+                .joint_trajectories
+                .iter()
+                .map(|m| m.confidence())
+                .collect();
+            assert_eq!(scores.len(), 6, "{}", scenario.scenario_id());
+            assert!(
+                scores.windows(2).all(|w| w[0] >= w[1]),
+                "best first: {scores:?}"
+            );
+            assert!(
+                joint
+                    .joint_trajectories
+                    .iter()
+                    .all(|m| m.trajectories.len() == 2)
+            );
+        }
+        // Scored as written to a file and read back.
+        let bytes = prost::Message::encode_to_vec(&submission);
+        let read = amp_womd::submission::decode_submission(&bytes, "joint").unwrap();
+        compute_metrics(&config, &scenarios, &read).unwrap()
+    });
+    assert_eq!(copies.num_scenarios, 47);
+    let map = |r: &MetricsReport| r.mean_over_types(15, |b| b.map).unwrap();
+    assert!(
+        map(&spread) > map(&copies),
+        "ctr6 {} vs cv_x6 {}",
+        map(&spread),
+        map(&copies)
+    );
+}
+
 fn joint_prediction(submission: &mut pb::MotionChallengeSubmission) -> &mut pb::JointPrediction {
     match submission.scenario_predictions[0].prediction_set.as_mut() {
         Some(pb::challenge_scenario_predictions::PredictionSet::JointPrediction(j)) => j,
@@ -226,6 +271,24 @@ fn joint_submissions_that_do_not_fit_their_pair_are_refused_by_name() {
     let err = refusal(&|j| j.joint_trajectories.clear());
     assert!(
         err.contains("joint_prediction has no joint_trajectories"),
+        "{err}"
+    );
+
+    // The reader checks joint trajectories as it checks single ones.
+    let mut poisoned = submission.clone();
+    let t = joint_prediction(&mut poisoned).joint_trajectories[0].trajectories[1]
+        .trajectory
+        .as_mut()
+        .unwrap();
+    t.center_y[3] = f32::NAN;
+    let bytes = prost::Message::encode_to_vec(&poisoned);
+    let err = amp_womd::submission::decode_submission(&bytes, "sub.binproto")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(
+            "joint_prediction.joint_trajectories[0].trajectories[1].trajectory.center_y[3]"
+        ) && err.contains("must be finite"),
         "{err}"
     );
 }

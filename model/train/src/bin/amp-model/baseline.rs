@@ -1,4 +1,4 @@
-//! `amp-model baseline --scenarios F --kind cv_x6|ctr6 --out P`.
+//! `amp-model baseline --scenarios F --kind cv_x6|ctr6 [--joint] --out P`.
 
 use std::path::PathBuf;
 
@@ -20,6 +20,10 @@ pub(crate) struct Args {
     /// Which baseline.
     #[arg(long, value_enum)]
     kind: Kind,
+    /// An interaction submission instead: one joint prediction of each scenario's tracks to
+    /// predict (its interacting pair), the top products of their modes.
+    #[arg(long)]
+    joint: bool,
     /// Where to write the `MotionChallengeSubmission`.
     #[arg(long)]
     out: PathBuf,
@@ -31,9 +35,15 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         Kind::Ctr6 => Baseline::constant_turn_rate_6(),
     };
     let scenarios = read_scenarios(&args.scenarios)?;
-    write_submission(&args.out, &baseline.submission(&scenarios))?;
+    let submission = if args.joint {
+        baseline.joint_submission(&scenarios)
+    } else {
+        baseline.submission(&scenarios)
+    };
+    write_submission(&args.out, &submission)?;
     eprintln!(
-        "{}: {} scenarios predicted, written to {}",
+        "{}{}: {} scenarios predicted, written to {}",
+        if args.joint { "joint " } else { "" },
         baseline.name,
         scenarios.len(),
         args.out.display()
