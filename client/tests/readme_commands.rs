@@ -5,42 +5,21 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use amp_test_kit::server as kit;
+use amp_test_kit::{
+    server as kit,
+    tools::{readme_block, repository_root},
+};
 
-use std::{path::PathBuf, process::Command};
+use std::process::Command;
 
 const CARGO_RUN: &str = "cargo run --release -p amp-client --";
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// The commands of the README block that follows `heading`.
-fn readme_block(heading: &str) -> Vec<String> {
-    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
-    let section = readme
-        .split(heading)
-        .nth(1)
-        .expect("the README has the section");
-    let block = section
-        .split("```sh")
-        .nth(1)
-        .and_then(|b| b.split("```").next())
-        .expect("the section has a sh block");
-    block
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .map(str::to_owned)
-        .collect()
-}
 
 /// Runs `command` from the repository root: (success, stdout, stderr).
 fn run(command: &str, endpoint: &str) -> (bool, String, String) {
     let amp = format!("{} --endpoint={endpoint}", env!("CARGO_BIN_EXE_amp"));
     let out = Command::new("sh")
         .args(["-c", &command.replace(CARGO_RUN, &amp)])
-        .current_dir(root())
+        .current_dir(repository_root())
         .output()
         .unwrap();
     (

@@ -5,14 +5,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use std::{path::PathBuf, process::Command};
-
-use amp_test_kit::server::{http_url, server, sse_events};
+use amp_test_kit::{
+    server::{http_url, server, sse_events},
+    tools::{self, repository_root as root},
+};
 use serde_json::Value;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 /// Every `$ref` under `value`.
 fn references(value: &Value, out: &mut Vec<String>) {
@@ -90,39 +87,27 @@ async fn the_served_document_validates_and_so_do_real_requests_and_answers() {
     let get = |path: &str| http.get(http_url(&server, path)).send();
     let doc = get("/openapi.json").await.unwrap().text().await.unwrap();
     let example = std::fs::read_to_string(root().join("server/examples/predict.json")).unwrap();
-    let answer = http
-        .post(http_url(&server, "/v1/predict"))
-        .header("content-type", "application/json")
-        .body(example.clone())
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(answer.status(), 200);
-    let prediction = answer.text().await.unwrap();
-    let stream = http
-        .post(http_url(&server, "/v1/predict/stream"))
-        .header("content-type", "application/json")
-        .body(example.clone())
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    // Each answer's status and body, to a JSON body.
+    let post = |path: &str, body: &str| {
+        let call = http
+            .post(http_url(&server, path))
+            .header("content-type", "application/json")
+            .body(body.to_owned())
+            .send();
+        async move {
+            let answer = call.await.unwrap();
+            (answer.status().as_u16(), answer.text().await.unwrap())
+        }
+    };
+    let (status, prediction) = post("/v1/predict", &example).await;
+    assert_eq!(status, 200, "{prediction}");
+    let (_, stream) = post("/v1/predict/stream", &example).await;
     let (name, step) = sse_events(&stream).into_iter().next().unwrap();
     assert_eq!(name, "step");
     let misspelt = example.replacen("AGENT_TYPE_VEHICLE", "AGENT_TYPE_BUS", 1);
     assert_ne!(misspelt, example);
-    let bad_error = http
-        .post(http_url(&server, "/v1/predict"))
-        .header("content-type", "application/json")
-        .body(misspelt.clone())
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let (status, bad_error) = post("/v1/predict", &misspelt).await;
+    assert_eq!(status, 400, "{bad_error}");
     let files = [
         ("openapi", doc),
         ("prediction", prediction),
@@ -139,29 +124,25 @@ async fn the_served_document_validates_and_so_do_real_requests_and_answers() {
             .display()
             .to_string()
     };
-    let out = Command::new("python3")
-        .arg(root().join("tests/scripts/openapi_check.py"))
-        .arg(file("openapi"))
-        .arg(format!(
-            "amp.v1.PredictRequest={}",
-            root().join("server/examples/predict.json").display()
-        ))
-        .arg(format!("amp.v1.Prediction={}", file("prediction")))
-        .arg(format!("amp.v1.StepEvent={}", file("step")))
-        .arg(format!("Error={}", file("error")))
-        .arg(format!("!amp.v1.PredictRequest={}", file("misspelt")))
-        .output()
-        .expect("python3 runs");
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    let (ok, text) = tools::python3(
+        [
+            root()
+                .join("tests/scripts/openapi_check.py")
+                .display()
+                .to_string(),
+            file("openapi"),
+            format!(
+                "amp.v1.PredictRequest={}",
+                root().join("server/examples/predict.json").display()
+            ),
+            format!("amp.v1.Prediction={}", file("prediction")),
+            format!("amp.v1.StepEvent={}", file("step")),
+            format!("Error={}", file("error")),
+            format!("!amp.v1.PredictRequest={}", file("misspelt")),
+        ],
+        "openapi-spec-validator or jsonschema",
     );
-    assert!(
-        !text.contains("No module named"),
-        "openapi-spec-validator or jsonschema is missing: run `python3 -m pip install -r requirements.txt`\n{text}"
-    );
-    assert!(out.status.success(), "{text}");
+    assert!(ok, "{text}");
     assert!(text.contains("valid OpenAPI 3.1.0"), "{text}");
     assert_eq!(text.matches(": valid as").count(), 4, "{text}");
     assert!(text.contains("refused as amp.v1.PredictRequest"), "{text}");

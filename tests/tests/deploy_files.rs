@@ -5,9 +5,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use amp_test_kit::server as kit;
+use amp_test_kit::{server as kit, tools};
 
-use std::{path::PathBuf, process::Command};
+use std::path::PathBuf;
 
 use amp_proto::amp::v1 as pb;
 use serde_json::Value;
@@ -22,21 +22,9 @@ fn read(path: &str) -> String {
 
 /// `python3 -m kubernetes_validate --strict FILES`: (passed, output).
 fn validate(files: &[PathBuf]) -> (bool, String) {
-    let out = Command::new("python3")
-        .args(["-m", "kubernetes_validate", "--strict", "--no-warn"])
-        .args(files)
-        .output()
-        .expect("python3 runs");
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        !text.contains("No module named"),
-        "kubernetes-validate is missing: run `python3 -m pip install -r requirements.txt`"
-    );
-    (out.status.success(), text)
+    let args = ["-m", "kubernetes_validate", "--strict", "--no-warn"].map(std::ffi::OsString::from);
+    let files = files.iter().map(|f| f.as_os_str().to_owned());
+    tools::python3(args.into_iter().chain(files), "kubernetes-validate")
 }
 
 #[test]

@@ -5,37 +5,16 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use amp_test_kit::server as kit;
+use amp_test_kit::{
+    server as kit,
+    tools::{readme_block, repository_root},
+};
 
 use std::{path::PathBuf, process::Command};
 
 use amp_proto::amp::v1 as pb;
 use amp_test_kit::server::server;
 use serde_json::Value;
-
-fn repository_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// The shell commands of the README's "Calling the server" block.
-fn readme_commands() -> Vec<String> {
-    let readme = std::fs::read_to_string(repository_root().join("README.md")).unwrap();
-    let section = readme
-        .split("## Calling the server")
-        .nth(1)
-        .expect("README has a 'Calling the server' section");
-    let block = section
-        .split("```sh")
-        .nth(1)
-        .and_then(|b| b.split("```").next())
-        .expect("the section opens with a sh block");
-    block
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .map(str::to_owned)
-        .collect()
-}
 
 /// A directory holding `grpcurl`: on PATH, else the binary pip installed inside the Python
 /// package (the wrapper script may sit in a scripts directory that is not on PATH).
@@ -111,7 +90,7 @@ async fn the_readme_curl_and_grpcurl_commands_work_as_written() {
     let (server, _dir) = server(&[]).await;
     let http = server.http_addr.to_string();
     let grpc = server.grpc_addr.to_string();
-    let commands = readme_commands();
+    let commands = readme_block("## Calling the server");
     assert_eq!(commands.len(), 4, "{commands:?}");
     let outputs: Vec<String> = tokio::task::spawn_blocking(move || {
         let path = format!(

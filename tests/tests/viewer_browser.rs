@@ -7,35 +7,22 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use std::{path::PathBuf, process::Command};
-
-use amp_test_kit::{data::data, server::server};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+use amp_test_kit::{
+    data::data,
+    server::server,
+    tools::{self, repository_root},
+};
 
 /// Runs the browser check against `base` with `args`; returns what it printed.
 fn browse(base: &str, screenshot: &str, args: &[String]) -> String {
-    let shots = root().join("target/viewer");
+    let shots = repository_root().join("target/viewer");
     std::fs::create_dir_all(&shots).unwrap();
-    let out = Command::new("python3")
-        .arg(root().join("tests/scripts/viewer_check.py"))
-        .arg(base)
-        .arg(shots.join(screenshot))
-        .args(args)
-        .output()
-        .expect("python3 runs");
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        !text.contains("No module named"),
-        "Playwright is missing: run `python3 -m pip install -r requirements.txt`\n{text}"
-    );
-    assert!(out.status.success(), "{text}");
+    let script = repository_root().join("tests/scripts/viewer_check.py");
+    let mut all = vec![script.display().to_string(), base.to_owned()];
+    all.push(shots.join(screenshot).display().to_string());
+    all.extend(args.iter().cloned());
+    let (ok, text) = tools::python3(all, "Playwright");
+    assert!(ok, "{text}");
     text
 }
 
@@ -43,7 +30,8 @@ fn browse(base: &str, screenshot: &str, args: &[String]) -> String {
 async fn the_viewer_draws_streamed_predictions_and_the_servers_errors() {
     let (server, dir) = server(&[]).await;
     let base = format!("http://{}", server.http_addr);
-    let example = std::fs::read_to_string(root().join("server/examples/predict.json")).unwrap();
+    let example =
+        std::fs::read_to_string(repository_root().join("server/examples/predict.json")).unwrap();
     let mut invalid: serde_json::Value = serde_json::from_str(&example).unwrap();
     invalid["options"] = serde_json::json!({"horizonTokens": 99});
     let invalid_path = dir.path().join("invalid.json");

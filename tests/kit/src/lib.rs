@@ -1,5 +1,6 @@
 //! What the tests of every crate share: the real data's paths, scene transformations, tensor
-//! comparisons and (with the `server` feature) a real server on loopback with a tiny model.
+//! comparisons, the README's commands and the Python tools, and (with the `server` feature) a
+//! real server on loopback with a tiny model.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -8,5 +9,6 @@ pub mod scenes;
 #[cfg(feature = "server")]
 pub mod server;
 pub mod tensors;
+pub mod tools;
 
 pub use data::data;
