@@ -63,7 +63,15 @@ pub fn router(
         .route("/health", get(|| async { "ok" }))
         .route("/ready", get(ready))
         .route("/metrics", get(metrics_text))
-        .route("/openapi.json", get(|| async { Json(openapi::document()) }))
+        .route(
+            "/openapi.json",
+            get(|| async {
+                (
+                    [(header::CONTENT_TYPE, "application/json")],
+                    openapi::document(),
+                )
+            }),
+        )
         .route("/docs", get(|| async { Html(openapi::DOCS_PAGE) }))
         .with_state(AppState {
             service: service.clone(),

@@ -1,6 +1,8 @@
 //! The OpenAPI description of the HTTP API and a self-contained page that renders it (no
 //! external assets: the server may run where nothing else can be reached).
 
+use std::sync::OnceLock;
+
 use serde_json::{Map, Value, json};
 
 use super::{
@@ -93,8 +95,13 @@ fn prediction(summary: &str, response: Body, errors: &[(u16, &str)]) -> Value {
     op
 }
 
-/// The OpenAPI 3.1 document.
-pub(super) fn document() -> Value {
+/// The OpenAPI 3.1 document as JSON, made once: it depends only on the build.
+pub(super) fn document() -> &'static str {
+    static DOCUMENT: OnceLock<String> = OnceLock::new();
+    DOCUMENT.get_or_init(|| make_document().to_string())
+}
+
+fn make_document() -> Value {
     let predict_errors = errors(&ErrorKind::ALL, true);
     let put_map_errors = errors(
         &[
