@@ -117,3 +117,56 @@ fn pruned_one_shot_predictions_are_the_kept_modes_first_long_predictions() {
         }
     }
 }
+
+#[test]
+fn the_models_predictions_of_a_pair_combine_into_scored_joint_modes() {
+    use amp_womd::{pb, submission::joint_of_marginal};
+    let (_, network, device, _) = network_and_scenarios(3);
+    let scenarios: Vec<_> = read_scenarios(&data("womd/metrics/joint/scenarios.tfrecord"))
+        .unwrap()
+        .into_iter()
+        .step_by(12)
+        .collect();
+    let decoding = Decoding {
+        batch: 2,
+        decode_modes: usize::MAX,
+    };
+    let predictions =
+        predict_scenarios(&network, &device, &scenarios, decoding, &mut |_| {}).unwrap();
+    let marginal = to_submission(&predictions, "test", false);
+    let joint = joint_of_marginal(&marginal, "joint_test");
+    for (single, combined) in marginal
+        .scenario_predictions
+        .iter()
+        .zip(&joint.scenario_predictions)
+    {
+        let (
+            Some(pb::challenge_scenario_predictions::PredictionSet::SinglePredictions(single)),
+            Some(pb::challenge_scenario_predictions::PredictionSet::JointPrediction(combined)),
+        ) = (&single.prediction_set, &combined.prediction_set)
+        else {
+            panic!("single in, joint out");
+        };
+        assert_eq!(single.predictions.len(), 2, "the pair");
+        assert_eq!(combined.joint_trajectories.len(), 6);
+        // The best joint mode is the pair's best modes together, scored by their product.
+        let best: Vec<f32> = single
+            .predictions
+            .iter()
+            .map(|p| {
+                p.trajectories
+                    .iter()
+                    .map(|t| t.confidence())
+                    .fold(0.0, f32::max)
+            })
+            .collect();
+        let top = &combined.joint_trajectories[0];
+        assert!((top.confidence() - best[0] * best[1]).abs() < 1e-6);
+        for (object, prediction) in top.trajectories.iter().zip(&single.predictions) {
+            assert_eq!(object.object_id, prediction.object_id);
+        }
+    }
+    let report = compute_metrics(&MetricsConfig::challenge(), &scenarios, &joint).unwrap();
+    assert_eq!(report.num_scenarios, scenarios.len());
+    assert!(report.metrics.values().any(|b| b.min_fde > 0.0));
+}

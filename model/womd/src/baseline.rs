@@ -10,7 +10,7 @@
 use crate::{
     pb,
     submission::{
-        SUBMISSION_POINTS, SUBMISSION_STRIDE, interaction_submission, motion_submission,
+        SUBMISSION_POINTS, SUBMISSION_STRIDE, joint_of_marginal, motion_submission,
         sample_trajectory,
     },
     tracks_to_predict,
@@ -95,23 +95,11 @@ impl Baseline {
         motion_submission(self.name, entries)
     }
 
-    /// The interaction challenge's joint baseline: for every scenario, the joint modes of its
-    /// tracks to predict (the interacting pair) are the products of their own modes, scored
-    /// by the product of the modes' scores; the `JOINT_MODES` best are kept, in score order
-    /// (ties in product order). Defined as "joint ctr6" in the paper's Waymo Interaction
-    /// comparison: the top joint products of two marginal predictions.
+    /// The interaction challenge's joint baseline: the joint modes of every scenario's tracks
+    /// to predict (the interacting pair) are the most likely products of their own modes (see
+    /// [`joint_of_marginal`]), the "joint ctr6" of the paper's Waymo Interaction comparison.
     pub fn joint_submission(&self, scenarios: &[pb::Scenario]) -> pb::MotionChallengeSubmission {
-        let entries = scenarios
-            .iter()
-            .map(|scenario| {
-                let current = usize::try_from(scenario.current_time_index()).unwrap_or(0);
-                let marginal: Vec<pb::SingleObjectPrediction> = tracks_to_predict(scenario)
-                    .map(|track| self.predict(track, current))
-                    .collect();
-                (scenario.scenario_id().to_owned(), top_products(&marginal))
-            })
-            .collect();
-        interaction_submission(&format!("joint_{}", self.name), entries)
+        joint_of_marginal(&self.submission(scenarios), &format!("joint_{}", self.name))
     }
 
     fn predict(&self, track: &pb::Track, current: usize) -> pb::SingleObjectPrediction {
@@ -142,49 +130,6 @@ impl Baseline {
             trajectories,
         }
     }
-}
-
-/// Joint modes kept per scenario, as the interaction challenge scores.
-pub const JOINT_MODES: usize = 6;
-
-/// The `JOINT_MODES` most likely products of the objects' modes (one mode of each object per
-/// joint mode), scored by the product of their scores.
-fn top_products(marginal: &[pb::SingleObjectPrediction]) -> Vec<pb::ScoredJointTrajectory> {
-    let mut products: Vec<(f32, Vec<usize>)> = vec![(1.0, Vec::new())];
-    for prediction in marginal {
-        products = products
-            .into_iter()
-            .flat_map(|(score, picks)| {
-                prediction
-                    .trajectories
-                    .iter()
-                    .enumerate()
-                    .map(move |(m, t)| {
-                        let mut picks = picks.clone();
-                        picks.push(m);
-                        (score * t.confidence(), picks)
-                    })
-            })
-            .collect();
-        // Only the best can be part of the best products: prune as the product grows.
-        products.sort_by(|a, b| b.0.total_cmp(&a.0));
-        products.truncate(JOINT_MODES);
-    }
-    products
-        .into_iter()
-        .filter(|(_, picks)| !picks.is_empty())
-        .map(|(confidence, picks)| pb::ScoredJointTrajectory {
-            trajectories: picks
-                .iter()
-                .zip(marginal)
-                .map(|(&m, prediction)| pb::ObjectTrajectory {
-                    object_id: prediction.object_id,
-                    trajectory: prediction.trajectories[m].trajectory.clone(),
-                })
-                .collect(),
-            confidence: Some(confidence),
-        })
-        .collect()
 }
 
 /// The 80 future positions (10 Hz) of an object moving at speed `v` that starts along `heading`

@@ -111,6 +111,72 @@ pub fn interaction_submission(
     }
 }
 
+/// Joint modes kept per scenario, as the interaction challenge scores.
+pub const JOINT_MODES: usize = 6;
+
+/// A motion submission as an interaction one: each scenario's single-object predictions
+/// (those of its interacting pair) combined into the [`JOINT_MODES`] most likely products of
+/// their modes, each scored by the product of its modes' confidences (ties in product order).
+/// The simplest joint rule: it treats the agents as independent.
+pub fn joint_of_marginal(
+    submission: &pb::MotionChallengeSubmission,
+    method: &str,
+) -> pb::MotionChallengeSubmission {
+    use pb::challenge_scenario_predictions::PredictionSet;
+    let entries = submission
+        .scenario_predictions
+        .iter()
+        .map(|scenario| {
+            let marginal = match &scenario.prediction_set {
+                Some(PredictionSet::SinglePredictions(set)) => set.predictions.as_slice(),
+                _ => &[],
+            };
+            (scenario.scenario_id().to_owned(), top_products(marginal))
+        })
+        .collect();
+    interaction_submission(method, entries)
+}
+
+/// The [`JOINT_MODES`] most likely products of the objects' modes (one mode of each object per
+/// joint mode), scored by the product of their confidences.
+fn top_products(marginal: &[pb::SingleObjectPrediction]) -> Vec<pb::ScoredJointTrajectory> {
+    let mut products: Vec<(f32, Vec<usize>)> = vec![(1.0, Vec::new())];
+    for prediction in marginal {
+        products = products
+            .into_iter()
+            .flat_map(|(score, picks)| {
+                prediction
+                    .trajectories
+                    .iter()
+                    .enumerate()
+                    .map(move |(m, t)| {
+                        let mut picks = picks.clone();
+                        picks.push(m);
+                        (score * t.confidence(), picks)
+                    })
+            })
+            .collect();
+        // Only the best can be part of the best products: prune as the product grows.
+        products.sort_by(|a, b| b.0.total_cmp(&a.0));
+        products.truncate(JOINT_MODES);
+    }
+    products
+        .into_iter()
+        .filter(|(_, picks)| !picks.is_empty())
+        .map(|(confidence, picks)| pb::ScoredJointTrajectory {
+            trajectories: picks
+                .iter()
+                .zip(marginal)
+                .map(|(&m, prediction)| pb::ObjectTrajectory {
+                    object_id: prediction.object_id,
+                    trajectory: prediction.trajectories[m].trajectory.clone(),
+                })
+                .collect(),
+            confidence: Some(confidence),
+        })
+        .collect()
+}
+
 /// Every trajectory, single or joint, must hold exactly 16 finite positions.
 fn check(submission: &pb::MotionChallengeSubmission, file: &str) -> Result<(), WomdError> {
     use pb::challenge_scenario_predictions::PredictionSet;

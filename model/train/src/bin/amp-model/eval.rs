@@ -1,5 +1,6 @@
 //! `amp-model eval --model M --scenarios F --out DIR`: the model's metrics next to the
-//! baselines', the one-shot comparison, a fuse ablation, and pictures of chosen scenes.
+//! baselines', the one-shot comparison, a fuse ablation, and pictures of chosen scenes; with
+//! `--joint`, all of it scored jointly on interacting pairs.
 
 use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
 
@@ -8,8 +9,8 @@ use amp_train::evaluation::{Decoding, predict_scenarios, render::render_svg, to_
 use amp_womd::{
     baseline::Baseline,
     metrics::{MetricsConfig, MetricsReport, comparison_table, compute_metrics},
-    read_scenarios,
-    submission::write_submission,
+    pb, read_scenarios,
+    submission::{joint_of_marginal, write_submission},
 };
 use anyhow::Context;
 use burn::prelude::Device;
@@ -44,6 +45,23 @@ pub(crate) struct Args {
     /// Render these scenario ids (default: the first two).
     #[arg(long, value_delimiter = ',')]
     render: Vec<String>,
+    /// Score as the interaction challenge: each scenario's tracks to predict are its
+    /// interacting pair, and every submission (the model's and the baselines') becomes joint,
+    /// the most likely products of the pair's own modes.
+    #[arg(long)]
+    joint: bool,
+}
+
+impl Args {
+    /// `submission` as it is scored: itself, or with `--joint` its joint combination.
+    fn scored(&self, submission: pb::MotionChallengeSubmission) -> pb::MotionChallengeSubmission {
+        if self.joint {
+            let method = format!("joint_{}", submission.unique_method_name());
+            joint_of_marginal(&submission, &method)
+        } else {
+            submission
+        }
+    }
 }
 
 #[derive(Serialize)]
@@ -104,11 +122,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let elapsed = started.elapsed().as_secs_f64();
         let name = format!("amp_tau{tau}");
         seconds.insert(name.clone(), elapsed);
-        let fused = to_submission(&predictions, &name, false);
+        let fused = args.scored(to_submission(&predictions, &name, false));
         write_submission(&args.out.join(format!("{name}.binproto")), &fused)?;
         reports.insert(name, compute_metrics(&config, &scenarios, &fused)?);
         if first_predictions.is_none() {
-            let independent = to_submission(&predictions, "amp_independent", true);
+            let independent = args.scored(to_submission(&predictions, "amp_independent", true));
             write_submission(&args.out.join("amp_independent.binproto"), &independent)?;
             reports.insert(
                 "amp_independent".into(),
@@ -118,7 +136,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }
     }
     for baseline in Baseline::all() {
-        let submission = baseline.submission(&scenarios);
+        let submission = args.scored(baseline.submission(&scenarios));
         write_submission(
             &args.out.join(format!("{}.binproto", baseline.name)),
             &submission,
