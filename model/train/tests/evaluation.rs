@@ -120,7 +120,10 @@ fn pruned_one_shot_predictions_are_the_kept_modes_first_long_predictions() {
 
 #[test]
 fn the_models_predictions_of_a_pair_combine_into_scored_joint_modes() {
-    use amp_womd::{pb, submission::joint_of_marginal};
+    use amp_womd::{
+        joint::{JointRule, joint_of_marginal},
+        pb,
+    };
     let (_, network, device, _) = network_and_scenarios(3);
     let scenarios: Vec<_> = read_scenarios(&data("womd/metrics/joint/scenarios.tfrecord"))
         .unwrap()
@@ -134,7 +137,7 @@ fn the_models_predictions_of_a_pair_combine_into_scored_joint_modes() {
     let predictions =
         predict_scenarios(&network, &device, &scenarios, decoding, &mut |_| {}).unwrap();
     let marginal = to_submission(&predictions, "test", false);
-    let joint = joint_of_marginal(&marginal, "joint_test");
+    let joint = joint_of_marginal(&marginal, &scenarios, JointRule::Product, "joint_test");
     for (single, combined) in marginal
         .scenario_predictions
         .iter()

@@ -8,11 +8,9 @@
 //! baselines whose official metrics `../shared/data/womd/real6/baselines_official.json` holds.
 
 use crate::{
+    joint::{JointRule, joint_of_marginal},
     pb,
-    submission::{
-        SUBMISSION_POINTS, SUBMISSION_STRIDE, joint_of_marginal, motion_submission,
-        sample_trajectory,
-    },
+    submission::{SUBMISSION_POINTS, SUBMISSION_STRIDE, motion_submission, sample_trajectory},
     tracks_to_predict,
 };
 
@@ -99,7 +97,13 @@ impl Baseline {
     /// to predict (the interacting pair) are the most likely products of their own modes (see
     /// [`joint_of_marginal`]), the "joint ctr6" of the paper's Waymo Interaction comparison.
     pub fn joint_submission(&self, scenarios: &[pb::Scenario]) -> pb::MotionChallengeSubmission {
-        joint_of_marginal(&self.submission(scenarios), &format!("joint_{}", self.name))
+        let method = format!("joint_{}", self.name);
+        joint_of_marginal(
+            &self.submission(scenarios),
+            scenarios,
+            JointRule::Product,
+            &method,
+        )
     }
 
     fn predict(&self, track: &pb::Track, current: usize) -> pb::SingleObjectPrediction {

@@ -7,9 +7,11 @@
 //! - [`metrics`]: the official WOMD motion metrics (minADE, minFDE, miss rate, overlap rate,
 //!   mAP), reproduced to the official op's outputs.
 //! - [`baseline`]: constant-velocity and constant-turn-rate baselines, as submissions.
+//! - [`joint`]: joint predictions of an interacting pair from the pair's own predictions.
 
 pub mod baseline;
 mod error;
+pub mod joint;
 pub mod metrics;
 pub mod scenario;
 pub mod submission;

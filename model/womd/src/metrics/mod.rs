@@ -17,7 +17,7 @@
 pub mod config;
 mod ground_truth;
 mod object;
-mod polygon;
+pub(crate) mod polygon;
 mod precision;
 pub mod report;
 

@@ -5,12 +5,12 @@
 
 /// A convex polygon with counter-clockwise vertices.
 #[derive(Debug, Clone, PartialEq)]
-pub(super) struct ConvexPolygon(Vec<[f64; 2]>);
+pub(crate) struct ConvexPolygon(Vec<[f64; 2]>);
 
 impl ConvexPolygon {
     /// The box of `length` along `heading` and `width` across it, centred at `center`. A negative
     /// size (WOMD writes -1 for unknown) spans the same box as its absolute value.
-    pub(super) fn oriented_box(center: [f64; 2], heading: f64, length: f64, width: f64) -> Self {
+    pub(crate) fn oriented_box(center: [f64; 2], heading: f64, length: f64, width: f64) -> Self {
         let (sin, cos) = heading.sin_cos();
         let (half_l, half_w) = (length.abs() / 2.0, width.abs() / 2.0);
         let corner =
@@ -24,7 +24,7 @@ impl ConvexPolygon {
     }
 
     /// The area of the intersection of two convex polygons.
-    pub(super) fn intersection_area(&self, other: &Self) -> f64 {
+    pub(crate) fn intersection_area(&self, other: &Self) -> f64 {
         if !self.bounds_touch(other) {
             return 0.0;
         }

@@ -8,9 +8,10 @@ use amp_network::weights;
 use amp_train::evaluation::{Decoding, predict_scenarios, render::render_svg, to_submission};
 use amp_womd::{
     baseline::Baseline,
+    joint::{JointRule, joint_of_marginal},
     metrics::{MetricsConfig, MetricsReport, comparison_table, compute_metrics},
     pb, read_scenarios,
-    submission::{joint_of_marginal, write_submission},
+    submission::write_submission,
 };
 use anyhow::Context;
 use burn::prelude::Device;
@@ -53,11 +54,17 @@ pub(crate) struct Args {
 }
 
 impl Args {
-    /// `submission` as it is scored: itself, or with `--joint` its joint combination.
-    fn scored(&self, submission: pb::MotionChallengeSubmission) -> pb::MotionChallengeSubmission {
+    /// `submission` as it is scored: itself, or with `--joint` its joint combination by
+    /// `rule`.
+    fn scored(
+        &self,
+        submission: pb::MotionChallengeSubmission,
+        scenarios: &[pb::Scenario],
+        rule: JointRule,
+    ) -> pb::MotionChallengeSubmission {
         if self.joint {
-            let method = format!("joint_{}", submission.unique_method_name());
-            joint_of_marginal(&submission, &method)
+            let method = format!("joint_{}_{}", rule.name(), submission.unique_method_name());
+            joint_of_marginal(&submission, scenarios, rule, &method)
         } else {
             submission
         }
@@ -122,11 +129,26 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let elapsed = started.elapsed().as_secs_f64();
         let name = format!("amp_tau{tau}");
         seconds.insert(name.clone(), elapsed);
-        let fused = args.scored(to_submission(&predictions, &name, false));
+        let fused = args.scored(
+            to_submission(&predictions, &name, false),
+            &scenarios,
+            JointRule::Product,
+        );
         write_submission(&args.out.join(format!("{name}.binproto")), &fused)?;
-        reports.insert(name, compute_metrics(&config, &scenarios, &fused)?);
+        reports.insert(name.clone(), compute_metrics(&config, &scenarios, &fused)?);
+        if args.joint {
+            let rule = JointRule::AvoidCollisions;
+            let avoiding = args.scored(to_submission(&predictions, &name, false), &scenarios, rule);
+            let name = format!("{name}_{}", rule.name());
+            write_submission(&args.out.join(format!("{name}.binproto")), &avoiding)?;
+            reports.insert(name, compute_metrics(&config, &scenarios, &avoiding)?);
+        }
         if first_predictions.is_none() {
-            let independent = args.scored(to_submission(&predictions, "amp_independent", true));
+            let independent = args.scored(
+                to_submission(&predictions, "amp_independent", true),
+                &scenarios,
+                JointRule::Product,
+            );
             write_submission(&args.out.join("amp_independent.binproto"), &independent)?;
             reports.insert(
                 "amp_independent".into(),
@@ -136,7 +158,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }
     }
     for baseline in Baseline::all() {
-        let submission = args.scored(baseline.submission(&scenarios));
+        let submission = args.scored(
+            baseline.submission(&scenarios),
+            &scenarios,
+            JointRule::Product,
+        );
         write_submission(
             &args.out.join(format!("{}.binproto", baseline.name)),
             &submission,
