@@ -13,21 +13,35 @@ use amp_womd::{
 };
 use burn::prelude::*;
 
-/// A random tiny network, seeded, and the real scenarios with official metric outputs.
+/// Held by each test for its whole run: the device's random generator is the process's, so
+/// tests that seed it and then draw from it (alone they always pass) must not interleave.
+static SEEDED: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// A random tiny network, seeded, and the real scenarios with official metric outputs; the
+/// guard keeps the other seeding tests out until it is dropped.
 fn network_and_scenarios(
     seed: u64,
-) -> (AmpConfig, AmpNetwork, Device, Vec<amp_womd::pb::Scenario>) {
+) -> (
+    std::sync::MutexGuard<'static, ()>,
+    AmpConfig,
+    AmpNetwork,
+    Device,
+    Vec<amp_womd::pb::Scenario>,
+) {
+    let guard = SEEDED
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let config = AmpConfig::tiny();
     let device = Device::flex();
     device.seed(seed);
     let network = AmpNetwork::new(&config, &Anchors::spread(&config), &device);
     let scenarios = read_scenarios(&data("womd/metrics/real/scenarios.tfrecord")).unwrap();
-    (config, network, device, scenarios)
+    (guard, config, network, device, scenarios)
 }
 
 #[test]
 fn predictions_cover_every_target_score_and_render() {
-    let (config, network, device, scenarios) = network_and_scenarios(2);
+    let (_seeded, config, network, device, scenarios) = network_and_scenarios(2);
     let mut seen = Vec::new();
     let decoding = Decoding {
         batch: 2,
@@ -72,7 +86,7 @@ fn predictions_cover_every_target_score_and_render() {
 fn pruned_one_shot_predictions_are_the_kept_modes_first_long_predictions() {
     use amp_network::engine::{DecodeRequest, Engine};
     use amp_scene::{PolylineChunking, SceneMap, tokens::SceneTokens};
-    let (config, network, device, scenarios) = network_and_scenarios(3);
+    let (_seeded, config, network, device, scenarios) = network_and_scenarios(3);
     let scenarios = &scenarios[..1];
     let decoding = Decoding {
         batch: 1,
@@ -124,7 +138,7 @@ fn the_models_predictions_of_a_pair_combine_into_scored_joint_modes() {
         joint::{JointRule, joint_of_marginal},
         pb,
     };
-    let (_, network, device, _) = network_and_scenarios(3);
+    let (_seeded, _, network, device, _) = network_and_scenarios(3);
     let scenarios: Vec<_> = read_scenarios(&data("womd/metrics/joint/scenarios.tfrecord"))
         .unwrap()
         .into_iter()
