@@ -13,7 +13,7 @@ use amp_scene::{
     parse_map, parse_map_id, parse_request,
     tokens::{EncodedMap, STEP_SECONDS, SceneTokens},
 };
-use amp_womd::{WomdError, decode_scenario, scenario_to_scene, tfrecord::TfRecordReader};
+use amp_womd::{WomdError, scenario_to_scene, scenarios_in, tfrecord::TfRecordReader};
 use tokio::sync::{Semaphore, mpsc};
 
 use crate::{
@@ -358,25 +358,28 @@ impl Service {
         file: bytes::Bytes,
     ) -> Result<Vec<pb::PredictRequest>, ServeError> {
         self.off_the_workers(move || {
-            let mut reader = TfRecordReader::new(file.as_ref(), "body");
-            let mut requests = Vec::new();
-            while let Some(record) = reader.read_record().map_err(malformed_file)? {
-                if requests.len() == MAX_SCENARIOS {
-                    return Err(ServeError::Invalid(SceneError::new(
-                        "body",
-                        format!("holds more than {MAX_SCENARIOS} scenarios"),
-                    )));
-                }
-                let scenario =
-                    decode_scenario(&record.data, "body", record.offset).map_err(malformed_file)?;
-                let scene = scenario_to_scene(&scenario, &PolylineChunking::default())
-                    .map_err(malformed_file)?;
-                requests.push(pb::PredictRequest {
-                    scene: Some(scene.to_proto()),
-                    options: None,
-                });
+            let records = TfRecordReader::new(file.as_ref(), "body");
+            let scenarios: Vec<_> = scenarios_in(records, "body")
+                .take(MAX_SCENARIOS + 1)
+                .collect::<Result<_, _>>()
+                .map_err(malformed_file)?;
+            if scenarios.len() > MAX_SCENARIOS {
+                return Err(ServeError::Invalid(SceneError::new(
+                    "body",
+                    format!("holds more than {MAX_SCENARIOS} scenarios"),
+                )));
             }
-            Ok(requests)
+            scenarios
+                .iter()
+                .map(|scenario| {
+                    let scene = scenario_to_scene(scenario, &PolylineChunking::default())
+                        .map_err(malformed_file)?;
+                    Ok(pb::PredictRequest {
+                        scene: Some(scene.to_proto()),
+                        options: None,
+                    })
+                })
+                .collect()
         })
         .await
     }

@@ -114,15 +114,16 @@ fn combine(
     products.retain(|(_, picks)| !picks.is_empty());
     let trajectory = |object: usize, mode: usize| &marginal[object].trajectories[mode].trajectory;
     if rule == JointRule::AvoidCollisions {
-        // Stable: the free products first, each group in score order.
-        products.sort_by_key(|(_, picks)| {
+        // Each product tested once; the free ones first, each group in score order.
+        let (free, colliding): (Vec<_>, Vec<_>) = products.into_iter().partition(|(_, picks)| {
             let paths: Vec<Option<&pb::Trajectory>> = picks
                 .iter()
                 .enumerate()
                 .map(|(object, &mode)| trajectory(object, mode).as_ref())
                 .collect();
-            collide(&paths, boxes)
+            !collide(&paths, boxes)
         });
+        products = free.into_iter().chain(colliding).collect();
     }
     products.truncate(JOINT_MODES);
     products

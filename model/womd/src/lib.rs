@@ -21,5 +21,6 @@ pub mod tfrecord;
 pub use amp_proto::waymo::open_dataset as pb;
 pub use error::WomdError;
 pub use scenario::{
-    decode_scenario, map_from_features, read_scenarios, scenario_to_scene, tracks_to_predict,
+    decode_scenario, map_from_features, read_scenarios, scenario_to_scene, scenarios_in,
+    tracks_to_predict,
 };

@@ -31,9 +31,15 @@ pub fn decode_scenario(bytes: &[u8], file: &str, offset: u64) -> Result<pb::Scen
 /// Reads every scenario of a TFRecord file, checksums verified.
 pub fn read_scenarios(path: &Path) -> Result<Vec<pb::Scenario>, WomdError> {
     let name = path.display().to_string();
-    TfRecordReader::open(path)?
-        .map(|record| record.and_then(|r| decode_scenario(&r.data, &name, r.offset)))
-        .collect()
+    scenarios_in(TfRecordReader::open(path)?, &name).collect()
+}
+
+/// The scenarios of `records` (a file called `name`, for errors), one by one.
+pub fn scenarios_in<R: std::io::Read>(
+    records: TfRecordReader<R>,
+    name: &str,
+) -> impl Iterator<Item = Result<pb::Scenario, WomdError>> {
+    records.map(move |record| record.and_then(|r| decode_scenario(&r.data, name, r.offset)))
 }
 
 /// The tracks to predict, in `tracks_to_predict` order (indices outside the tracks skipped).

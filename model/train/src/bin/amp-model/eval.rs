@@ -58,15 +58,15 @@ impl Args {
     /// `rule`.
     fn scored(
         &self,
-        submission: pb::MotionChallengeSubmission,
+        submission: &pb::MotionChallengeSubmission,
         scenarios: &[pb::Scenario],
         rule: JointRule,
     ) -> pb::MotionChallengeSubmission {
         if self.joint {
             let method = format!("joint_{}_{}", rule.name(), submission.unique_method_name());
-            joint_of_marginal(&submission, scenarios, rule, &method)
+            joint_of_marginal(submission, scenarios, rule, &method)
         } else {
-            submission
+            submission.clone()
         }
     }
 }
@@ -129,23 +129,20 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let elapsed = started.elapsed().as_secs_f64();
         let name = format!("amp_tau{tau}");
         seconds.insert(name.clone(), elapsed);
-        let fused = args.scored(
-            to_submission(&predictions, &name, false),
-            &scenarios,
-            JointRule::Product,
-        );
+        let marginal = to_submission(&predictions, &name, false);
+        let fused = args.scored(&marginal, &scenarios, JointRule::Product);
         write_submission(&args.out.join(format!("{name}.binproto")), &fused)?;
         reports.insert(name.clone(), compute_metrics(&config, &scenarios, &fused)?);
         if args.joint {
             let rule = JointRule::AvoidCollisions;
-            let avoiding = args.scored(to_submission(&predictions, &name, false), &scenarios, rule);
+            let avoiding = args.scored(&marginal, &scenarios, rule);
             let name = format!("{name}_{}", rule.name());
             write_submission(&args.out.join(format!("{name}.binproto")), &avoiding)?;
             reports.insert(name, compute_metrics(&config, &scenarios, &avoiding)?);
         }
         if first_predictions.is_none() {
             let independent = args.scored(
-                to_submission(&predictions, "amp_independent", true),
+                &to_submission(&predictions, "amp_independent", true),
                 &scenarios,
                 JointRule::Product,
             );
@@ -159,7 +156,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     }
     for baseline in Baseline::all() {
         let submission = args.scored(
-            baseline.submission(&scenarios),
+            &baseline.submission(&scenarios),
             &scenarios,
             JointRule::Product,
         );
