@@ -37,4 +37,4 @@ mod retry;
 pub use client::{Client, PredictionStream, StreamEvent};
 pub use config::{ClientConfig, RetryPolicy};
 pub use error::ClientError;
-pub use request::{request_from_scenario, request_from_scene, requests_from_file};
+pub use request::{ask_joint, request_from_scenario, request_from_scene, requests_from_file};

@@ -36,6 +36,24 @@ pub fn requests_from_file(
 ) -> Result<Vec<api::PredictRequest>, ClientError> {
     read_scenarios(path)?
         .iter()
-        .map(|scenario| request_from_scenario(scenario, options))
+        .map(|scenario| request_from_scenario(scenario, options.clone()))
         .collect()
+}
+
+/// Asks `request` for the joint futures of agents `first` and `second` (ids of its scene's
+/// agents): the pair becomes the request's one joint pair, and either agent not yet focal is
+/// made focal (the server predicts jointly only focal agents). The server checks the rest: that
+/// both are agents of the scene, different, and within the focal-agent limit.
+pub fn ask_joint(request: &mut api::PredictRequest, first: i32, second: i32) {
+    if let Some(scene) = request.scene.as_mut() {
+        for id in [first, second] {
+            if !scene.focal_agent_ids.contains(&id) {
+                scene.focal_agent_ids.push(id);
+            }
+        }
+    }
+    request.options.get_or_insert_with(Default::default).joint = vec![api::AgentPair {
+        first_agent_id: first,
+        second_agent_id: second,
+    }];
 }

@@ -108,6 +108,45 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
         "4 tokens of 5 states"
     );
 
+    // --joint A,B: B is not focal in the file; the CLI makes it so and the pair comes back.
+    let scene = amp_client::requests_from_file(&scenarios(), None).unwrap()[2]
+        .scene
+        .clone()
+        .unwrap();
+    let first = scene.focal_agent_ids[0];
+    let second = scene
+        .agents
+        .iter()
+        .find(|a| {
+            !scene.focal_agent_ids.contains(&a.id)
+                && a.r#type == pb::AgentType::Vehicle as i32
+                && a.history[10].valid
+        })
+        .unwrap()
+        .id;
+    let pair = format!("{first},{second}");
+    let (ok, out, err) = blocking(
+        &endpoint,
+        &third(
+            "predict",
+            &file,
+            &["--joint", &pair, "--json", "--horizon-tokens", "2"],
+        ),
+    )
+    .await;
+    assert!(ok, "{err}");
+    let joint: pb::Prediction = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(joint.agents.len(), scene.focal_agent_ids.len() + 1);
+    let asked = joint.joint[0].pair.unwrap();
+    assert_eq!(
+        [asked.first_agent_id, asked.second_agent_id],
+        [first, second]
+    );
+    assert_eq!(joint.joint[0].trajectories.len(), 6);
+    let (ok, out, err) = blocking(&endpoint, &third("predict", &file, &["--joint", &pair])).await;
+    assert!(ok, "{err}");
+    assert!(out.contains(&format!("joint {first} + {second}")), "{out}");
+
     let (ok, out, err) = blocking(&endpoint, &third("put-map", &file, &["--id", "city-2"])).await;
     assert!(ok, "{err}");
     assert!(out.contains("map city-2 stored"), "{out}");
@@ -123,6 +162,7 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
         "a stored map predicts like the inline one"
     );
 
+    let twice = format!("{first},{first}");
     for (endpoint, args, needles) in [
         (
             endpoint.as_str(),
@@ -133,6 +173,16 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
             endpoint.as_str(),
             vec!["predict", "--scenario", &file, "--horizon-tokens", "40"],
             vec!["InvalidArgument", "16"],
+        ),
+        (
+            endpoint.as_str(),
+            vec!["predict", "--scenario", &file, "--joint", "7"],
+            vec!["--joint", "expected two agent ids as A,B"],
+        ),
+        (
+            endpoint.as_str(),
+            third("predict", &file, &["--joint", &twice]),
+            vec!["InvalidArgument", "options.joint[0].second_agent_id"],
         ),
         (
             "http://127.0.0.1:1",

@@ -131,6 +131,7 @@ impl Events {
                     &self.scene_id,
                     &agents,
                     &self.agent_ids,
+                    &self.options,
                     timing,
                 ))
             }

@@ -26,7 +26,8 @@ pub fn parse_request(
         .as_ref()
         .ok_or_else(|| SceneError::new("scene", "is required"))?;
     let scene = Scene::from_proto(scene, limits)?;
-    let options = PredictOptions::from_proto(request.options.as_ref())?;
+    let focal_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
+    let options = PredictOptions::from_proto(request.options.as_ref(), &focal_ids)?;
     Ok((scene, options))
 }
 

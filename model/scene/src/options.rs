@@ -33,6 +33,9 @@ pub struct PredictOptions {
     /// Goal modes to decode per focal agent, `num_trajectories` to [`MAX_DECODE_MODES`];
     /// `None` leaves it to the server.
     pub decode_modes: Option<usize>,
+    /// The pair to predict jointly, as positions in the scene's focal agents (two different
+    /// ones); `None` for marginal predictions only.
+    pub joint: Option<[usize; 2]>,
 }
 
 impl Default for PredictOptions {
@@ -42,13 +45,18 @@ impl Default for PredictOptions {
             horizon_tokens: MAX_HORIZON_TOKENS,
             step_modes: StepModes::Top,
             decode_modes: None,
+            joint: None,
         }
     }
 }
 
 impl PredictOptions {
-    /// Validates the options of a request; absent options and absent fields take the defaults.
-    pub fn from_proto(options: Option<&pb::PredictOptions>) -> Result<Self, SceneError> {
+    /// Validates the options of a request whose focal agents are `focal_ids` (in request
+    /// order); absent options and absent fields take the defaults.
+    pub fn from_proto(
+        options: Option<&pb::PredictOptions>,
+        focal_ids: &[i32],
+    ) -> Result<Self, SceneError> {
         let Some(options) = options else {
             return Ok(Self::default());
         };
@@ -94,21 +102,49 @@ impl PredictOptions {
             )?,
             step_modes,
             decode_modes,
+            joint: joint_pair(&options.joint, focal_ids)?,
         })
     }
+}
 
-    /// The options as the API carries them.
-    pub fn to_proto(&self) -> pb::PredictOptions {
-        pb::PredictOptions {
-            num_trajectories: u32::try_from(self.num_trajectories).ok(),
-            horizon_tokens: u32::try_from(self.horizon_tokens).ok(),
-            step_modes: match self.step_modes {
-                StepModes::Top => pb::StepModes::Top,
-                StepModes::All => pb::StepModes::All,
-            } as i32,
-            decode_modes: self.decode_modes.and_then(|m| u32::try_from(m).ok()),
+/// The one pair of `pairs`, as positions in `focal_ids`.
+fn joint_pair(
+    pairs: &[pb::AgentPair],
+    focal_ids: &[i32],
+) -> Result<Option<[usize; 2]>, SceneError> {
+    let pair = match pairs {
+        [] => return Ok(None),
+        [pair] => pair,
+        more => {
+            return Err(SceneError::new(
+                "options.joint",
+                format!("at most 1 pair per request, got {}", more.len()),
+            ));
         }
+    };
+    let position = |id: i32, field: &str| {
+        focal_ids.iter().position(|&f| f == id).ok_or_else(|| {
+            SceneError::new(
+                format!("options.joint[0].{field}"),
+                format!(
+                    "agent {id} is not among scene.focal_agent_ids {focal_ids:?}: a jointly \
+                     predicted agent must be focal"
+                ),
+            )
+        })
+    };
+    let first = position(pair.first_agent_id, "first_agent_id")?;
+    let second = position(pair.second_agent_id, "second_agent_id")?;
+    if first == second {
+        return Err(SceneError::new(
+            "options.joint[0].second_agent_id",
+            format!(
+                "a pair needs two different agents, got agent {} twice",
+                pair.second_agent_id
+            ),
+        ));
     }
+    Ok(Some([first, second]))
 }
 
 fn in_range(

@@ -55,6 +55,7 @@ fn base() -> pb::PredictRequest {
             horizon_tokens: Some(16),
             step_modes: pb::StepModes::All as i32,
             decode_modes: Some(32),
+            joint: Vec::new(),
         }),
     }
 }
@@ -467,6 +468,45 @@ fn decode_modes_from_the_trajectories_asked_for_to_64_pass() {
     opts(&mut request).decode_modes = None;
     let (_, options) = parse_request(&request, &SceneLimits::default()).unwrap();
     assert_eq!(options.decode_modes, None, "unset is left to the server");
+}
+
+fn pair(first_agent_id: i32, second_agent_id: i32) -> pb::AgentPair {
+    pb::AgentPair {
+        first_agent_id,
+        second_agent_id,
+    }
+}
+
+#[test]
+fn a_joint_pair_is_two_different_focal_agents_and_there_is_at_most_one() {
+    let mut request = base();
+    opts(&mut request).joint = vec![pair(8, 7)];
+    let (_, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+    assert_eq!(
+        options.joint,
+        Some([1, 0]),
+        "positions among the focal agents, in pair order"
+    );
+    rejects(
+        |r| opts(r).joint = vec![pair(7, 9)],
+        "options.joint[0].second_agent_id",
+        "agent 9 is not among scene.focal_agent_ids [7, 8]",
+    );
+    rejects(
+        |r| opts(r).joint = vec![pair(42, 7)],
+        "options.joint[0].first_agent_id",
+        "agent 42 is not among scene.focal_agent_ids",
+    );
+    rejects(
+        |r| opts(r).joint = vec![pair(7, 7)],
+        "options.joint[0].second_agent_id",
+        "two different agents, got agent 7 twice",
+    );
+    rejects(
+        |r| opts(r).joint = vec![pair(7, 8), pair(8, 7)],
+        "options.joint",
+        "at most 1 pair per request, got 2",
+    );
 }
 
 #[test]

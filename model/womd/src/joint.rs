@@ -6,6 +6,8 @@
 
 use std::collections::HashMap;
 
+use amp_scene::trajectory::best_products;
+
 use crate::{metrics::polygon::ConvexPolygon, pb, submission::interaction_submission};
 
 /// Joint modes kept per scenario, as the interaction challenge scores.
@@ -92,31 +94,18 @@ fn combine(
         JointRule::Product => JOINT_MODES,
         JointRule::AvoidCollisions => JOINT_MODES * JOINT_MODES,
     };
-    let mut products: Vec<(f32, Vec<usize>)> = vec![(1.0, Vec::new())];
-    for prediction in marginal {
-        products = products
-            .into_iter()
-            .flat_map(|(score, picks)| {
-                prediction
-                    .trajectories
-                    .iter()
-                    .enumerate()
-                    .map(move |(m, t)| {
-                        let mut picks = picks.clone();
-                        picks.push(m);
-                        (score * t.confidence(), picks)
-                    })
-            })
-            .collect();
-        products.sort_by(|a, b| b.0.total_cmp(&a.0));
-        products.truncate(keep);
-    }
-    products.retain(|(_, picks)| !picks.is_empty());
+    let scores: Vec<Vec<f32>> = marginal
+        .iter()
+        .map(|p| p.trajectories.iter().map(|t| t.confidence()).collect())
+        .collect();
+    let scores: Vec<&[f32]> = scores.iter().map(Vec::as_slice).collect();
+    let mut products = best_products(&scores, keep);
     let trajectory = |object: usize, mode: usize| &marginal[object].trajectories[mode].trajectory;
     if rule == JointRule::AvoidCollisions {
         // Each product tested once; the free ones first, each group in score order.
-        let (free, colliding): (Vec<_>, Vec<_>) = products.into_iter().partition(|(_, picks)| {
-            let paths: Vec<Option<&pb::Trajectory>> = picks
+        let (free, colliding): (Vec<_>, Vec<_>) = products.into_iter().partition(|product| {
+            let paths: Vec<Option<&pb::Trajectory>> = product
+                .picks
                 .iter()
                 .enumerate()
                 .map(|(object, &mode)| trajectory(object, mode).as_ref())
@@ -128,8 +117,9 @@ fn combine(
     products.truncate(JOINT_MODES);
     products
         .into_iter()
-        .map(|(confidence, picks)| pb::ScoredJointTrajectory {
-            trajectories: picks
+        .map(|product| pb::ScoredJointTrajectory {
+            trajectories: product
+                .picks
                 .iter()
                 .enumerate()
                 .map(|(object, &mode)| pb::ObjectTrajectory {
@@ -137,7 +127,7 @@ fn combine(
                     trajectory: trajectory(object, mode).clone(),
                 })
                 .collect(),
-            confidence: Some(confidence),
+            confidence: Some(product.score),
         })
         .collect()
 }

@@ -91,6 +91,7 @@ static REQUEST: LazyLock<pb::PredictRequest> = LazyLock::new(|| {
             horizon_tokens: Some(4),
             step_modes: 2,
             decode_modes: Some(16),
+            joint: Vec::new(),
         }),
     }
 });
@@ -276,6 +277,7 @@ fn hostile_request() -> impl Strategy<Value = pb::PredictRequest> {
             prop::option::of(0..20u32),
             -1..4i32,
             prop::option::of(prop_oneof![0..70u32, Just(u32::MAX)]),
+            prop::collection::vec((-1..12i32, -1..12i32), 0..3),
         )),
     )
         .prop_map(|(agents, polylines, focal, options)| pb::PredictRequest {
@@ -285,11 +287,18 @@ fn hostile_request() -> impl Strategy<Value = pb::PredictRequest> {
                 map_source: Some(pb::scene::MapSource::Map(pb::Map { polylines })),
                 focal_agent_ids: focal,
             }),
-            options: options.map(|(n, h, m, d)| pb::PredictOptions {
+            options: options.map(|(n, h, m, d, pairs)| pb::PredictOptions {
                 num_trajectories: n,
                 horizon_tokens: h,
                 step_modes: m,
                 decode_modes: d,
+                joint: pairs
+                    .into_iter()
+                    .map(|(first_agent_id, second_agent_id)| pb::AgentPair {
+                        first_agent_id,
+                        second_agent_id,
+                    })
+                    .collect(),
             }),
         })
 }
@@ -305,6 +314,9 @@ proptest! {
                 check_invariants(&scene, &limits);
                 prop_assert!((1..=6).contains(&options.num_trajectories));
                 prop_assert!((1..=16).contains(&options.horizon_tokens));
+                if let Some([a, b]) = options.joint {
+                    prop_assert!(a != b && a < scene.focal.len() && b < scene.focal.len());
+                }
             }
             Err(e) => prop_assert!(e.field.starts_with("scene") || e.field.starts_with("options"), "{e}"),
         }

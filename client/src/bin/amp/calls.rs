@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use amp_client::{Client, StreamEvent, request_from_scenario};
+use amp_client::{Client, StreamEvent, ask_joint, request_from_scenario};
 use amp_proto::amp::v1 as api;
 use amp_womd::{pb, read_scenarios};
 use anyhow::{Context, bail};
@@ -57,6 +57,23 @@ pub(crate) struct PredictArgs {
     /// trajectories asked for to 64; the server's default when absent.
     #[arg(long)]
     decode_modes: Option<u32>,
+    /// Also predict these two agents jointly (`A,B`: agent ids, made focal if they are not):
+    /// the answer adds their joint futures.
+    #[arg(long, value_parser = agent_pair)]
+    joint: Option<(i32, i32)>,
+}
+
+/// `A,B` as two agent ids.
+fn agent_pair(text: &str) -> Result<(i32, i32), String> {
+    let (a, b) = text
+        .split_once(',')
+        .ok_or_else(|| format!("expected two agent ids as A,B, got {text:?}"))?;
+    let id = |s: &str| {
+        s.trim()
+            .parse::<i32>()
+            .map_err(|e| format!("{s:?} is not an agent id: {e}"))
+    };
+    Ok((id(a)?, id(b)?))
 }
 
 pub(crate) async fn predict(client: &Client, args: &PredictArgs) -> anyhow::Result<()> {
@@ -65,8 +82,12 @@ pub(crate) async fn predict(client: &Client, args: &PredictArgs) -> anyhow::Resu
         horizon_tokens: args.horizon_tokens,
         step_modes: api::StepModes::Top.into(),
         decode_modes: args.decode_modes,
+        joint: Vec::new(),
     };
     let mut request = request_from_scenario(&args.scenario.read()?, Some(options))?;
+    if let Some((first, second)) = args.joint {
+        ask_joint(&mut request, first, second);
+    }
     if let (Some(id), Some(scene)) = (&args.map_id, request.scene.as_mut()) {
         scene.map_source = Some(api::scene::MapSource::MapId(id.clone()));
     }
@@ -109,6 +130,14 @@ fn print_prediction(prediction: &api::Prediction, json: bool) -> anyhow::Result<
                 end.0,
                 end.1
             );
+        }
+    }
+    for joint in &prediction.joint {
+        let pair = joint.pair.unwrap_or_default();
+        println!("  joint {} + {}", pair.first_agent_id, pair.second_agent_id);
+        for t in &joint.trajectories {
+            let modes: Vec<String> = t.agents.iter().map(|a| a.mode.to_string()).collect();
+            println!("    p={:.3} modes {}", t.probability, modes.join(" + "));
         }
     }
     Ok(())

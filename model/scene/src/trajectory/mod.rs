@@ -1,8 +1,11 @@
 //! Turning per-token predictions into trajectories: the fuse of short- and long-term
-//! predictions (eq. 10) and MTR's non-maximum suppression down to the returned few.
+//! predictions (eq. 10), MTR's non-maximum suppression down to the returned few, and the joint
+//! modes of several agents' trajectories.
 
 mod fuse;
+mod joint;
 mod nms;
 
 pub use fuse::fuse_weights;
+pub use joint::{JointPick, best_products};
 pub use nms::{Selected, nms};
