@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
 use amp_scene::{MAX_FOCAL_AGENTS, PolylineChunking};
-use amp_train::sumo::{SumoOptions, scenes::Cutting, simulate_network};
+use amp_train::sumo::{SumoOptions, pairs, scenes::Cutting, simulate_network};
 use amp_womd::{
     metrics::{MetricsConfig, trajectory_label},
     pb, scenario_to_scene,
@@ -64,6 +64,36 @@ fn simulated_windows_are_womd_scenarios_and_reproducible() {
         assert_eq!(scene.focal.len(), scenario.tracks_to_predict.len());
     }
     assert!(kinds.contains(&pb::track::ObjectType::TypeVehicle));
+
+    // Interacting pairs: marked where found, both agents among the tracks to predict, and the
+    // pair does interact by the rule that chose it.
+    let paired: Vec<&pb::Scenario> = first
+        .scenarios
+        .iter()
+        .filter(|s| !s.objects_of_interest.is_empty())
+        .collect();
+    assert!(!paired.is_empty(), "city traffic has interacting pairs");
+    for scenario in paired {
+        assert_eq!(scenario.objects_of_interest.len(), 2);
+        let index = |id: i32| scenario.tracks.iter().position(|t| t.id() == id).unwrap();
+        let [a, b] = [0, 1].map(|k| index(scenario.objects_of_interest[k]));
+        let predicted: Vec<usize> = scenario
+            .tracks_to_predict
+            .iter()
+            .map(|r| r.track_index() as usize)
+            .collect();
+        assert!(
+            predicted.contains(&a) && predicted.contains(&b),
+            "the pair is predicted"
+        );
+        let interaction = pairs::interaction(scenario, a, b).expect("the pair interacts");
+        let mut tracks = interaction.tracks();
+        tracks.sort_unstable();
+        let mut asked = [a, b];
+        asked.sort_unstable();
+        assert_eq!(tracks, asked);
+        assert!(!interaction.reason(scenario).is_empty());
+    }
 
     let again = simulate_network(&options("train"), 0).unwrap();
     assert_eq!(again, first, "same seed, same scenarios");

@@ -15,6 +15,7 @@ pub mod demand;
 pub mod fcd;
 pub mod map;
 pub mod net;
+pub mod pairs;
 pub mod scenes;
 
 use std::{

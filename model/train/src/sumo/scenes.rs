@@ -2,7 +2,9 @@
 //! around an ego vehicle, the tracks near it, up to 8 tracks to predict and the map around it.
 //!
 //! Tracks to predict favour what makes prediction hard: turning vehicles and cyclists first,
-//! then anything that moves, and at most two that stand still.
+//! then anything that moves, and at most two that stand still. Where two of the candidates
+//! interact ([`pairs`]), the strongest pair is the scenario's `objects_of_interest` and both are
+//! among its tracks to predict, as in WOMD's interactive split.
 
 use std::collections::HashMap;
 
@@ -10,6 +12,7 @@ use super::{
     demand::class_of,
     fcd::{FcdState, Timeline},
     map::{MapElement, crop},
+    pairs,
 };
 use amp_scene::MAX_FOCAL_AGENTS;
 use amp_support::seeded::{hash_text, mix};
@@ -195,6 +198,7 @@ fn scenario(
         })
         .collect();
     candidates.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    let candidate_tracks: Vec<usize> = candidates.iter().map(|c| c.2).collect();
     let mut still = 0;
     let mut predict = Vec::new();
     for (rank, _, t) in candidates {
@@ -212,7 +216,7 @@ fn scenario(
     if predict.is_empty() {
         return None;
     }
-    Some(pb::Scenario {
+    let mut scenario = pb::Scenario {
         scenario_id: Some(id.to_owned()),
         timestamps_seconds: (0..WINDOW_STEPS).map(|s| s as f64 * 0.1).collect(),
         current_time_index: Some(CURRENT_INDEX as i32),
@@ -221,14 +225,31 @@ fn scenario(
         map_features: crop(map, centre, cutting.map_radius),
         sdc_track_index: Some(0),
         objects_of_interest: Vec::new(),
-        tracks_to_predict: predict
-            .into_iter()
-            .map(|t| pb::RequiredPrediction {
-                track_index: Some(t as i32),
-                difficulty: Some(pb::required_prediction::DifficultyLevel::Level1 as i32),
-            })
-            .collect(),
-    })
+        tracks_to_predict: Vec::new(),
+    };
+    if let Some(pair) = pairs::interacting_pair(&scenario, &candidate_tracks) {
+        let pair = pair.tracks();
+        for t in pair {
+            if predict.contains(&t) {
+                continue;
+            }
+            if predict.len() >= MAX_FOCAL_AGENTS
+                && let Some(last) = predict.iter().rposition(|p| !pair.contains(p))
+            {
+                predict.remove(last);
+            }
+            predict.push(t);
+        }
+        scenario.objects_of_interest = pair.iter().map(|&t| scenario.tracks[t].id()).collect();
+    }
+    scenario.tracks_to_predict = predict
+        .into_iter()
+        .map(|t| pb::RequiredPrediction {
+            track_index: Some(t as i32),
+            difficulty: Some(pb::required_prediction::DifficultyLevel::Level1 as i32),
+        })
+        .collect();
+    Some(scenario)
 }
 
 fn track(object: &Object<'_>, id: i32, start: usize) -> pb::Track {

@@ -2,10 +2,10 @@
 
 use std::{collections::BTreeMap, path::PathBuf};
 
-use amp_train::sumo::{SumoOptions, scenes::Cutting, simulate_network, write_city};
+use amp_train::sumo::{SumoOptions, pairs, scenes::Cutting, simulate_network, write_city};
 use amp_womd::{
     metrics::{MetricsConfig, trajectory_label},
-    tfrecord,
+    pb, tfrecord,
 };
 use anyhow::Context;
 use prost::Message;
@@ -13,7 +13,9 @@ use serde::Serialize;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct Args {
-    /// Output directory: `train.tfrecord`, `val.tfrecord`, `manifest.json`.
+    /// Output directory: `train.tfrecord`, `val.tfrecord`, their interactive splits
+    /// `train-interactive.tfrecord` and `val-interactive.tfrecord` (the scenes with an
+    /// interacting pair, which is their only tracks to predict), and `manifest.json`.
     #[arg(long)]
     out: PathBuf,
     /// Random networks simulated for the training split.
@@ -109,6 +111,16 @@ struct SplitSummary {
     tracks: usize,
     tracks_to_predict: BTreeMap<String, usize>,
     labels: BTreeMap<String, usize>,
+    /// Scenes with an interacting pair (those of the interactive split).
+    interactive_scenes: usize,
+}
+
+/// The interacting pair of one scenario and why it was chosen.
+#[derive(Serialize)]
+struct PairEntry {
+    /// Track ids: the scenario's `objects_of_interest`.
+    agents: Vec<i32>,
+    reason: String,
 }
 
 #[derive(Serialize)]
@@ -121,6 +133,8 @@ struct Manifest {
     splits: BTreeMap<String, SplitSummary>,
     /// Per scenario: the label of each track to predict, by track id.
     labels: BTreeMap<String, BTreeMap<i32, String>>,
+    /// Per scenario with one: its interacting pair.
+    interactions: BTreeMap<String, PairEntry>,
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
@@ -140,10 +154,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         networks: Vec::new(),
         splits: BTreeMap::new(),
         labels: BTreeMap::new(),
+        interactions: BTreeMap::new(),
     };
     for (split, networks) in [("train", args.train_networks), ("val", args.val_networks)] {
         let options = args.traffic.options(args.seed, split, cutting);
-        let mut records = Vec::new();
+        let (mut records, mut interactive) = (Vec::new(), Vec::new());
         let summary = manifest.splits.entry(split.to_owned()).or_default();
         for index in 0..networks {
             let started = std::time::Instant::now();
@@ -169,6 +184,13 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                     .labels
                     .insert(scenario.scenario_id().to_owned(), labels);
                 records.push(scenario.encode_to_vec());
+                if let Some((pair, only)) = interactive_split(scenario) {
+                    summary.interactive_scenes += 1;
+                    manifest
+                        .interactions
+                        .insert(scenario.scenario_id().to_owned(), pair);
+                    interactive.push(only.encode_to_vec());
+                }
             }
             manifest.networks.push(NetworkEntry {
                 split: split.to_owned(),
@@ -178,17 +200,47 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 scenes: result.scenarios.len(),
             });
         }
-        let path = args.out.join(format!("{split}.tfrecord"));
-        tfrecord::write_file(&path, records.iter().map(Vec::as_slice))
-            .with_context(|| format!("writing {}", path.display()))?;
-        eprintln!(
-            "{split}: {} scenes written to {}",
-            records.len(),
-            path.display()
-        );
+        for (name, records) in [
+            (split.to_owned(), records),
+            (format!("{split}-interactive"), interactive),
+        ] {
+            let path = args.out.join(format!("{name}.tfrecord"));
+            tfrecord::write_file(&path, records.iter().map(Vec::as_slice))
+                .with_context(|| format!("writing {}", path.display()))?;
+            eprintln!(
+                "{name}: {} scenes written to {}",
+                records.len(),
+                path.display()
+            );
+        }
     }
     let path = args.out.join("manifest.json");
     std::fs::write(&path, serde_json::to_string_pretty(&manifest)?)
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
+}
+
+/// A scenario with an interacting pair as the interactive split holds it: the pair is its only
+/// tracks to predict. `None` without a pair.
+fn interactive_split(scenario: &pb::Scenario) -> Option<(PairEntry, pb::Scenario)> {
+    let index = |id: i32| scenario.tracks.iter().position(|t| t.id() == id);
+    let [a, b] = scenario.objects_of_interest[..] else {
+        return None;
+    };
+    let (a, b) = (index(a)?, index(b)?);
+    let reason = pairs::interaction(scenario, a, b)?.reason(scenario);
+    let only = pb::Scenario {
+        tracks_to_predict: scenario
+            .tracks_to_predict
+            .iter()
+            .filter(|r| [a, b].contains(&(r.track_index() as usize)))
+            .cloned()
+            .collect(),
+        ..scenario.clone()
+    };
+    let entry = PairEntry {
+        agents: scenario.objects_of_interest.clone(),
+        reason,
+    };
+    Some((entry, only))
 }
