@@ -6,7 +6,9 @@
 //! - temporal self-attention over the agent's own earlier tokens (causal by construction of the
 //!   neighbour lists), with RoPE on queries and keys;
 //! - spatial self-attention among the focal agents at the same step, observed steps only (at
-//!   future steps each agent has many modes, and which mode meets which is undefined).
+//!   future steps each agent has many modes, and which mode meets which is undefined), except
+//!   in a joint rollout, whose joint modes define it: there the pair's two tokens of one joint
+//!   mode attend to each other at every step (`engine::SceneState::joint_rollout`).
 
 use burn::{
     nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig},
@@ -33,8 +35,8 @@ pub struct DecoderNeighbors {
     pub rotary: Rotary,
     /// `[queries, hidden]`: TPE of each query's token index.
     pub temporal_embedding: Tensor<2>,
-    /// For observed queries: their rows among the queries and their neighbours (rows of the
-    /// query table itself). `None` when no query is observed.
+    /// For observed queries (and a joint rollout's future ones): their rows among the queries
+    /// and their neighbours (rows of the query table itself). `None` when there is none.
     pub spatial: Option<(Tensor<1, burn::tensor::Int>, Neighbors)>,
 }
 

@@ -3,28 +3,20 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use amp_network::{AmpNetwork, Anchors, TeacherForced, TrainingScene};
+use amp_network::{AmpNetwork, TeacherForced, TrainingScene};
 use amp_scene::{
-    PolylineChunking, Scene, SceneMap,
+    Scene, SceneMap,
     config::AmpConfig,
     tokens::{Pose, SceneTokens},
 };
 use amp_test_kit::{
-    data,
     scenes::{shuffle, tokens_of, transformed},
     tensors::{max_difference, values},
 };
-use amp_womd::{read_scenarios, scenario_to_scene};
 use burn::prelude::*;
+use common::{network, real_scenes};
 
-fn real_scenes(count: usize) -> Vec<Scene> {
-    read_scenarios(&data("womd/real6/scenarios.tfrecord"))
-        .unwrap()
-        .iter()
-        .take(count)
-        .map(|s| scenario_to_scene(s, &PolylineChunking::default()).unwrap())
-        .collect()
-}
+mod common;
 
 /// A plausible future for every focal agent: its current velocity, turning slowly.
 fn futures(scene: &Scene, config: &AmpConfig) -> Vec<Vec<Pose>> {
@@ -44,15 +36,6 @@ fn futures(scene: &Scene, config: &AmpConfig) -> Vec<Vec<Pose>> {
                 .collect()
         })
         .collect()
-}
-
-fn network(config: &AmpConfig, seed: u64) -> (AmpNetwork, Device) {
-    let device = Device::flex();
-    device.seed(seed);
-    (
-        AmpNetwork::new(config, &Anchors::spread(config), &device),
-        device,
-    )
 }
 
 fn forced(

@@ -6,7 +6,9 @@
 use amp_network::{AmpNetwork, Anchors};
 use amp_scene::config::AmpConfig;
 use amp_test_kit::data;
-use amp_train::evaluation::{Decoding, predict_scenarios, render::render_svg, to_submission};
+use amp_train::evaluation::{
+    Decoding, predict_scenarios, render::render_svg, to_joint_submission, to_submission,
+};
 use amp_womd::{
     metrics::{MetricsConfig, compute_metrics},
     read_scenarios,
@@ -46,6 +48,7 @@ fn predictions_cover_every_target_score_and_render() {
     let decoding = Decoding {
         batch: 2,
         decode_modes: usize::MAX,
+        joint_rollout: None,
     };
     let predictions = predict_scenarios(&network, &device, &scenarios, decoding, &mut |n| {
         seen.push(n)
@@ -55,6 +58,7 @@ fn predictions_cover_every_target_score_and_render() {
     assert_eq!(predictions.len(), scenarios.len());
     for (scenario, prediction) in scenarios.iter().zip(&predictions) {
         assert_eq!(prediction.scenario_id, scenario.scenario_id());
+        assert!(prediction.joint.is_empty(), "no joint rollout asked for");
         assert_eq!(prediction.objects.len(), scenario.tracks_to_predict.len());
         for object in &prediction.objects {
             for set in [&object.fused, &object.independent] {
@@ -91,6 +95,7 @@ fn pruned_one_shot_predictions_are_the_kept_modes_first_long_predictions() {
     let decoding = Decoding {
         batch: 1,
         decode_modes: 6,
+        joint_rollout: None,
     };
     let predictions =
         predict_scenarios(&network, &device, scenarios, decoding, &mut |_| {}).unwrap();
@@ -147,9 +152,37 @@ fn the_models_predictions_of_a_pair_combine_into_scored_joint_modes() {
     let decoding = Decoding {
         batch: 2,
         decode_modes: usize::MAX,
+        joint_rollout: Some(12),
     };
     let predictions =
         predict_scenarios(&network, &device, &scenarios, decoding, &mut |_| {}).unwrap();
+    // The joint rollout: 6 scored joint futures of the pair per scenario, scored jointly.
+    let rollout = to_joint_submission(&predictions, "joint_rollout_test");
+    assert_eq!(rollout.scenario_predictions.len(), scenarios.len());
+    for (scenario, prediction) in rollout.scenario_predictions.iter().zip(&predictions) {
+        let Some(pb::challenge_scenario_predictions::PredictionSet::JointPrediction(joint)) =
+            &scenario.prediction_set
+        else {
+            panic!("a joint prediction per pair");
+        };
+        assert_eq!(joint.joint_trajectories.len(), 6);
+        let total: f32 = joint
+            .joint_trajectories
+            .iter()
+            .map(|t| t.confidence())
+            .sum();
+        assert!((total - 1.0).abs() < 1e-5, "{total}");
+        for mode in &joint.joint_trajectories {
+            let ids: Vec<i32> = mode.trajectories.iter().map(|t| t.object_id()).collect();
+            let pair: Vec<i32> = prediction.objects[..2]
+                .iter()
+                .map(|o| o.object_id)
+                .collect();
+            assert_eq!(ids, pair);
+        }
+    }
+    let scored = compute_metrics(&MetricsConfig::challenge(), &scenarios, &rollout).unwrap();
+    assert_eq!(scored.num_scenarios, scenarios.len());
     let marginal = to_submission(&predictions, "test", false);
     let joint = joint_of_marginal(&marginal, &scenarios, JointRule::Product, "joint_test");
     for (single, combined) in marginal

@@ -1,6 +1,7 @@
 //! How a decode step's sequences are cut into chunks that run at once, one per core.
 //!
-//! Sequences never attend to each other after the observed tokens, so any cut is exact. Two
+//! Sequences never attend to each other after the observed tokens, except the two of a joint
+//! rollout's pair, which are planned as one unit; so any cut between units is exact. Two
 //! things decide the cut: every core needs work (a single scene is split), and no chunk should
 //! be so large that its per-pair tensors leave the caches (eight scenes in one forward were
 //! 0.74x slower per scene than one alone).
@@ -54,6 +55,24 @@ pub(super) fn plan(counts: &[usize], workers: usize) -> Vec<Vec<Piece>> {
     plan
 }
 
+/// [`plan`] for scenes of `counts[i]` sequences that must be cut only at multiples of
+/// `units[i]` (a joint rollout's pairs: 2). Piece ranges are in sequences.
+pub(super) fn plan_units(counts: &[usize], units: &[usize], workers: usize) -> Vec<Vec<Piece>> {
+    let whole: Vec<usize> = counts.iter().zip(units).map(|(c, u)| c / u).collect();
+    plan(&whole, workers)
+        .into_iter()
+        .map(|pieces| {
+            pieces
+                .into_iter()
+                .map(|p| Piece {
+                    sequences: p.sequences.start * units[p.scene]..p.sequences.end * units[p.scene],
+                    scene: p.scene,
+                })
+                .collect()
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -100,6 +119,24 @@ mod tests {
                 .all(|&s| s <= MAX_CHUNK && s + 1 >= total / cut.len())
         );
         covers(&cut, &counts);
+    }
+
+    #[test]
+    fn pairs_are_never_cut_apart() {
+        let counts = [300, 260, 77];
+        let cut = plan_units(&counts, &[1, 2, 1], 2);
+        covers(&cut, &counts);
+        for piece in cut.iter().flatten().filter(|p| p.scene == 1) {
+            assert!(
+                piece.sequences.start % 2 == 0 && piece.sequences.end % 2 == 0,
+                "{cut:?}"
+            );
+        }
+        assert!(cut.len() >= 2, "still split between the workers");
+        assert_eq!(
+            sizes(&plan_units(&counts, &[1, 1, 1], 2)),
+            sizes(&plan(&counts, 2))
+        );
     }
 
     #[test]

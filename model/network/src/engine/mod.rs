@@ -13,16 +13,21 @@
 //!   lists are only as long as the longest sequence so far.
 //! - [`SceneState::finish`] picks a finished scene's returned trajectories by NMS, with the
 //!   probabilities of the first future token's mode scores renormalised over the kept modes.
+//! - [`SceneState::joint_rollout`] turns an admitted scene into joint modes of a pair whose
+//!   tokens attend to each other at every step; [`SceneState::finish_joint`] picks its joint
+//!   futures.
 //!
 //! Scenes of different sizes and at different steps share one forward through index tables;
 //! nothing is padded to a common size, and a scene's outputs do not depend on its batch mates.
 
 mod chunks;
 mod fuse;
+mod joint;
 mod prefill;
 mod state;
 mod step;
 
+pub use joint::JointTrajectory;
 pub use prefill::DecodeRequest;
 pub use state::{AgentTrajectories, ModeStep, SceneState, StepOutput, Trajectory};
 

@@ -202,7 +202,9 @@ impl Engine<'_> {
                     let short_states = row_states(&short, r, steps, &frame);
                     let long = vec![row_states(&long, r, future, &frame)];
                     sequences.push(Sequence {
+                        agent: a,
                         mode,
+                        partner: None,
                         states: fuse_chunk(&short_states, &long, 0, config.fuse_tau),
                         long,
                         token_poses: Vec::new(),
@@ -228,7 +230,6 @@ impl Engine<'_> {
                     .collect(),
                 cache,
                 sequences,
-                per_agent,
                 horizon,
             };
             let first = state.step_output(steps);

@@ -29,8 +29,14 @@ pub(super) struct LayerCache {
 /// One sequence: a focal agent under one goal mode.
 #[derive(Clone, Debug)]
 pub(super) struct Sequence {
+    /// The focal agent (index into the scene's focal agents).
+    pub agent: usize,
     /// The goal mode it follows.
     pub mode: usize,
+    /// In a joint rollout, the sequence (index in the scene) of the other agent of the same
+    /// joint mode: the two attend to each other at every future step. Always adjacent to this
+    /// one, so a step never separates them.
+    pub partner: Option<usize>,
     /// Fused predicted states so far, scene frame.
     pub states: Vec<Pose>,
     /// The long-term prediction of each decoded token, scene frame, `future_steps` each.
@@ -55,10 +61,9 @@ pub struct SceneState {
     /// Per agent, the keys (local observed rows) of its valid observed tokens.
     pub(super) observed: Vec<Vec<Key>>,
     pub(super) cache: Vec<LayerCache>,
-    /// Agent-major; each agent's decoded modes in mode order.
+    /// Agent-major, each agent's decoded modes in mode order; in a joint rollout, the joint
+    /// modes' pairs one after the other.
     pub(super) sequences: Vec<Sequence>,
-    /// Sequences per focal agent: the decoded modes.
-    pub(super) per_agent: usize,
     pub(super) horizon: usize,
 }
 
@@ -139,17 +144,25 @@ impl SceneState {
     /// that is not decoded.
     pub fn long_prediction(&self, agent: usize, mode: usize, chunk: usize) -> Option<&[Pose]> {
         let sequence = self
-            .agent_sequences(agent)
+            .sequences
             .iter()
-            .find(|s| s.mode == mode)?;
+            .find(|s| s.agent == agent && s.mode == mode)?;
         sequence.long.get(chunk).map(Vec::as_slice)
     }
 
-    /// The sequences of focal agent `agent`.
-    fn agent_sequences(&self, agent: usize) -> &[Sequence] {
-        let start = (agent * self.per_agent).min(self.sequences.len());
-        let end = ((agent + 1) * self.per_agent).min(self.sequences.len());
-        &self.sequences[start..end]
+    /// The sequences of focal agent `agent`, in scene order.
+    pub(super) fn agent_sequences(&self, agent: usize) -> Vec<&Sequence> {
+        self.sequences.iter().filter(|s| s.agent == agent).collect()
+    }
+
+    /// Sequences a step must keep together: 2 in a joint rollout (each pair attends to
+    /// itself), else 1.
+    pub(super) fn unit(&self) -> usize {
+        if self.sequences.iter().any(|s| s.partner.is_some()) {
+            2
+        } else {
+            1
+        }
     }
 
     /// The final trajectories: `count` per agent by NMS over the end points with the

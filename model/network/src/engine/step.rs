@@ -59,7 +59,8 @@ impl Engine<'_> {
             return Ok(Vec::new());
         }
         let counts: Vec<usize> = active.iter().map(|&s| scenes[s].sequences.len()).collect();
-        let plan = chunks::plan(&counts, rayon::current_num_threads());
+        let units: Vec<usize> = active.iter().map(|&s| scenes[s].unit()).collect();
+        let plan = chunks::plan_units(&counts, &units, rayon::current_num_threads());
         let states: Vec<&SceneState> = active.iter().map(|&s| &*scenes[s]).collect();
         let decoded: Vec<Chunk> = plan
             .par_iter()
@@ -158,17 +159,28 @@ impl Engine<'_> {
             let chunk = scene.produced();
             let token = config.history_tokens + chunk - 1;
             let (observed_offset, future_offsets) = &cache_offsets[m];
-            for q in piece.sequences.clone() {
+            // Every new token of the piece first: a joint pair's tokens see each other's poses.
+            let inputs: Vec<_> = piece
+                .sequences
+                .clone()
+                .map(|q| {
+                    let sequence = &scene.sequences[q];
+                    let focal = &scene.focal[sequence.agent];
+                    let last = &sequence.states[(chunk - 1) * steps..chunk * steps];
+                    let previous = if chunk == 1 {
+                        focal.current
+                    } else {
+                        sequence.states[(chunk - 1) * steps - 1]
+                    };
+                    focal.future_token(previous, last)
+                })
+                .collect();
+            let first_row = lists.len();
+            for (q, (pose, token_states, token_mask)) in piece.sequences.clone().zip(&inputs) {
                 let sequence = &scene.sequences[q];
-                let agent = q / scene.per_agent;
+                let agent = sequence.agent;
                 let focal = &scene.focal[agent];
-                let last = &sequence.states[(chunk - 1) * steps..chunk * steps];
-                let previous = if chunk == 1 {
-                    focal.current
-                } else {
-                    sequence.states[(chunk - 1) * steps - 1]
-                };
-                let (pose, token_states, token_mask) = focal.future_token(previous, last);
+                let pose = *pose;
                 let mut keys: Vec<Key> = scene.observed[agent]
                     .iter()
                     .map(|k| Key {
@@ -188,9 +200,27 @@ impl Engine<'_> {
                     pose,
                     token,
                 });
-                lists.push(pose, token, &scene.context, context_offsets[m], &keys, None);
-                states.extend(token_states);
-                mask.extend(token_mask);
+                // A joint pair attends spatially to itself, both tokens of this step, as focal
+                // agents do on observed steps (rows of this forward's queries; the plan never
+                // puts the two in different pieces).
+                let spatial: Option<Vec<Key>> = sequence.partner.map(|partner| {
+                    let here = |q: usize| Key {
+                        row: first_row + q - piece.sequences.start,
+                        pose: inputs[q - piece.sequences.start].0,
+                        token,
+                    };
+                    vec![here(q.min(partner)), here(q.max(partner))]
+                });
+                lists.push(
+                    pose,
+                    token,
+                    &scene.context,
+                    context_offsets[m],
+                    &keys,
+                    spatial.as_deref(),
+                );
+                states.extend_from_slice(token_states);
+                mask.extend_from_slice(token_mask);
                 frames.push(pose);
                 types.push(Anchors::type_row(focal.kind).unwrap_or(0));
                 modes.push(sequence.mode);

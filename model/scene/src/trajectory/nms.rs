@@ -2,6 +2,8 @@
 //! end point lies within `distance` of it, repeat. When every remaining mode is suppressed
 //! before enough are taken, the best-scoring suppressed ones fill the rest, as MTR's
 //! `batch_nms` does, so a caller always gets `count` trajectories when there are that many.
+//! End points of joint modes are the agents' end points side by side (`[xa, ya, xb, yb]`): two
+//! joint modes are then near when their agents' end points are, taken together.
 
 /// One kept mode.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -13,7 +15,12 @@ pub struct Selected {
 }
 
 /// Keeps `count` of the modes whose end points and scores are given, best first.
-pub fn nms(end_points: &[[f32; 2]], scores: &[f32], distance: f32, count: usize) -> Vec<Selected> {
+pub fn nms<const D: usize>(
+    end_points: &[[f32; D]],
+    scores: &[f32],
+    distance: f32,
+    count: usize,
+) -> Vec<Selected> {
     let n = end_points.len().min(scores.len());
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
@@ -29,10 +36,14 @@ pub fn nms(end_points: &[[f32; 2]], scores: &[f32], distance: f32, count: usize)
             .or_else(|| order.iter().copied().find(|&m| !taken[m]));
         let Some(pick) = pick else { break };
         taken[pick] = true;
-        let [px, py] = end_points[pick];
+        let here = end_points[pick];
         for (m, flag) in suppressed.iter_mut().enumerate() {
-            let [x, y] = end_points[m];
-            if (x - px).powi(2) + (y - py).powi(2) < limit {
+            let squared: f32 = end_points[m]
+                .iter()
+                .zip(&here)
+                .map(|(a, b)| (a - b).powi(2))
+                .sum();
+            if squared < limit {
                 *flag = true;
             }
         }
@@ -80,5 +91,18 @@ mod tests {
         let modes: Vec<usize> = kept.iter().map(|s| s.mode).collect();
         assert_eq!(modes, vec![1, 2, 0]);
         assert_eq!(nms(&ends, &[0.2, 0.5, 0.3], 2.5, 6).len(), 3);
+    }
+
+    #[test]
+    fn joint_end_points_are_near_only_when_both_agents_are() {
+        // Modes 0 and 1 share the first agent's end but not the second's: both are kept.
+        let ends = [
+            [0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 9.0, 0.0],
+            [0.5, 0.0, 0.5, 0.0],
+        ];
+        let kept = nms(&ends, &[0.5, 0.3, 0.2], 2.5, 2);
+        let modes: Vec<usize> = kept.iter().map(|s| s.mode).collect();
+        assert_eq!(modes, vec![0, 1], "mode 2 is near mode 0 for both agents");
     }
 }

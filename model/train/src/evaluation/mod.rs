@@ -9,7 +9,8 @@ pub mod predict;
 pub mod render;
 
 pub use predict::{
-    Decoding, ObjectPrediction, ScenarioPrediction, predict_scenarios, to_submission,
+    Decoding, JointFuture, ObjectPrediction, ScenarioPrediction, predict_scenarios,
+    to_joint_submission, to_submission,
 };
 
 /// An evaluation that could not run.

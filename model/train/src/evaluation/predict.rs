@@ -14,7 +14,7 @@ use amp_scene::{
 };
 use amp_womd::{
     pb, scenario_to_scene,
-    submission::{motion_submission, sample_trajectory},
+    submission::{interaction_submission, motion_submission, sample_trajectory},
 };
 
 /// Trajectories returned per object, as the challenge scores.
@@ -32,6 +32,9 @@ pub struct ObjectPrediction {
     pub independent: Vec<(f32, Vec<[f32; 2]>)>,
 }
 
+/// One joint future of a scenario's pair: (probability, each agent's 10 Hz positions).
+pub type JointFuture = (f32, [Vec<[f32; 2]>; 2]);
+
 /// One scenario's predictions.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScenarioPrediction {
@@ -39,6 +42,9 @@ pub struct ScenarioPrediction {
     pub scenario_id: String,
     /// Per track to predict, in `tracks_to_predict` order.
     pub objects: Vec<ObjectPrediction>,
+    /// With [`Decoding::joint_rollout`] and two or more tracks to predict: the joint rollout's
+    /// futures of the first two, best first (their ids are `objects[0]` and `objects[1]`).
+    pub joint: Vec<JointFuture>,
 }
 
 /// How scenarios are decoded.
@@ -48,6 +54,9 @@ pub struct Decoding {
     pub batch: usize,
     /// Goal modes decoded per focal agent (`usize::MAX`: all).
     pub decode_modes: usize,
+    /// Joint modes of the first two tracks to predict decoded as a joint rollout (their tokens
+    /// attending to each other), of which [`TRAJECTORIES`] are kept; `None`: no joint rollout.
+    pub joint_rollout: Option<usize>,
 }
 
 /// Predicts every track to predict of `scenarios`; `progress` is told how many scenarios are
@@ -100,6 +109,19 @@ pub fn predict_scenarios(
             })
             .collect();
         let mut states: Vec<SceneState> = admitted.into_iter().map(|(s, _)| s).collect();
+        let marginal = states.len();
+        let nms_distance = config.nms_distance as f32;
+        // Each scene's joint rollout after the marginal states, where asked for and possible.
+        let mut joint_of = vec![None; marginal];
+        if let Some(decode) = decoding.joint_rollout {
+            for (s, (_, _, ids)) in scenes.iter().enumerate() {
+                if ids.len() >= 2 {
+                    joint_of[s] = Some(states.len());
+                    let joint = states[s].joint_rollout([0, 1], decode, nms_distance);
+                    states.push(joint);
+                }
+            }
+        }
         loop {
             let mut active: Vec<&mut SceneState> =
                 states.iter_mut().filter(|s| !s.is_finished()).collect();
@@ -108,8 +130,10 @@ pub fn predict_scenarios(
             }
             engine.step(&mut active)?;
         }
-        for (((id, _, ids), state), scores) in scenes.iter().zip(&states).zip(&first_scores) {
-            let fused = state.finish(TRAJECTORIES, config.nms_distance as f32);
+        for (s, (((id, _, ids), state), scores)) in
+            scenes.iter().zip(&states).zip(&first_scores).enumerate()
+        {
+            let fused = state.finish(TRAJECTORIES, nms_distance);
             let objects = ids
                 .iter()
                 .enumerate()
@@ -120,12 +144,23 @@ pub fn predict_scenarios(
                         .iter()
                         .map(|t| (t.probability, positions(&t.states)))
                         .collect(),
-                    independent: independent(state, a, &scores[a], config.nms_distance as f32),
+                    independent: independent(state, a, &scores[a], nms_distance),
                 })
                 .collect();
+            let joint = joint_of[s].map_or_else(Vec::new, |j| {
+                states[j]
+                    .finish_joint(TRAJECTORIES, nms_distance)
+                    .into_iter()
+                    .map(|f| {
+                        let [a, b] = &f.agents;
+                        (f.probability, [positions(&a.states), positions(&b.states)])
+                    })
+                    .collect()
+            });
             out.push(ScenarioPrediction {
                 scenario_id: id.clone(),
                 objects,
+                joint,
             });
         }
         progress(out.len());
@@ -197,4 +232,35 @@ pub fn to_submission(
         })
         .collect();
     motion_submission(method, entries)
+}
+
+/// The joint rollouts of `predictions` as an interaction submission (scenarios without one
+/// have no joint prediction).
+pub fn to_joint_submission(
+    predictions: &[ScenarioPrediction],
+    method: &str,
+) -> pb::MotionChallengeSubmission {
+    let entries = predictions
+        .iter()
+        .filter(|p| !p.joint.is_empty() && p.objects.len() >= 2)
+        .map(|scenario| {
+            let modes = scenario
+                .joint
+                .iter()
+                .map(|(probability, paths)| pb::ScoredJointTrajectory {
+                    trajectories: paths
+                        .iter()
+                        .zip(&scenario.objects)
+                        .map(|(states, object)| pb::ObjectTrajectory {
+                            object_id: Some(object.object_id),
+                            trajectory: sample_trajectory(states),
+                        })
+                        .collect(),
+                    confidence: Some(*probability),
+                })
+                .collect();
+            (scenario.scenario_id.clone(), modes)
+        })
+        .collect();
+    interaction_submission(method, entries)
 }

@@ -5,7 +5,10 @@
 use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
 
 use amp_network::weights;
-use amp_train::evaluation::{Decoding, predict_scenarios, render::render_svg, to_submission};
+use amp_train::evaluation::{
+    Decoding, predict::TRAJECTORIES, predict_scenarios, render::render_svg, to_joint_submission,
+    to_submission,
+};
 use amp_womd::{
     baseline::Baseline,
     joint::{JointRule, joint_of_marginal},
@@ -48,10 +51,14 @@ pub(crate) struct Args {
     render: Vec<String>,
     /// Score as the interaction challenge: each scenario's tracks to predict are its
     /// interacting pair, and every submission (the model's and the baselines') becomes joint,
-    /// the most likely products of the pair's own modes.
+    /// the most likely products of the pair's own modes; the model's joint rollout (the pair's
+    /// tokens attending to each other) is scored too, as `amp_joint_rollout`.
     #[arg(long)]
     joint: bool,
 }
+
+/// Joint modes a joint rollout decodes per returned joint future.
+const JOINT_ROLLOUT_PER_RETURNED: usize = 3;
 
 impl Args {
     /// `submission` as it is scored: itself, or with `--joint` its joint combination by
@@ -119,6 +126,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             Decoding {
                 batch: args.batch,
                 decode_modes: args.decode_modes.unwrap_or(usize::MAX),
+                joint_rollout: args
+                    .joint
+                    .then_some(JOINT_ROLLOUT_PER_RETURNED * TRAJECTORIES),
             },
             &mut |done| {
                 let _ = write!(std::io::stderr(), "\rtau {tau}: {done}/{total} scenarios ");
@@ -151,6 +161,14 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 "amp_independent".into(),
                 compute_metrics(&config, &scenarios, &independent)?,
             );
+            if args.joint {
+                let rollout = to_joint_submission(&predictions, "amp_joint_rollout");
+                write_submission(&args.out.join("amp_joint_rollout.binproto"), &rollout)?;
+                reports.insert(
+                    "amp_joint_rollout".into(),
+                    compute_metrics(&config, &scenarios, &rollout)?,
+                );
+            }
             first_predictions = Some(predictions);
         }
     }
@@ -170,10 +188,16 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         );
     }
     let own = format!("amp_tau{own_tau}");
-    let columns: Vec<(&str, &MetricsReport)> = [own.as_str(), "amp_independent", "ctr6", "cv_x6"]
-        .iter()
-        .filter_map(|name| reports.get(*name).map(|r| (*name, r)))
-        .collect();
+    let columns: Vec<(&str, &MetricsReport)> = [
+        own.as_str(),
+        "amp_joint_rollout",
+        "amp_independent",
+        "ctr6",
+        "cv_x6",
+    ]
+    .iter()
+    .filter_map(|name| reports.get(*name).map(|r| (*name, r)))
+    .collect();
     println!("{} scenarios scored\n", scenarios.len());
     print!("{}", comparison_table(&columns));
     println!("\nmean over types at 8 s:");

@@ -1,0 +1,150 @@
+//! Joint rollouts of a pair through the engine, with random weights: the joint modes start from
+//! the pair's own first chunks, the two agents then see each other, a batch (split between the
+//! cores) decodes them as alone, and the joint futures are distinct and scored.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use amp_network::engine::{DecodeRequest, Engine, SceneState, StepOutput};
+use amp_scene::{config::AmpConfig, tokens::SceneTokens};
+use amp_test_kit::scenes::tokens_of;
+use common::{network, real_scenes};
+
+mod common;
+
+const HORIZON: usize = 6;
+
+fn run_to_end(engine: &Engine<'_>, states: &mut [SceneState]) {
+    while states.iter().any(|s| !s.is_finished()) {
+        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
+        engine.step(&mut refs).unwrap();
+    }
+}
+
+fn admit(
+    engine: &Engine<'_>,
+    tokens: &[&SceneTokens],
+    modes: usize,
+) -> Vec<(SceneState, StepOutput)> {
+    let requests: Vec<DecodeRequest<'_>> = tokens
+        .iter()
+        .map(|t| DecodeRequest::new(t, HORIZON).with_decode_modes(modes))
+        .collect();
+    engine.prefill(&requests).unwrap()
+}
+
+#[test]
+fn joint_modes_start_from_the_pairs_own_chunks_then_see_each_other() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 31);
+    let engine = Engine::new(&net, device);
+    let scene = real_scenes(3)
+        .into_iter()
+        .find(|s| s.focal.len() >= 2)
+        .expect("a real scene with two focal agents");
+    let tokens = tokens_of(&scene, &config);
+    let nms = config.nms_distance as f32;
+    let (marginal, first) = admit(&engine, &[&tokens], 8).remove(0);
+    let pair = [1, 0];
+    let joint = marginal.joint_rollout(pair, 5, nms);
+    assert_eq!(joint.sequences(), 10, "5 joint modes of 2 agents");
+
+    let mut states = vec![marginal, joint];
+    run_to_end(&engine, &mut states);
+    let [marginal, joint] = <[SceneState; 2]>::try_from(states).unwrap();
+    let futures = joint.finish_joint(3, nms);
+    assert_eq!(futures.len(), 3);
+    let total: f32 = futures.iter().map(|f| f.probability).sum();
+    assert!((total - 1.0).abs() < 1e-5, "{total}");
+    assert!(
+        futures
+            .windows(2)
+            .all(|w| w[0].probability >= w[1].probability)
+    );
+    let steps = config.steps_per_token;
+    let mut moved = 0.0f64;
+    for future in &futures {
+        for (k, trajectory) in future.agents.iter().enumerate() {
+            assert_eq!(trajectory.states.len(), HORIZON * steps);
+            let agent = pair[k];
+            // Chunk 0 is the agent's own first chunk of that mode, as prefill decoded it.
+            let own = first.agents[agent]
+                .iter()
+                .find(|m| m.mode == trajectory.mode)
+                .unwrap();
+            assert_eq!(trajectory.states[..steps], own.states[..]);
+            // Later chunks attend to the partner: they differ from the marginal decode.
+            let marginal_states = &marginal
+                .finish(8, 0.0)
+                .swap_remove(agent)
+                .trajectories
+                .into_iter()
+                .find(|t| t.mode == trajectory.mode)
+                .unwrap()
+                .states;
+            for (p, q) in trajectory.states.iter().zip(marginal_states).skip(steps) {
+                moved = moved.max((p.x - q.x).abs().max((p.y - q.y).abs()));
+            }
+        }
+    }
+    assert!(moved > 1e-3, "the pair's tokens see each other: {moved} m");
+    let picks: Vec<[usize; 2]> = futures
+        .iter()
+        .map(|f| [f.agents[0].mode, f.agents[1].mode])
+        .collect();
+    for (i, a) in picks.iter().enumerate() {
+        assert!(
+            !picks[i + 1..].contains(a),
+            "distinct joint modes: {picks:?}"
+        );
+    }
+}
+
+#[test]
+fn a_joint_rollout_decodes_the_same_alone_and_in_a_batch_split_between_the_cores() {
+    use amp_scene::synthetic::{SceneSize, womd_like_scene};
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 32);
+    let engine = Engine::new(&net, device);
+    let nms = config.nms_distance as f32;
+    let scenes: Vec<_> = (0..5)
+        .map(|seed| {
+            womd_like_scene(
+                seed,
+                SceneSize {
+                    focal: 8,
+                    others: 10,
+                    polylines: 30,
+                },
+            )
+        })
+        .collect();
+    let tokens: Vec<SceneTokens> = scenes.iter().map(|s| tokens_of(s, &config)).collect();
+    let refs: Vec<&SceneTokens> = tokens.iter().collect();
+
+    let (alone, _) = admit(&engine, &refs[2..3], config.modes).remove(0);
+    let mut states = vec![alone.joint_rollout([2, 5], 7, nms)];
+    run_to_end(&engine, &mut states);
+    let reference = states[0].finish_joint(6, nms);
+
+    // The joint scene between four marginal scenes of 8 x 16 sequences: 512 + 14 sequences a
+    // step, cut for the two cores in the middle, inside the joint scene's 7 pairs.
+    let mut batch: Vec<SceneState> = admit(&engine, &refs, config.modes)
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect();
+    let joint = batch[2].joint_rollout([2, 5], 7, nms);
+    batch[2] = joint;
+    run_to_end(&engine, &mut batch);
+    let batched = batch[2].finish_joint(6, nms);
+    assert_eq!(batched.len(), reference.len());
+    for (a, b) in batched.iter().zip(&reference) {
+        assert!((a.probability - b.probability).abs() < 1e-6);
+        for (x, y) in a.agents.iter().zip(&b.agents) {
+            assert_eq!(x.mode, y.mode);
+            for (p, q) in x.states.iter().zip(&y.states) {
+                let d = (p.x - q.x).abs().max((p.y - q.y).abs());
+                assert!(d < 1e-5, "{d} m apart in the batch");
+            }
+        }
+    }
+}
