@@ -1,10 +1,10 @@
 //! Engine outputs as `amp.v1` messages.
 
-use amp_network::engine::{AgentTrajectories, ModeStep, StepOutput, Trajectory};
+use amp_network::engine::{AgentTrajectories, JointTrajectory, ModeStep, StepOutput, Trajectory};
 use amp_proto::amp::v1 as pb;
 
 use crate::scheduler::Timing;
-use amp_scene::{PredictOptions, StepModes, tokens::Pose, trajectory::best_products};
+use amp_scene::{PredictOptions, StepModes, tokens::Pose};
 
 fn pose(p: &Pose) -> pb::Pose {
     pb::Pose {
@@ -14,8 +14,8 @@ fn pose(p: &Pose) -> pb::Pose {
     }
 }
 
-/// One decoded step: every agent's modes (all, or the `num_trajectories` most likely; always
-/// all for the agents of a joint pair, whose joint futures may combine any of them).
+/// One decoded step: every agent's modes (all, or the `num_trajectories` most likely) and every
+/// joint mode of the pair.
 pub fn step_event(
     step: &StepOutput,
     agent_ids: &[i32],
@@ -26,25 +26,25 @@ pub fn step_event(
         .agents
         .iter()
         .zip(agent_ids)
-        .enumerate()
-        .map(|(position, (modes, &agent_id))| {
+        .map(|(modes, &agent_id)| {
             let mut modes: Vec<&ModeStep> = modes.iter().collect();
-            let in_pair = options.joint.is_some_and(|pair| pair.contains(&position));
-            if options.step_modes == StepModes::Top && !in_pair {
+            if options.step_modes == StepModes::Top {
                 modes.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.mode.cmp(&b.mode)));
                 modes.truncate(options.num_trajectories);
             }
             pb::AgentStep {
                 agent_id,
-                modes: modes
-                    .into_iter()
-                    .map(|m| pb::ModeStep {
-                        mode: m.mode as u32,
-                        score: m.score,
-                        states: m.states.iter().map(pose).collect(),
-                    })
-                    .collect(),
+                modes: modes.into_iter().map(mode_step).collect(),
             }
+        })
+        .collect();
+    let joint = step
+        .joint
+        .iter()
+        .map(|j| pb::JointModeStep {
+            joint_mode: j.joint_mode as u32,
+            score: j.score,
+            agents: j.agents.iter().map(mode_step).collect(),
         })
         .collect();
     pb::StepEvent {
@@ -52,6 +52,15 @@ pub fn step_event(
         t_start: step.chunk as f32 * seconds_per_token,
         t_end: (step.chunk + 1) as f32 * seconds_per_token,
         agents,
+        joint,
+    }
+}
+
+fn mode_step(m: &ModeStep) -> pb::ModeStep {
+    pb::ModeStep {
+        mode: m.mode as u32,
+        score: m.score,
+        states: m.states.iter().map(pose).collect(),
     }
 }
 
@@ -67,6 +76,7 @@ fn trajectory(t: &Trajectory) -> pb::Trajectory {
 pub fn prediction(
     scene_id: &str,
     agents: &[AgentTrajectories],
+    joint: &[JointTrajectory],
     agent_ids: &[i32],
     options: &PredictOptions,
     timing: Timing,
@@ -83,7 +93,20 @@ pub fn prediction(
             .collect(),
         joint: options
             .joint
-            .map(|pair| joint(pair, agents, agent_ids, options.num_trajectories))
+            .map(|pair| pb::JointPrediction {
+                pair: Some(pb::AgentPair {
+                    first_agent_id: agent_ids[pair[0]],
+                    second_agent_id: agent_ids[pair[1]],
+                }),
+                trajectories: joint
+                    .iter()
+                    .map(|j| pb::JointTrajectory {
+                        probability: j.probability,
+                        agents: j.agents.iter().map(trajectory).collect(),
+                        joint_mode: j.joint_mode as u32,
+                    })
+                    .collect(),
+            })
             .into_iter()
             .collect(),
         timing: Some(pb::Timing {
@@ -92,45 +115,5 @@ pub fn prediction(
             decode_ms: timing.decode_ms,
             total_ms: timing.total_ms,
         }),
-    }
-}
-
-/// The `count` most likely joint futures of the focal agents at `pair`: pairs of their returned
-/// trajectories scored by the product of the trajectories' probabilities, renormalised.
-fn joint(
-    pair: [usize; 2],
-    agents: &[AgentTrajectories],
-    agent_ids: &[i32],
-    count: usize,
-) -> pb::JointPrediction {
-    let scores: Vec<Vec<f32>> = pair
-        .iter()
-        .map(|&a| {
-            agents[a]
-                .trajectories
-                .iter()
-                .map(|t| t.probability)
-                .collect()
-        })
-        .collect();
-    let scores: Vec<&[f32]> = scores.iter().map(Vec::as_slice).collect();
-    let products = best_products(&scores, count);
-    let total: f32 = products.iter().map(|p| p.score).sum();
-    pb::JointPrediction {
-        pair: Some(pb::AgentPair {
-            first_agent_id: agent_ids[pair[0]],
-            second_agent_id: agent_ids[pair[1]],
-        }),
-        trajectories: products
-            .iter()
-            .map(|p| pb::JointTrajectory {
-                probability: if total > 0.0 { p.score / total } else { 0.0 },
-                agents: pair
-                    .iter()
-                    .zip(&p.picks)
-                    .map(|(&a, &pick)| trajectory(&agents[a].trajectories[pick]))
-                    .collect(),
-            })
-            .collect(),
     }
 }

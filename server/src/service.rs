@@ -6,6 +6,7 @@ use std::{
     time::{Duration, Instant},
 };
 
+use amp_network::engine::JOINT_MODES_PER_RETURNED;
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
     PolylineChunking, PredictOptions, SceneError, SceneLimits, SceneMap,
@@ -124,12 +125,17 @@ impl Events {
                 &self.options,
                 self.seconds_per_token,
             )),
-            JobEvent::Done { agents, timing } => {
+            JobEvent::Done {
+                agents,
+                joint,
+                timing,
+            } => {
                 self.receiver.close();
                 self.outcome.finish("ok");
                 PredictEvent::Done(convert::prediction(
                     &self.scene_id,
                     &agents,
+                    &joint,
                     &self.agent_ids,
                     &self.options,
                     timing,
@@ -305,7 +311,7 @@ impl Service {
             tokens,
             options,
             decode_modes,
-            sequences: agent_ids.len() * decode_modes,
+            sequences: agent_ids.len() * decode_modes + 2 * joint_modes(&options),
             received,
             deadline,
             events,
@@ -325,7 +331,7 @@ impl Service {
     }
 
     /// The goal modes a request decodes: what it asks for, within the server's cap, or the
-    /// server's default.
+    /// server's default (a joint rollout's joint modes come on top: [`joint_modes`]).
     fn decode_modes(&self, options: &PredictOptions) -> Result<usize, ServeError> {
         let modes = options.decode_modes.unwrap_or(self.decode_modes.default);
         if modes > self.decode_modes.max {
@@ -460,4 +466,12 @@ impl Service {
     pub fn join(&self) {
         self.scheduler.join();
     }
+}
+
+/// Joint modes a request's joint rollout decodes (0 without a pair): the final joint NMS keeps
+/// `num_trajectories` of them.
+pub(crate) fn joint_modes(options: &PredictOptions) -> usize {
+    options
+        .joint
+        .map_or(0, |_| JOINT_MODES_PER_RETURNED * options.num_trajectories)
 }

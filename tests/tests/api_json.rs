@@ -104,12 +104,18 @@ fn output_uses_lower_camel_case_and_enum_names() {
                 agent_id: 7,
                 modes: vec![],
             }],
+            joint: vec![pb::JointModeStep {
+                joint_mode: 3,
+                score: 0.25,
+                agents: vec![],
+            }],
         })),
     };
     let value = serde_json::to_value(&event).unwrap();
     assert_eq!(value["step"]["tokenIndex"], 2);
     assert_eq!(value["step"]["tStart"], 1.0);
     assert_eq!(value["step"]["agents"][0]["agentId"], 7);
+    assert_eq!(value["step"]["joint"][0]["jointMode"], 3);
     let options = serde_json::to_value(pb::PredictOptions {
         step_modes: pb::StepModes::Top as i32,
         ..Default::default()

@@ -1,7 +1,7 @@
 //! Joint prediction of a pair through a real server: gRPC and HTTP, unary and stream, give the
-//! same joint futures; each is a pair of the agents' own returned trajectories ranked by the
-//! product of their probabilities; the stream carries every decoded mode of the pair; a bad pair
-//! gets an error naming its field.
+//! same joint futures; the stream carries every joint mode's steps, which add up to the
+//! returned joint futures; asking for a pair changes no marginal trajectory; a bad pair gets an
+//! error naming its field.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -26,52 +26,34 @@ fn joint_request() -> (pb::PredictRequest, [i32; 2]) {
     (req, pair)
 }
 
-/// The joint answer is the best products of the pair's returned trajectories.
-fn assert_joint_of_marginals(prediction: &pb::Prediction, pair: [i32; 2]) {
+/// The joint answer: 4 scored joint futures of the pair, distinct joint modes, best first.
+fn assert_joint(prediction: &pb::Prediction, pair: [i32; 2]) {
     assert_eq!(prediction.joint.len(), 1);
     let joint = &prediction.joint[0];
     let asked = joint.pair.unwrap();
     assert_eq!([asked.first_agent_id, asked.second_agent_id], pair);
-    let marginal = |id: i32| -> &[pb::Trajectory] {
-        &prediction
-            .agents
-            .iter()
-            .find(|a| a.agent_id == id)
-            .unwrap()
-            .trajectories
-    };
-    let (first, second) = (marginal(pair[0]), marginal(pair[1]));
-    let mut products: Vec<(f32, u32, u32)> = first
-        .iter()
-        .flat_map(|a| {
-            second
-                .iter()
-                .map(|b| (a.probability * b.probability, a.mode, b.mode))
-        })
-        .collect();
-    products.sort_by(|x, y| y.0.total_cmp(&x.0));
-    products.truncate(4);
-    let total: f32 = products.iter().map(|p| p.0).sum();
     assert_eq!(
         joint.trajectories.len(),
         4,
         "num_trajectories joint futures"
     );
-    let probabilities: f32 = joint.trajectories.iter().map(|t| t.probability).sum();
-    assert!((probabilities - 1.0).abs() < 1e-5, "{probabilities}");
-    for (t, (score, a, b)) in joint.trajectories.iter().zip(&products) {
+    let total: f32 = joint.trajectories.iter().map(|t| t.probability).sum();
+    assert!((total - 1.0).abs() < 1e-5, "{total}");
+    assert!(
+        joint
+            .trajectories
+            .windows(2)
+            .all(|w| w[0].probability >= w[1].probability)
+    );
+    let mut modes: Vec<u32> = joint.trajectories.iter().map(|t| t.joint_mode).collect();
+    modes.dedup();
+    assert_eq!(modes.len(), 4, "distinct joint modes");
+    for t in &joint.trajectories {
         assert_eq!(t.agents.len(), 2);
-        assert_eq!([t.agents[0].mode, t.agents[1].mode], [*a, *b]);
-        assert!((t.probability - score / total).abs() < 1e-5);
-        // Each agent's part is that agent's own returned trajectory, states and all.
-        for (part, own) in t.agents.iter().zip([first, second]) {
-            assert!(
-                own.contains(part),
-                "mode {} is one of the agent's",
-                part.mode
-            );
-        }
-        assert_eq!(t.agents[0].states.len(), 15, "3 tokens of 5 states");
+        assert!(
+            t.agents.iter().all(|a| a.states.len() == 15),
+            "3 tokens of 5 states"
+        );
     }
 }
 
@@ -83,38 +65,43 @@ async fn a_joint_pair_comes_back_the_same_from_every_protocol() {
     let (req, pair) = joint_request();
 
     let unary = client.predict(req.clone()).await.unwrap().into_inner();
-    assert_joint_of_marginals(&unary, pair);
+    assert_joint(&unary, pair);
 
+    // The stream: every step carries the 12 decoded joint modes (3 per returned future).
     let mut stream = client
         .predict_stream(req.clone())
         .await
         .unwrap()
         .into_inner();
-    let (mut steps, mut last) = (0, None);
+    let (mut steps, mut last) = (Vec::new(), None);
     while let Some(item) = stream.message().await.unwrap() {
         match item.event.unwrap() {
             Event::Step(step) => {
-                steps += 1;
-                for agent in &step.agents {
-                    let expected = if pair.contains(&agent.agent_id) {
-                        10
-                    } else {
-                        4
-                    };
-                    assert_eq!(
-                        agent.modes.len(),
-                        expected,
-                        "agent {}: the pair streams every decoded mode, the rest the top 4",
-                        agent.agent_id
-                    );
-                }
+                assert_eq!(step.joint.len(), 12);
+                assert!(step.agents.iter().all(|a| a.modes.len() == 4), "top 4 each");
+                steps.push(step);
             }
             Event::Prediction(p) => last = Some(p),
         }
     }
-    assert_eq!(steps, 3);
+    assert_eq!(steps.len(), 3);
     let streamed = last.unwrap();
     assert_eq!(streamed.joint, unary.joint);
+    // Each returned joint future is its joint mode's streamed steps, end to end.
+    for future in &streamed.joint[0].trajectories {
+        for (k, agent) in future.agents.iter().enumerate() {
+            let streamed_states: Vec<pb::Pose> = steps
+                .iter()
+                .flat_map(|s| {
+                    let mode = &s.joint[future.joint_mode as usize];
+                    assert_eq!(mode.joint_mode, future.joint_mode);
+                    assert_eq!(mode.agents[k].mode, agent.mode);
+                    mode.agents[k].states.clone()
+                })
+                .collect();
+            assert_eq!(streamed_states, agent.states);
+        }
+    }
 
     // HTTP JSON, the pair in lowerCamelCase, and SSE.
     let body = serde_json::to_value(&req).unwrap();

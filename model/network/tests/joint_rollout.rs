@@ -20,14 +20,25 @@ fn run_to_end(engine: &Engine<'_>, states: &mut [SceneState]) {
     }
 }
 
+/// Admits `tokens`, scene `joint` (if any) with a joint rollout of `pair` decoding `decode`.
 fn admit(
     engine: &Engine<'_>,
     tokens: &[&SceneTokens],
     modes: usize,
+    joint: Option<(usize, [usize; 2], usize)>,
 ) -> Vec<(SceneState, StepOutput)> {
     let requests: Vec<DecodeRequest<'_>> = tokens
         .iter()
-        .map(|t| DecodeRequest::new(t, HORIZON).with_decode_modes(modes))
+        .enumerate()
+        .map(|(s, t)| {
+            let request = DecodeRequest::new(t, HORIZON).with_decode_modes(modes);
+            match joint {
+                Some((scene, pair, decode)) if scene == s => {
+                    request.with_joint_rollout(pair, decode)
+                }
+                _ => request,
+            }
+        })
         .collect();
     engine.prefill(&requests).unwrap()
 }
@@ -43,15 +54,29 @@ fn joint_modes_start_from_the_pairs_own_chunks_then_see_each_other() {
         .expect("a real scene with two focal agents");
     let tokens = tokens_of(&scene, &config);
     let nms = config.nms_distance as f32;
-    let (marginal, first) = admit(&engine, &[&tokens], 8).remove(0);
     let pair = [1, 0];
-    let joint = marginal.joint_rollout(pair, 5, nms);
-    assert_eq!(joint.sequences(), 10, "5 joint modes of 2 agents");
-
-    let mut states = vec![marginal, joint];
+    let (marginal, _) = admit(&engine, &[&tokens], 8, None).remove(0);
+    let (state, first) = admit(&engine, &[&tokens], 8, Some((0, pair, 5))).remove(0);
+    assert_eq!(
+        state.sequences(),
+        marginal.sequences() + 10,
+        "5 joint modes of 2 agents after the marginal ones"
+    );
+    assert_eq!(first.joint.len(), 5);
+    for (k, step) in first.joint.iter().enumerate() {
+        assert_eq!(step.joint_mode, k);
+        assert!((step.score - step.agents[0].score * step.agents[1].score).abs() < 1e-9);
+    }
+    let mut states = vec![marginal, state];
     run_to_end(&engine, &mut states);
-    let [marginal, joint] = <[SceneState; 2]>::try_from(states).unwrap();
-    let futures = joint.finish_joint(3, nms);
+    let [marginal, state] = <[SceneState; 2]>::try_from(states).unwrap();
+    let nms_of_all = |s: &SceneState| s.finish(8, 0.0);
+    assert_eq!(
+        nms_of_all(&marginal),
+        nms_of_all(&state),
+        "a joint rollout changes no marginal trajectory"
+    );
+    let futures = state.finish_joint(3, nms);
     assert_eq!(futures.len(), 3);
     let total: f32 = futures.iter().map(|f| f.probability).sum();
     assert!((total - 1.0).abs() < 1e-5, "{total}");
@@ -73,8 +98,7 @@ fn joint_modes_start_from_the_pairs_own_chunks_then_see_each_other() {
                 .unwrap();
             assert_eq!(trajectory.states[..steps], own.states[..]);
             // Later chunks attend to the partner: they differ from the marginal decode.
-            let marginal_states = &marginal
-                .finish(8, 0.0)
+            let marginal_states = &nms_of_all(&marginal)
                 .swap_remove(agent)
                 .trajectories
                 .into_iter()
@@ -106,7 +130,7 @@ fn a_joint_rollout_decodes_the_same_alone_and_in_a_batch_split_between_the_cores
     let (net, device) = network(&config, 32);
     let engine = Engine::new(&net, device);
     let nms = config.nms_distance as f32;
-    let scenes: Vec<_> = (0..5)
+    let scenes: Vec<_> = (0..6)
         .map(|seed| {
             womd_like_scene(
                 seed,
@@ -121,19 +145,18 @@ fn a_joint_rollout_decodes_the_same_alone_and_in_a_batch_split_between_the_cores
     let tokens: Vec<SceneTokens> = scenes.iter().map(|s| tokens_of(s, &config)).collect();
     let refs: Vec<&SceneTokens> = tokens.iter().collect();
 
-    let (alone, _) = admit(&engine, &refs[2..3], config.modes).remove(0);
-    let mut states = vec![alone.joint_rollout([2, 5], 7, nms)];
+    let (alone, _) = admit(&engine, &refs[2..3], config.modes, Some((0, [2, 5], 7))).remove(0);
+    let mut states = vec![alone];
     run_to_end(&engine, &mut states);
     let reference = states[0].finish_joint(6, nms);
 
-    // The joint scene between four marginal scenes of 8 x 16 sequences: 512 + 14 sequences a
-    // step, cut for the two cores in the middle, inside the joint scene's 7 pairs.
-    let mut batch: Vec<SceneState> = admit(&engine, &refs, config.modes)
+    // Six scenes of 8 x 16 marginal sequences, the third with 7 joint pairs after its own: a
+    // step of 782 sequences cut for the two cores in the middle, which falls among the pairs
+    // (units 384..391 of 775).
+    let mut batch: Vec<SceneState> = admit(&engine, &refs, config.modes, Some((2, [2, 5], 7)))
         .into_iter()
         .map(|(s, _)| s)
         .collect();
-    let joint = batch[2].joint_rollout([2, 5], 7, nms);
-    batch[2] = joint;
     run_to_end(&engine, &mut batch);
     let batched = batch[2].finish_joint(6, nms);
     assert_eq!(batched.len(), reference.len());

@@ -16,7 +16,7 @@ use super::{
     queue::JobQueue,
     retirement::{Active, Outcome, retire, settle},
 };
-use crate::{error::ServeError, lifecycle::Lifecycle, observability};
+use crate::{error::ServeError, lifecycle::Lifecycle, observability, service::joint_modes};
 
 /// How long an idle thread waits for work before checking whether it should exit.
 const IDLE_POLL: Duration = Duration::from_millis(50);
@@ -93,11 +93,15 @@ fn answer(scene: &Scene, nms_distance: f32, now: Instant) {
     let agents = scene
         .state
         .finish(job.options.num_trajectories, nms_distance);
+    let joint = scene
+        .state
+        .finish_joint(job.options.num_trajectories, nms_distance);
     let ms = |from: Instant, to: Instant| to.duration_since(from).as_secs_f64() * 1000.0;
     let total_ms = ms(job.received, now);
     let queue_ms = ms(job.received, scene.admitted);
     job.send(JobEvent::Done {
         agents,
+        joint,
         timing: Timing {
             queue_ms,
             context_ms: scene.prefill_ms,
@@ -117,8 +121,12 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
     let requests: Vec<DecodeRequest<'_>> = jobs
         .iter()
         .map(|j| {
-            DecodeRequest::new(&j.tokens, j.options.horizon_tokens)
-                .with_decode_modes(j.decode_modes)
+            let request = DecodeRequest::new(&j.tokens, j.options.horizon_tokens)
+                .with_decode_modes(j.decode_modes);
+            match j.options.joint {
+                Some(pair) => request.with_joint_rollout(pair, joint_modes(&j.options)),
+                None => request,
+            }
         })
         .collect();
     match engine.prefill(&requests) {

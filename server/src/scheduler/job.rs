@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use amp_network::engine::{AgentTrajectories, StepOutput};
+use amp_network::engine::{AgentTrajectories, JointTrajectory, StepOutput};
 use amp_scene::{PredictOptions, tokens::SceneTokens};
 use tokio::sync::mpsc;
 
@@ -18,6 +18,8 @@ pub enum JobEvent {
     Done {
         /// Per focal agent, in the tokens' focal order.
         agents: Vec<AgentTrajectories>,
+        /// The joint rollout's kept joint futures (none without a pair).
+        joint: Vec<JointTrajectory>,
         /// Where the request's time went.
         timing: Timing,
     },

@@ -55,18 +55,34 @@ pub(super) fn plan(counts: &[usize], workers: usize) -> Vec<Vec<Piece>> {
     plan
 }
 
-/// [`plan`] for scenes of `counts[i]` sequences that must be cut only at multiples of
-/// `units[i]` (a joint rollout's pairs: 2). Piece ranges are in sequences.
-pub(super) fn plan_units(counts: &[usize], units: &[usize], workers: usize) -> Vec<Vec<Piece>> {
-    let whole: Vec<usize> = counts.iter().zip(units).map(|(c, u)| c / u).collect();
+/// [`plan`] for scenes made of runs of sequences, `runs[i]` the (sequences, unit) of scene
+/// `i`'s runs in order: a run is cut only at multiples of its unit (a joint rollout's pairs:
+/// 2). Piece ranges are sequences of the scene.
+pub(super) fn plan_runs(runs: &[Vec<(usize, usize)>], workers: usize) -> Vec<Vec<Piece>> {
+    // Each run a scene of whole units for `plan`, mapped back to its scene and offset.
+    let mut origin = Vec::new();
+    let mut whole = Vec::new();
+    for (scene, scene_runs) in runs.iter().enumerate() {
+        let mut offset = 0;
+        for &(count, unit) in scene_runs {
+            let unit = unit.max(1);
+            origin.push((scene, offset, unit));
+            whole.push(count / unit);
+            offset += count;
+        }
+    }
     plan(&whole, workers)
         .into_iter()
         .map(|pieces| {
             pieces
                 .into_iter()
-                .map(|p| Piece {
-                    sequences: p.sequences.start * units[p.scene]..p.sequences.end * units[p.scene],
-                    scene: p.scene,
+                .map(|p| {
+                    let (scene, offset, unit) = origin[p.scene];
+                    Piece {
+                        scene,
+                        sequences: offset + p.sequences.start * unit
+                            ..offset + p.sequences.end * unit,
+                    }
                 })
                 .collect()
         })
@@ -123,20 +139,19 @@ mod tests {
 
     #[test]
     fn pairs_are_never_cut_apart() {
-        let counts = [300, 260, 77];
-        let cut = plan_units(&counts, &[1, 2, 1], 2);
+        // Scene 1: 141 marginal sequences, then 60 joint pairs.
+        let runs = vec![vec![(300, 1)], vec![(141, 1), (120, 2)], vec![(77, 1)]];
+        let counts = [300, 261, 77];
+        let cut = plan_runs(&runs, 2);
         covers(&cut, &counts);
         for piece in cut.iter().flatten().filter(|p| p.scene == 1) {
-            assert!(
-                piece.sequences.start % 2 == 0 && piece.sequences.end % 2 == 0,
-                "{cut:?}"
-            );
+            for end in [piece.sequences.start, piece.sequences.end] {
+                assert!(end <= 141 || (end - 141) % 2 == 0, "{cut:?}");
+            }
         }
         assert!(cut.len() >= 2, "still split between the workers");
-        assert_eq!(
-            sizes(&plan_units(&counts, &[1, 1, 1], 2)),
-            sizes(&plan(&counts, 2))
-        );
+        let single: Vec<Vec<(usize, usize)>> = counts.iter().map(|&c| vec![(c, 1)]).collect();
+        assert_eq!(sizes(&plan_runs(&single, 2)), sizes(&plan(&counts, 2)));
     }
 
     #[test]

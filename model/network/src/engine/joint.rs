@@ -19,6 +19,8 @@ use amp_scene::{
 /// One joint future of the pair.
 #[derive(Clone, Debug, PartialEq)]
 pub struct JointTrajectory {
+    /// The joint mode it came from (as the steps' [`super::JointStep::joint_mode`]).
+    pub joint_mode: usize,
     /// The product of the two modes' first-token probabilities, renormalised over the
     /// returned joint futures.
     pub probability: f32,
@@ -26,21 +28,21 @@ pub struct JointTrajectory {
     pub agents: [Trajectory; 2],
 }
 
+/// Joint modes a joint rollout decodes per joint future it returns: the final joint NMS picks
+/// from three times as many (on the 420 interactive validation pairs, 18 decoded for 6 kept).
+pub const JOINT_MODES_PER_RETURNED: usize = 3;
+
 /// Joint modes considered at the first token per one decoded: the most likely products are
 /// thinned by joint NMS from this many.
 const CANDIDATES_PER_DECODED: usize = 8;
 
 impl SceneState {
-    /// A scene that decodes `decode` joint modes of focal agents `pair` (positions among the
-    /// focal agents) from this freshly admitted scene: the most likely products of the two
-    /// agents' decoded modes at the first token, thinned by joint NMS over their one-shot end
-    /// points (`distance` metres, the agents' end points taken together). Its sequences are the
-    /// joint modes' pairs, each agent's first chunk as decoded here.
-    ///
-    /// # Panics
-    /// Never for a scene fresh from [`super::Engine::prefill`] with two different focal
-    /// agents; the caller checks the pair against the scene.
-    pub fn joint_rollout(&self, pair: [usize; 2], decode: usize, distance: f32) -> SceneState {
+    /// Adds to this freshly admitted scene `decode` joint modes of focal agents `pair`
+    /// (positions among the focal agents, two different ones): the most likely products of the
+    /// two agents' decoded modes at the first token, thinned by joint NMS over their one-shot
+    /// end points (`distance` metres, the agents' end points taken together). They decode after
+    /// the marginal sequences, as pairs, each agent's first chunk as decoded already.
+    pub(super) fn add_joint_rollout(&mut self, pair: [usize; 2], decode: usize, distance: f32) {
         let agents = pair.map(|a| self.agent_sequences(a));
         let scores: Vec<Vec<f32>> = agents
             .iter()
@@ -63,32 +65,26 @@ impl SceneState {
             })
             .collect();
         let products: Vec<f32> = candidates.iter().map(|c| c.score).collect();
-        let mut sequences = Vec::with_capacity(2 * decode);
+        let mut joint = Vec::with_capacity(2 * decode);
+        let base = self.sequences.len();
         for kept in nms(&ends, &products, distance, decode) {
             let picks = &candidates[kept.mode].picks;
-            let first = sequences.len();
+            let first = base + joint.len();
             for (k, (&pick, own)) in picks.iter().zip(&agents).enumerate() {
-                sequences.push(Sequence {
+                joint.push(Sequence {
                     partner: Some(first + 1 - k),
                     ..own[pick].clone()
                 });
             }
         }
-        SceneState {
-            sequences,
-            ..self.clone()
-        }
+        self.sequences.extend(joint);
     }
 
-    /// The `count` best joint futures of a finished joint rollout, by joint NMS over the
-    /// pair's fused end points (`distance` metres, taken together) with the joint modes'
-    /// first-token scores.
+    /// The `count` best joint futures of a finished scene's joint rollout (none without one),
+    /// by joint NMS over the pair's fused end points (`distance` metres, taken together) with
+    /// the joint modes' first-token scores.
     pub fn finish_joint(&self, count: usize, distance: f32) -> Vec<JointTrajectory> {
-        let pairs: Vec<[&Sequence; 2]> = self
-            .sequences
-            .chunks_exact(2)
-            .map(|p| [&p[0], &p[1]])
-            .collect();
+        let pairs = self.joint_pairs();
         let last = |s: &Sequence| s.states.last().copied().unwrap_or(Pose::new(0.0, 0.0, 0.0));
         let ends: Vec<[f32; 4]> = pairs
             .iter()
@@ -108,6 +104,7 @@ impl SceneState {
                 };
                 let [a, b] = pairs[kept.mode];
                 JointTrajectory {
+                    joint_mode: kept.mode,
                     probability: kept.probability,
                     agents: [trajectory(a), trajectory(b)],
                 }

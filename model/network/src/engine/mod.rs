@@ -13,9 +13,8 @@
 //!   lists are only as long as the longest sequence so far.
 //! - [`SceneState::finish`] picks a finished scene's returned trajectories by NMS, with the
 //!   probabilities of the first future token's mode scores renormalised over the kept modes.
-//! - [`SceneState::joint_rollout`] turns an admitted scene into joint modes of a pair whose
-//!   tokens attend to each other at every step; [`SceneState::finish_joint`] picks its joint
-//!   futures.
+//! - [`DecodeRequest::with_joint_rollout`] also decodes joint modes of a pair whose tokens
+//!   attend to each other at every step; [`SceneState::finish_joint`] picks its joint futures.
 //!
 //! Scenes of different sizes and at different steps share one forward through index tables;
 //! nothing is padded to a common size, and a scene's outputs do not depend on its batch mates.
@@ -27,9 +26,9 @@ mod prefill;
 mod state;
 mod step;
 
-pub use joint::JointTrajectory;
+pub use joint::{JOINT_MODES_PER_RETURNED, JointTrajectory};
 pub use prefill::DecodeRequest;
-pub use state::{AgentTrajectories, ModeStep, SceneState, StepOutput, Trajectory};
+pub use state::{AgentTrajectories, JointStep, ModeStep, SceneState, StepOutput, Trajectory};
 
 /// The one error of the engine: a tensor that could not be read back from the device (a
 /// backend fault, never an input problem: inputs are validated before they reach the engine).

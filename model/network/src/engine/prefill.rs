@@ -35,6 +35,10 @@ pub struct DecodeRequest<'a> {
     /// (clamped to 1 ..= the model's modes). Sequences never see each other, so a kept mode's
     /// trajectory is the same whether or not the others are decoded.
     pub decode_modes: usize,
+    /// A joint rollout of two focal agents (positions among the focal agents) and how many
+    /// joint modes it decodes ([`SceneState::finish_joint`]); ignored unless the two are
+    /// different focal agents.
+    pub joint: Option<([usize; 2], usize)>,
 }
 
 impl<'a> DecodeRequest<'a> {
@@ -44,6 +48,15 @@ impl<'a> DecodeRequest<'a> {
             tokens,
             horizon,
             decode_modes: usize::MAX,
+            joint: None,
+        }
+    }
+
+    /// Also a joint rollout of `decode` joint modes of focal agents `pair`.
+    pub fn with_joint_rollout(self, pair: [usize; 2], decode: usize) -> Self {
+        Self {
+            joint: Some((pair, decode)),
+            ..self
         }
     }
 
@@ -214,7 +227,7 @@ impl Engine<'_> {
                 }
                 agent += 1;
             }
-            let state = SceneState {
+            let mut state = SceneState {
                 context: contexts[s].clone(),
                 focal: scene.focal.clone(),
                 observed: (0..scene.focal.len())
@@ -232,6 +245,12 @@ impl Engine<'_> {
                 sequences,
                 horizon,
             };
+            if let Some((pair, decode)) = request.joint
+                && pair[0] != pair[1]
+                && pair.iter().all(|&a| a < scene.focal.len())
+            {
+                state.add_joint_rollout(pair, decode, config.nms_distance as f32);
+            }
             let first = state.step_output(steps);
             results.push((state, first));
         }

@@ -53,6 +53,17 @@ pub(super) struct Sequence {
     pub score: f32,
 }
 
+impl Sequence {
+    /// Its states of chunk `chunk`.
+    fn mode_step(&self, chunk: usize, steps_per_token: usize) -> ModeStep {
+        ModeStep {
+            mode: self.mode,
+            score: self.score,
+            states: self.states[chunk * steps_per_token..].to_vec(),
+        }
+    }
+}
+
 /// Everything the engine knows of one scene in flight.
 #[derive(Clone, Debug)]
 pub struct SceneState {
@@ -61,8 +72,8 @@ pub struct SceneState {
     /// Per agent, the keys (local observed rows) of its valid observed tokens.
     pub(super) observed: Vec<Vec<Key>>,
     pub(super) cache: Vec<LayerCache>,
-    /// Agent-major, each agent's decoded modes in mode order; in a joint rollout, the joint
-    /// modes' pairs one after the other.
+    /// Agent-major, each agent's decoded modes in mode order; then, with a joint rollout, its
+    /// joint modes' pairs one after the other.
     pub(super) sequences: Vec<Sequence>,
     pub(super) horizon: usize,
 }
@@ -78,6 +89,17 @@ pub struct ModeStep {
     pub states: Vec<Pose>,
 }
 
+/// One joint mode of a joint rollout at one step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointStep {
+    /// Index of the joint mode, stable across the steps of one scene.
+    pub joint_mode: usize,
+    /// The product of its two modes' first-token probabilities.
+    pub score: f32,
+    /// The pair's steps, in the pair's order.
+    pub agents: [ModeStep; 2],
+}
+
 /// What one step produced for one scene.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepOutput {
@@ -85,6 +107,8 @@ pub struct StepOutput {
     pub chunk: usize,
     /// Per focal agent (request order), every mode in mode order.
     pub agents: Vec<Vec<ModeStep>>,
+    /// With a joint rollout, every joint mode in joint-mode order; else empty.
+    pub joint: Vec<JointStep>,
 }
 
 /// A returned trajectory.
@@ -144,25 +168,30 @@ impl SceneState {
     /// that is not decoded.
     pub fn long_prediction(&self, agent: usize, mode: usize, chunk: usize) -> Option<&[Pose]> {
         let sequence = self
-            .sequences
-            .iter()
-            .find(|s| s.agent == agent && s.mode == mode)?;
+            .agent_sequences(agent)
+            .into_iter()
+            .find(|s| s.mode == mode)?;
         sequence.long.get(chunk).map(Vec::as_slice)
     }
 
-    /// The sequences of focal agent `agent`, in scene order.
+    /// The (marginal) sequences of focal agent `agent`, in mode order.
     pub(super) fn agent_sequences(&self, agent: usize) -> Vec<&Sequence> {
-        self.sequences.iter().filter(|s| s.agent == agent).collect()
+        self.sequences
+            .iter()
+            .filter(|s| s.agent == agent && s.partner.is_none())
+            .collect()
     }
 
-    /// Sequences a step must keep together: 2 in a joint rollout (each pair attends to
-    /// itself), else 1.
-    pub(super) fn unit(&self) -> usize {
-        if self.sequences.iter().any(|s| s.partner.is_some()) {
-            2
-        } else {
-            1
-        }
+    /// The scene's sequences as runs a step may cut: (sequences, unit), a cut falling only at
+    /// multiples of the unit within its run. The marginal sequences cut anywhere; a joint
+    /// rollout's pairs attend to each other and stay together.
+    pub(super) fn runs(&self) -> [(usize, usize); 2] {
+        let joint = self
+            .sequences
+            .iter()
+            .filter(|s| s.partner.is_some())
+            .count();
+        [(self.sequences.len() - joint, 1), (joint, 2)]
     }
 
     /// The final trajectories: `count` per agent by NMS over the end points with the
@@ -205,15 +234,41 @@ impl SceneState {
             .map(|(a, _)| {
                 self.agent_sequences(a)
                     .iter()
-                    .map(|s| ModeStep {
-                        mode: s.mode,
-                        score: s.score,
-                        states: s.states[chunk * steps_per_token..].to_vec(),
-                    })
+                    .map(|s| s.mode_step(chunk, steps_per_token))
                     .collect()
             })
             .collect();
-        StepOutput { chunk, agents }
+        let joint = self
+            .joint_pairs()
+            .iter()
+            .enumerate()
+            .map(|(joint_mode, [a, b])| JointStep {
+                joint_mode,
+                score: a.score * b.score,
+                agents: [
+                    a.mode_step(chunk, steps_per_token),
+                    b.mode_step(chunk, steps_per_token),
+                ],
+            })
+            .collect();
+        StepOutput {
+            chunk,
+            agents,
+            joint,
+        }
+    }
+
+    /// A joint rollout's pairs, in joint-mode order.
+    pub(super) fn joint_pairs(&self) -> Vec<[&Sequence; 2]> {
+        let first = self
+            .sequences
+            .iter()
+            .position(|s| s.partner.is_some())
+            .unwrap_or(self.sequences.len());
+        self.sequences[first..]
+            .chunks_exact(2)
+            .map(|p| [&p[0], &p[1]])
+            .collect()
     }
 }
 

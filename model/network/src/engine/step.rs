@@ -58,9 +58,9 @@ impl Engine<'_> {
         if active.is_empty() {
             return Ok(Vec::new());
         }
-        let counts: Vec<usize> = active.iter().map(|&s| scenes[s].sequences.len()).collect();
-        let units: Vec<usize> = active.iter().map(|&s| scenes[s].unit()).collect();
-        let plan = chunks::plan_units(&counts, &units, rayon::current_num_threads());
+        let runs: Vec<Vec<(usize, usize)>> =
+            active.iter().map(|&s| scenes[s].runs().to_vec()).collect();
+        let plan = chunks::plan_runs(&runs, rayon::current_num_threads());
         let states: Vec<&SceneState> = active.iter().map(|&s| &*scenes[s]).collect();
         let decoded: Vec<Chunk> = plan
             .par_iter()

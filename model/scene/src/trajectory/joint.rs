@@ -1,7 +1,7 @@
 //! Joint modes of agents predicted independently: each joint mode picks one trajectory of
 //! every agent and is scored by the product of their probabilities (the agents treated as
-//! independent). The served joint answer and the joint baselines of `amp_womd` both rank with
-//! this.
+//! independent). The joint baselines of `amp_womd` rank with this, and the engine's joint
+//! rollout picks its candidate joint modes with it.
 
 /// One joint mode: the product of the picked trajectories' scores, and which trajectory of each
 /// agent it picks (`picks[a]` indexes agent `a`'s list).

@@ -92,8 +92,12 @@ pub fn predict_scenarios(
         let requests: Vec<DecodeRequest<'_>> = scenes
             .iter()
             .map(|s| {
-                DecodeRequest::new(&s.1, config.future_tokens)
-                    .with_decode_modes(decoding.decode_modes)
+                let request = DecodeRequest::new(&s.1, config.future_tokens)
+                    .with_decode_modes(decoding.decode_modes);
+                match decoding.joint_rollout {
+                    Some(decode) => request.with_joint_rollout([0, 1], decode),
+                    None => request,
+                }
             })
             .collect();
         let admitted = engine.prefill(&requests)?;
@@ -109,19 +113,7 @@ pub fn predict_scenarios(
             })
             .collect();
         let mut states: Vec<SceneState> = admitted.into_iter().map(|(s, _)| s).collect();
-        let marginal = states.len();
         let nms_distance = config.nms_distance as f32;
-        // Each scene's joint rollout after the marginal states, where asked for and possible.
-        let mut joint_of = vec![None; marginal];
-        if let Some(decode) = decoding.joint_rollout {
-            for (s, (_, _, ids)) in scenes.iter().enumerate() {
-                if ids.len() >= 2 {
-                    joint_of[s] = Some(states.len());
-                    let joint = states[s].joint_rollout([0, 1], decode, nms_distance);
-                    states.push(joint);
-                }
-            }
-        }
         loop {
             let mut active: Vec<&mut SceneState> =
                 states.iter_mut().filter(|s| !s.is_finished()).collect();
@@ -130,9 +122,7 @@ pub fn predict_scenarios(
             }
             engine.step(&mut active)?;
         }
-        for (s, (((id, _, ids), state), scores)) in
-            scenes.iter().zip(&states).zip(&first_scores).enumerate()
-        {
+        for (((id, _, ids), state), scores) in scenes.iter().zip(&states).zip(&first_scores) {
             let fused = state.finish(TRAJECTORIES, nms_distance);
             let objects = ids
                 .iter()
@@ -147,16 +137,14 @@ pub fn predict_scenarios(
                     independent: independent(state, a, &scores[a], nms_distance),
                 })
                 .collect();
-            let joint = joint_of[s].map_or_else(Vec::new, |j| {
-                states[j]
-                    .finish_joint(TRAJECTORIES, nms_distance)
-                    .into_iter()
-                    .map(|f| {
-                        let [a, b] = &f.agents;
-                        (f.probability, [positions(&a.states), positions(&b.states)])
-                    })
-                    .collect()
-            });
+            let joint = state
+                .finish_joint(TRAJECTORIES, nms_distance)
+                .into_iter()
+                .map(|f| {
+                    let [a, b] = &f.agents;
+                    (f.probability, [positions(&a.states), positions(&b.states)])
+                })
+                .collect();
             out.push(ScenarioPrediction {
                 scenario_id: id.clone(),
                 objects,

@@ -4,7 +4,7 @@
 
 use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
 
-use amp_network::weights;
+use amp_network::{engine::JOINT_MODES_PER_RETURNED, weights};
 use amp_train::evaluation::{
     Decoding, predict::TRAJECTORIES, predict_scenarios, render::render_svg, to_joint_submission,
     to_submission,
@@ -56,9 +56,6 @@ pub(crate) struct Args {
     #[arg(long)]
     joint: bool,
 }
-
-/// Joint modes a joint rollout decodes per returned joint future.
-const JOINT_ROLLOUT_PER_RETURNED: usize = 3;
 
 impl Args {
     /// `submission` as it is scored: itself, or with `--joint` its joint combination by
@@ -128,7 +125,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 decode_modes: args.decode_modes.unwrap_or(usize::MAX),
                 joint_rollout: args
                     .joint
-                    .then_some(JOINT_ROLLOUT_PER_RETURNED * TRAJECTORIES),
+                    .then_some(JOINT_MODES_PER_RETURNED * TRAJECTORIES),
             },
             &mut |done| {
                 let _ = write!(std::io::stderr(), "\rtau {tau}: {done}/{total} scenarios ");
