@@ -3,6 +3,7 @@
 
 use std::{net::SocketAddr, path::PathBuf, time::Duration};
 
+use amp_network::devices::DeviceChoice;
 use amp_scene::{MAX_FOCAL_AGENTS, MAX_TRAJECTORIES, config::AmpConfig};
 
 use crate::connections::ConnectionLimits;
@@ -15,15 +16,6 @@ const MAX_TIMEOUT_S: f64 = 86_400.0;
 
 /// The model the repository ships, trained here on SUMO data (see the README).
 pub const SHIPPED_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/weights/small.ampw");
-
-/// Which burn CPU device runs the model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum DeviceKind {
-    /// burn-flex: the faster of the two on this kind of machine.
-    Flex,
-    /// burn-ndarray (deprecated upstream; kept for comparison).
-    Ndarray,
-}
 
 /// Log line format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -63,9 +55,10 @@ pub struct ServerConfig {
     /// longer on the HTTP port [default: none: `/metrics` is on the HTTP port].
     #[arg(long, env = "AMP_ADMIN_ADDR")]
     pub admin_addr: Option<SocketAddr>,
-    /// CPU device of the model.
-    #[arg(long, env = "AMP_DEVICE", value_enum, default_value_t = DeviceKind::Flex)]
-    pub device: DeviceKind,
+    /// Device of the model: flex or ndarray (CPU), and wgpu or cuda in a build with
+    /// `--features wgpu` or `--features cuda`.
+    #[arg(long, env = "AMP_DEVICE", value_parser = DeviceChoice::parse, default_value = "flex")]
+    pub device: DeviceChoice,
     /// Requests that may wait for admission; beyond it requests are refused at once (429 /
     /// RESOURCE_EXHAUSTED).
     #[arg(long, env = "AMP_QUEUE_CAPACITY", default_value_t = 64)]
@@ -284,5 +277,27 @@ impl ServerConfig {
             body_timeout: Duration::from_secs_f64(self.body_timeout_s),
             keepalive: Duration::from_secs_f64(self.keepalive_s),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[test]
+    fn the_device_is_one_this_build_has() {
+        let config = ServerConfig::try_parse_from(["amp-server", "--device=ndarray"]).unwrap();
+        assert_eq!(config.device, DeviceChoice::Ndarray);
+        let default = ServerConfig::try_parse_from(["amp-server"]).unwrap();
+        assert_eq!(default.device, DeviceChoice::Flex);
+        let err = ServerConfig::try_parse_from(["amp-server", "--device=tpu"])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("unknown device \"tpu\"") && err.contains("--features cuda"),
+            "{err}"
+        );
     }
 }

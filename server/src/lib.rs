@@ -36,14 +36,14 @@ use std::{net::SocketAddr, sync::Arc, time::Duration};
 use amp_network::weights;
 use amp_proto::amp::v1::motion_predictor_server::MotionPredictorServer;
 use anyhow::Context;
-use burn::{module::Module, prelude::Device};
+use burn::module::Module;
 use tokio::{net::TcpListener, task::JoinHandle};
 use tower_layer::Layer;
 
 use api::admission::Admitted;
 use auth::Authenticated;
 use axum::response::IntoResponse;
-use config::{DeviceKind, ServerConfig};
+use config::ServerConfig;
 use connections::Protocols;
 use lifecycle::{Lifecycle, Phase};
 use observability::Protocol;
@@ -71,11 +71,7 @@ pub struct RunningServer {
 pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     // Before the model is loaded: loading runs on rayon's pool, which starts then.
     priority::lower_compute_pool(config.compute_nice);
-    let device = match config.device {
-        DeviceKind::Flex => Device::flex(),
-        #[allow(deprecated)]
-        DeviceKind::Ndarray => Device::ndarray(),
-    };
+    let device = config.device.device();
     let path = config.model_path();
     let network = weights::load(&path, &device)
         .with_context(|| format!("loading the model {}", path.display()))?;

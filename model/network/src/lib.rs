@@ -2,9 +2,10 @@
 //! encoder, the future decoder and the multi-modal detokenizer.
 //!
 //! Every module runs on any burn device; the tests hold it to `Device::flex()` and
-//! `Device::ndarray()` alike.
+//! `Device::ndarray()` alike, and with the `wgpu` feature to the wgpu device.
 //!
 //! - [`engine`]: the inference engine a batching scheduler drives one future token at a time.
+//! - [`devices`]: the devices a build offers, by name.
 //! - [`weights`]: weights files that carry their config, format version and checksum.
 //! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
 
@@ -14,6 +15,7 @@ mod block_tests;
 mod context_batch;
 mod decoder;
 mod detokenizer;
+pub mod devices;
 mod encoder;
 pub mod engine;
 pub mod flops;

@@ -10,6 +10,7 @@ use std::time::Instant;
 
 use amp_network::{
     AmpNetwork, Anchors,
+    devices::DeviceChoice,
     engine::{DecodeRequest, Engine, SceneState},
     flops::{SceneShape, scene_flops},
 };
@@ -122,12 +123,9 @@ struct Report {
 }
 
 fn device(name: &str) -> anyhow::Result<Device> {
-    match name {
-        "flex" => Ok(Device::flex()),
-        #[allow(deprecated)]
-        "ndarray" => Ok(Device::ndarray()),
-        other => bail!("unknown device {other:?}: expected flex or ndarray"),
-    }
+    Ok(DeviceChoice::parse(name)
+        .map_err(anyhow::Error::msg)?
+        .device())
 }
 
 /// Peak resident memory of this process so far (VmHWM), MiB.

@@ -4,7 +4,7 @@
 
 use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
 
-use amp_network::{engine::JOINT_MODES_PER_RETURNED, weights};
+use amp_network::{devices::DeviceChoice, engine::JOINT_MODES_PER_RETURNED, weights};
 use amp_train::evaluation::{
     Decoding, predict::TRAJECTORIES, predict_scenarios, render::render_svg, to_joint_submission,
     to_submission,
@@ -17,7 +17,6 @@ use amp_womd::{
     submission::write_submission,
 };
 use anyhow::Context;
-use burn::prelude::Device;
 use serde::Serialize;
 
 #[derive(Debug, clap::Args)]
@@ -55,6 +54,10 @@ pub(crate) struct Args {
     /// tokens attending to each other) is scored too, as `amp_joint_rollout`.
     #[arg(long)]
     joint: bool,
+    /// Device to run on: flex or ndarray (CPU), wgpu or cuda in a build with `--features wgpu`
+    /// or `--features cuda`.
+    #[arg(long, value_parser = DeviceChoice::parse, default_value = "flex")]
+    device: DeviceChoice,
 }
 
 impl Args {
@@ -96,7 +99,7 @@ fn summary(report: &MetricsReport) -> Summary {
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let device = Device::flex();
+    let device = args.device.device();
     let network = weights::load(&args.model, &device)?;
     let mut scenarios: Vec<_> = read_scenarios(&args.scenarios)?
         .into_iter()

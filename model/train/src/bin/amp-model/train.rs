@@ -6,14 +6,13 @@
 
 use std::{io::Write as _, path::PathBuf, time::Instant};
 
-use amp_network::{AmpNetwork, weights};
+use amp_network::{AmpNetwork, devices::DeviceChoice, weights};
 use amp_scene::config::AmpConfig;
 use amp_train::training::{
     TrainOptions, Trainer, TrainingSample, curve, fit_anchors, trainer::StepReport, training_sample,
 };
 use amp_womd::read_scenarios;
 use anyhow::{Context, bail};
-use burn::prelude::Device;
 use serde::Serialize;
 
 #[derive(Debug, clap::Args)]
@@ -57,6 +56,10 @@ pub(crate) struct Args {
     /// Continue the run checkpointed in `OUT/checkpoint`.
     #[arg(long)]
     resume: bool,
+    /// Device to run on: flex or ndarray (CPU), wgpu or cuda in a build with `--features wgpu`
+    /// or `--features cuda`.
+    #[arg(long, value_parser = DeviceChoice::parse, default_value = "flex")]
+    device: DeviceChoice,
 }
 
 #[derive(Serialize)]
@@ -124,7 +127,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         dropout_off_last: 1.min(args.epochs - 1),
         seed: args.seed,
     };
-    let device = Device::flex();
+    let device = args.device.device();
     let mut trainer = if args.resume {
         Trainer::resume(&checkpoint, options.clone(), &device.autodiff())
             .with_context(|| format!("resuming from {}", checkpoint.display()))?

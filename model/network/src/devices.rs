@@ -1,0 +1,93 @@
+//! The burn devices a build can run the model on, by the names the command lines take. The CPU
+//! devices are always there; the GPU ones only in builds with the `wgpu` or `cuda` feature
+//! (off by default, so the default build stays CPU-only and compiles no GPU stack). A weights
+//! file loads on any of them.
+
+use burn::prelude::Device;
+
+/// A device by kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeviceChoice {
+    /// burn-flex, the CPU device (the faster of the two here).
+    Flex,
+    /// burn-ndarray, the other CPU device (deprecated upstream; kept for comparison).
+    Ndarray,
+    /// burn's wgpu device (Vulkan, Metal or DX12; the adapter wgpu prefers, or
+    /// `CUBECL_WGPU_DEFAULT_DEVICE`).
+    #[cfg(feature = "wgpu")]
+    Wgpu,
+    /// burn's CUDA device 0.
+    #[cfg(feature = "cuda")]
+    Cuda,
+}
+
+impl DeviceChoice {
+    /// Every device this build has.
+    pub const ALL: &'static [Self] = &[
+        Self::Flex,
+        Self::Ndarray,
+        #[cfg(feature = "wgpu")]
+        Self::Wgpu,
+        #[cfg(feature = "cuda")]
+        Self::Cuda,
+    ];
+
+    /// Its name on a command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Flex => "flex",
+            Self::Ndarray => "ndarray",
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu => "wgpu",
+            #[cfg(feature = "cuda")]
+            Self::Cuda => "cuda",
+        }
+    }
+
+    /// The device named `name`, or an error that lists what this build offers and how to get
+    /// the GPU ones.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Self::ALL
+            .iter()
+            .copied()
+            .find(|d| d.name() == name)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Self::ALL.iter().map(|d| d.name()).collect();
+                format!(
+                    "unknown device {name:?}: this build has {} (wgpu and cuda need a build with \
+                     --features wgpu or --features cuda)",
+                    names.join(", ")
+                )
+            })
+    }
+
+    /// The burn device.
+    pub fn device(self) -> Device {
+        match self {
+            Self::Flex => Device::flex(),
+            #[allow(deprecated)]
+            Self::Ndarray => Device::ndarray(),
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
+            #[cfg(feature = "cuda")]
+            Self::Cuda => Device::cuda(0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_device_parses_by_its_name_and_others_are_refused_with_the_list() {
+        for &d in DeviceChoice::ALL {
+            assert_eq!(DeviceChoice::parse(d.name()), Ok(d));
+        }
+        let err = DeviceChoice::parse("tpu").unwrap_err();
+        assert!(
+            err.contains("\"tpu\"") && err.contains("flex, ndarray"),
+            "{err}"
+        );
+    }
+}

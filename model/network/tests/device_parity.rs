@@ -1,0 +1,74 @@
+//! Device parity with the `wgpu` feature: the same weights file, loaded on burn's wgpu device
+//! (in CI Mesa's lavapipe, a Vulkan driver that runs on the CPU), predicts what the flex CPU
+//! device predicts, to 1e-3 m. It shows the network, the engine and the weights file work on a
+//! GPU backend's kernels (shaders compiled by CubeCL); it says nothing of GPU speed, since
+//! lavapipe is a CPU emulation.
+
+#![cfg(feature = "wgpu")]
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use amp_network::{
+    engine::{DecodeRequest, Engine, SceneState},
+    weights,
+};
+use amp_scene::config::AmpConfig;
+use amp_test_kit::scenes::tokens_of;
+use burn::{prelude::*, tensor::DeviceKind};
+use common::{network, real_scenes};
+
+mod common;
+
+/// Every returned trajectory of a scene decoded to `horizon` on `device`: (probability, x, y).
+fn decode(net: &amp_network::AmpNetwork, device: &Device, horizon: usize) -> Vec<[f64; 3]> {
+    let scene = &real_scenes(2)[1];
+    let tokens = tokens_of(scene, net.config());
+    let engine = Engine::new(net, device.clone());
+    let request = DecodeRequest::new(&tokens, horizon)
+        .with_decode_modes(8)
+        .with_joint_rollout([0, 1], 4);
+    let (mut state, _) = engine.prefill(&[request]).unwrap().remove(0);
+    while !state.is_finished() {
+        engine.step(&mut [&mut state]).unwrap();
+    }
+    flatten(&state, net.config().nms_distance as f32)
+}
+
+fn flatten(state: &SceneState, nms: f32) -> Vec<[f64; 3]> {
+    let marginal = state
+        .finish(6, nms)
+        .into_iter()
+        .flat_map(|a| a.trajectories);
+    let joint = state
+        .finish_joint(3, nms)
+        .into_iter()
+        .flat_map(|j| j.agents);
+    marginal
+        .chain(joint)
+        .flat_map(|t| {
+            let p = f64::from(t.probability);
+            t.states.into_iter().map(move |s| [p, s.x, s.y])
+        })
+        .collect()
+}
+
+#[test]
+fn the_wgpu_device_predicts_what_the_cpu_predicts() {
+    let config = AmpConfig::tiny();
+    let (net, cpu) = network(&config, 41);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tiny.ampw");
+    weights::save(&net, &path).unwrap();
+    let gpu = Device::wgpu(DeviceKind::DefaultDevice);
+    let on_gpu = weights::load(&path, &gpu).unwrap();
+    assert_eq!(on_gpu.config(), net.config());
+
+    let expected = decode(&net, &cpu, 4);
+    let got = decode(&on_gpu, &gpu, 4);
+    assert_eq!(got.len(), expected.len());
+    let worst = got
+        .iter()
+        .zip(&expected)
+        .flat_map(|(g, e)| g.iter().zip(e).map(|(a, b)| (a - b).abs()))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-3, "wgpu and flex differ by {worst}");
+}
