@@ -45,9 +45,17 @@ fn assert_joint(prediction: &pb::Prediction, pair: [i32; 2]) {
             .windows(2)
             .all(|w| w[0].probability >= w[1].probability)
     );
-    let mut modes: Vec<u32> = joint.trajectories.iter().map(|t| t.joint_mode).collect();
-    modes.dedup();
-    assert_eq!(modes.len(), 4, "distinct joint modes");
+    let picks: Vec<(u32, u32)> = joint
+        .trajectories
+        .iter()
+        .map(|t| (t.agents[0].mode, t.agents[1].mode))
+        .collect();
+    for (i, pick) in picks.iter().enumerate() {
+        assert!(
+            !picks[i + 1..].contains(pick),
+            "distinct mode pairs: {picks:?}"
+        );
+    }
     for t in &joint.trajectories {
         assert_eq!(t.agents.len(), 2);
         assert!(

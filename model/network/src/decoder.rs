@@ -8,7 +8,7 @@
 //! - spatial self-attention among the focal agents at the same step, observed steps only (at
 //!   future steps each agent has many modes, and which mode meets which is undefined), except
 //!   in a joint rollout, whose joint modes define it: there the pair's two tokens of one joint
-//!   mode attend to each other at every step (`engine::SceneState::joint_rollout`).
+//!   mode attend to each other at every step (`engine::DecodeRequest::with_joint_rollout`).
 
 use burn::{
     nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig},

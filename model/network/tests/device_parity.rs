@@ -30,6 +30,10 @@ fn decode(net: &amp_network::AmpNetwork, device: &Device, horizon: usize) -> Vec
     while !state.is_finished() {
         engine.step(&mut [&mut state]).unwrap();
     }
+    assert!(
+        !state.finish_joint(3, 1.0).is_empty(),
+        "the scene has a pair: the joint path is compared too"
+    );
     flatten(&state, net.config().nms_distance as f32)
 }
 

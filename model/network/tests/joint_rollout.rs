@@ -125,6 +125,15 @@ fn joint_modes_start_from_the_pairs_own_chunks_then_see_each_other() {
 
 #[test]
 fn a_joint_rollout_decodes_the_same_alone_and_in_a_batch_split_between_the_cores() {
+    // Two workers, as on the CI machine: the cut below is worked out for two chunks.
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(alone_and_in_a_split_batch);
+}
+
+fn alone_and_in_a_split_batch() {
     use amp_scene::synthetic::{SceneSize, womd_like_scene};
     let config = AmpConfig::tiny();
     let (net, device) = network(&config, 32);

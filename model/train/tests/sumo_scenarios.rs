@@ -92,7 +92,12 @@ fn simulated_windows_are_womd_scenarios_and_reproducible() {
         let mut asked = [a, b];
         asked.sort_unstable();
         assert_eq!(tracks, asked);
-        assert!(!interaction.reason(scenario).is_empty());
+        let reason = interaction.reason(scenario);
+        let crossing = matches!(interaction, pairs::Interaction::Crossing { .. });
+        assert_eq!(reason.starts_with("paths cross"), crossing, "{reason}");
+        for id in &scenario.objects_of_interest {
+            assert!(reason.contains(&id.to_string()), "{reason} names {id}");
+        }
     }
 
     let again = simulate_network(&options("train"), 0).unwrap();

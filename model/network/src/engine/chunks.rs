@@ -20,9 +20,9 @@ pub(super) struct Piece {
     pub(super) sequences: Range<usize>,
 }
 
-/// Cuts scenes of `counts[i]` sequences into chunks of consecutive pieces: at least `workers`
-/// chunks when there are `MIN_SPLIT` sequences per worker, none over [`MAX_CHUNK`], sizes as
-/// even as whole sequences allow. Scenes with no sequence are left out.
+/// Cuts scenes of `counts[i]` sequences (or units of them, for [`plan_runs`]) into chunks of
+/// consecutive pieces: at least `workers` chunks when there are `MIN_SPLIT` per worker, none
+/// over [`MAX_CHUNK`], sizes as even as whole sequences allow. Scenes with none are left out.
 pub(super) fn plan(counts: &[usize], workers: usize) -> Vec<Vec<Piece>> {
     let total: usize = counts.iter().sum();
     if total == 0 {
@@ -66,6 +66,7 @@ pub(super) fn plan_runs(runs: &[Vec<(usize, usize)>], workers: usize) -> Vec<Vec
         let mut offset = 0;
         for &(count, unit) in scene_runs {
             let unit = unit.max(1);
+            debug_assert!(count.is_multiple_of(unit), "a run is whole units");
             origin.push((scene, offset, unit));
             whole.push(count / unit);
             offset += count;
@@ -139,19 +140,31 @@ mod tests {
 
     #[test]
     fn pairs_are_never_cut_apart() {
-        // Scene 1: 141 marginal sequences, then 60 joint pairs.
-        let runs = vec![vec![(300, 1)], vec![(141, 1), (120, 2)], vec![(77, 1)]];
-        let counts = [300, 261, 77];
+        // One marginal sequence, then 129 pairs: 130 units, cut for two workers at unit 65,
+        // inside the pairs. Planned per sequence, the cut would fall at 130, splitting the pair
+        // that starts at 129.
+        let runs = vec![vec![(1, 1), (258, 2)]];
         let cut = plan_runs(&runs, 2);
-        covers(&cut, &counts);
-        for piece in cut.iter().flatten().filter(|p| p.scene == 1) {
-            for end in [piece.sequences.start, piece.sequences.end] {
-                assert!(end <= 141 || (end - 141) % 2 == 0, "{cut:?}");
-            }
-        }
-        assert!(cut.len() >= 2, "still split between the workers");
-        let single: Vec<Vec<(usize, usize)>> = counts.iter().map(|&c| vec![(c, 1)]).collect();
-        assert_eq!(sizes(&plan_runs(&single, 2)), sizes(&plan(&counts, 2)));
+        covers(&cut, &[259]);
+        assert_eq!(cut.len(), 2, "split between the workers");
+        let boundary = cut[0].last().unwrap().sequences.end;
+        assert!(
+            boundary > 1 && (boundary - 1).is_multiple_of(2),
+            "cut at {boundary}: {cut:?}"
+        );
+        let per_sequence = plan(&[259], 2);
+        let avoided = per_sequence[0][0].sequences.end;
+        assert_eq!(
+            (avoided - 1) % 2,
+            1,
+            "per sequence, the cut at {avoided} splits a pair"
+        );
+        let single: Vec<Vec<(usize, usize)>> =
+            [300, 261, 77].iter().map(|&c| vec![(c, 1)]).collect();
+        assert_eq!(
+            sizes(&plan_runs(&single, 2)),
+            sizes(&plan(&[300, 261, 77], 2))
+        );
     }
 
     #[test]

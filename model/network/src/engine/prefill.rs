@@ -32,8 +32,9 @@ pub struct DecodeRequest<'a> {
     /// Chunks to decode (clamped to 1 ..= the model's future tokens).
     pub horizon: usize,
     /// Goal modes decoded per focal agent: the highest-scoring at the first future token
-    /// (clamped to 1 ..= the model's modes). Sequences never see each other, so a kept mode's
-    /// trajectory is the same whether or not the others are decoded.
+    /// (clamped to 1 ..= the model's modes). Marginal sequences never see each other, so a kept
+    /// mode's trajectory is the same whether or not the others are decoded (a joint rollout's
+    /// candidates are drawn from the decoded modes, so it does depend on them).
     pub decode_modes: usize,
     /// A joint rollout of two focal agents (positions among the focal agents) and how many
     /// joint modes it decodes ([`SceneState::finish_joint`]); ignored unless the two are
@@ -193,7 +194,12 @@ impl Engine<'_> {
             let context_rows = offsets[s]..offsets[s] + contexts[s].poses.len();
             let per_agent = request.modes_of(modes);
             let horizon = request.horizon.clamp(1, config.future_tokens);
-            let future_rows = scene.focal.len() * per_agent * horizon;
+            let joint = request.joint.filter(|(pair, _)| {
+                pair[0] != pair[1] && pair.iter().all(|&a| a < scene.focal.len())
+            });
+            // Room for every sequence's future rows, a joint rollout's at most 2 per joint mode.
+            let sequences = scene.focal.len() * per_agent + joint.map_or(0, |(_, d)| 2 * d);
+            let future_rows = sequences * horizon;
             let cache = out
                 .temporal
                 .iter()
@@ -245,10 +251,7 @@ impl Engine<'_> {
                 sequences,
                 horizon,
             };
-            if let Some((pair, decode)) = request.joint
-                && pair[0] != pair[1]
-                && pair.iter().all(|&a| a < scene.focal.len())
-            {
+            if let Some((pair, decode)) = joint {
                 state.add_joint_rollout(pair, decode, config.nms_distance as f32);
             }
             let first = state.step_output(steps);

@@ -145,7 +145,7 @@ impl SceneState {
         self.horizon
     }
 
-    /// Active sequences (focal agents times modes).
+    /// Active sequences (focal agents times modes, then a joint rollout's two per joint mode).
     pub fn sequences(&self) -> usize {
         self.sequences.len()
     }

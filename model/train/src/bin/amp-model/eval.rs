@@ -126,8 +126,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             Decoding {
                 batch: args.batch,
                 decode_modes: args.decode_modes.unwrap_or(usize::MAX),
-                joint_rollout: args
-                    .joint
+                // Scored on the model's own tau only, so decoded on that pass only (whose
+                // seconds then include it).
+                joint_rollout: (args.joint && first_predictions.is_none())
                     .then_some(JOINT_MODES_PER_RETURNED * TRAJECTORIES),
             },
             &mut |done| {
