@@ -61,6 +61,22 @@ impl DeviceChoice {
             })
     }
 
+    /// `count` devices of this kind to split training batches across: the first `count` GPUs
+    /// the backend lists, or `count` workers on the one CPU device (each runs its share of a
+    /// batch in its own thread); an error where the machine has fewer GPUs.
+    pub fn devices(self, count: usize) -> Result<Vec<Device>, String> {
+        if count <= 1 {
+            return Ok(vec![self.device()]);
+        }
+        match self {
+            Self::Flex | Self::Ndarray => Ok(vec![self.device(); count]),
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu => first_gpus(self, burn::tensor::DeviceType::Wgpu, count),
+            #[cfg(feature = "cuda")]
+            Self::Cuda => first_gpus(self, burn::tensor::DeviceType::Cuda, count),
+        }
+    }
+
     /// The burn device.
     pub fn device(self) -> Device {
         match self {
@@ -75,6 +91,24 @@ impl DeviceChoice {
     }
 }
 
+/// The first `count` devices the backend of `kind` lists.
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+fn first_gpus(
+    choice: DeviceChoice,
+    kind: burn::tensor::DeviceType,
+    count: usize,
+) -> Result<Vec<Device>, String> {
+    let listed = Device::enumerate(kind).into_vec();
+    if listed.len() < count {
+        return Err(format!(
+            "{count} {} devices asked for, this machine has {}",
+            choice.name(),
+            listed.len()
+        ));
+    }
+    Ok(listed.into_iter().take(count).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -84,6 +118,8 @@ mod tests {
         for &d in DeviceChoice::ALL {
             assert_eq!(DeviceChoice::parse(d.name()), Ok(d));
         }
+        assert_eq!(DeviceChoice::Flex.devices(3).unwrap().len(), 3);
+        assert_eq!(DeviceChoice::Ndarray.devices(0).unwrap().len(), 1);
         let err = DeviceChoice::parse("tpu").unwrap_err();
         assert!(
             err.contains("\"tpu\"") && err.contains("flex, ndarray"),

@@ -135,3 +135,86 @@ fn training_lowers_the_loss_reproducibly_and_resumes_exactly() {
         "resumed = uninterrupted"
     );
 }
+
+/// Every gradient of `trainer`'s parameters in `grads`, in module order.
+fn gradients_of(trainer: &Trainer, grads: &burn::optim::GradientsParams) -> Vec<f32> {
+    struct Values<'a>(&'a burn::optim::GradientsParams, Vec<f32>);
+    impl burn::module::ModuleVisitor for Values<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            if let Some(g) = self.0.get::<D>(param.id) {
+                self.1.extend(g.try_into_vec_as::<f32>().unwrap());
+            }
+        }
+    }
+    let mut values = Values(grads, Vec::new());
+    trainer.network().visit(&mut values);
+    values.1
+}
+
+#[test]
+fn a_batch_split_across_devices_has_the_whole_batch_gradient() {
+    let config = AmpConfig::tiny();
+    let train = samples(&config, 5);
+    let anchors = fit_anchors(&train, &config, 1);
+    let refs: Vec<&TrainingSample> = train.iter().collect();
+    // BatchNorm frozen and dropout off from the start: nothing but the split differs.
+    let frozen = TrainOptions {
+        freeze_batch_norm_from: 0,
+        dropout_off_last: 4,
+        ..options(4)
+    };
+    let build = || {
+        let device = Device::flex();
+        device.seed(5);
+        let network = AmpNetwork::new(&config, &anchors, &device);
+        Trainer::new(network, frozen.clone(), &device.autodiff()).unwrap()
+    };
+    let mut alone = build();
+    let (whole, whole_loss) = alone.gradients(&refs).unwrap();
+    // Shards of 2, 2 and 1 scenes: flex, the ndarray device (another backend: the gradients
+    // cross devices) and a second worker on flex.
+    #[allow(deprecated)]
+    let others = [Device::ndarray().autodiff(), Device::flex().autodiff()];
+    let mut split = build().with_replicas(&others);
+    let (parts, split_loss) = split.gradients(&refs).unwrap();
+
+    let expected = gradients_of(&alone, &whole);
+    let got = gradients_of(&split, &parts);
+    assert_eq!(got.len(), expected.len());
+    assert!(
+        expected.len() > weights_of(&alone).len() / 2,
+        "the trained parameters' gradients"
+    );
+    let scale = expected.iter().fold(0.0f32, |m, g| m.max(g.abs()));
+    assert!(scale > 0.0);
+    let worst = got
+        .iter()
+        .zip(&expected)
+        .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+    assert!(
+        worst <= 1e-3 * scale,
+        "gradients differ by {worst} (largest {scale})"
+    );
+    let relative = (split_loss.total - whole_loss.total).abs() / whole_loss.total;
+    assert!(
+        relative < 1e-5,
+        "loss {} vs {}",
+        split_loss.total,
+        whole_loss.total
+    );
+    assert!((split_loss.reg_dense - whole_loss.reg_dense).abs() < 1e-4 * whole_loss.total);
+
+    // A batch smaller than the devices leaves some idle; training goes on.
+    let (_, one) = split.gradients(&refs[..1]).unwrap();
+    let (_, one_alone) = alone.gradients(&refs[..1]).unwrap();
+    assert!((one.total - one_alone.total).abs() < 1e-5 * one_alone.total);
+    split.run_epoch(&train, &train, &mut |_| {}).unwrap();
+    assert_eq!(split.state().steps, 3);
+    assert!(
+        split
+            .state()
+            .curve
+            .iter()
+            .all(|p| p.train.total.is_finite())
+    );
+}

@@ -6,6 +6,10 @@
 //! frame now), the same for every token of the target, as the goal an inference sequence keeps.
 //! All regression targets are in the frame of the token that predicts them. Regression is a
 //! smooth L1 (Huber, delta 1 m) averaged over real values.
+//!
+//! [`objective`] keeps each term as a sum with the count of values it averages over
+//! ([`Objective`]): a batch split across devices averages every shard by the whole batch's
+//! counts, so the shards' losses, and their gradients, add up to the batch's.
 
 use burn::{prelude::*, tensor::activation::log_softmax};
 
@@ -33,8 +37,17 @@ pub struct LossParts {
 impl LossParts {
     /// The mean of several.
     pub fn mean(parts: &[LossParts]) -> LossParts {
-        let n = parts.len().max(1) as f32;
-        let sum = |f: fn(&LossParts) -> f32| parts.iter().map(f).sum::<f32>() / n;
+        Self::scaled_sum(parts, 1.0 / parts.len().max(1) as f32)
+    }
+
+    /// The sum of several: the parts of a batch's shards, averaged by the batch's counts, add
+    /// up to the batch's.
+    pub fn sum(parts: &[LossParts]) -> LossParts {
+        Self::scaled_sum(parts, 1.0)
+    }
+
+    fn scaled_sum(parts: &[LossParts], scale: f32) -> LossParts {
+        let sum = |f: fn(&LossParts) -> f32| parts.iter().map(f).sum::<f32>() * scale;
         LossParts {
             total: sum(|p| p.total),
             reg_short: sum(|p| p.reg_short),
@@ -43,6 +56,67 @@ impl LossParts {
             cls_long: sum(|p| p.cls_long),
             reg_dense: sum(|p| p.reg_dense),
         }
+    }
+
+    /// The parts of the terms' values (in [`Objective`] order), with their total.
+    fn of_terms(terms: [f32; TERMS]) -> LossParts {
+        let [reg_short, cls_short, reg_long, cls_long, reg_dense] = terms;
+        LossParts {
+            total: terms.iter().sum(),
+            reg_short,
+            cls_short,
+            reg_long,
+            cls_long,
+            reg_dense,
+        }
+    }
+}
+
+/// The objective's terms: short-term regression and classification, long-term regression and
+/// classification, dense regression.
+const TERMS: usize = 5;
+
+/// How many values each term of the objective averages over (regressed numbers, classified
+/// rows), in [`Objective`] order.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LossCounts([f32; TERMS]);
+
+impl std::ops::Add for LossCounts {
+    type Output = Self;
+
+    fn add(self, other: Self) -> Self {
+        Self(std::array::from_fn(|t| self.0[t] + other.0[t]))
+    }
+}
+
+/// One batch's objective before averaging: each term's sum over its values (in the autodiff
+/// graph; `None` for a term with no value, as the dense term of scenes without context agents)
+/// and how many values that is.
+#[derive(Debug)]
+pub struct Objective {
+    sums: [Option<Tensor<1>>; TERMS],
+    counts: LossCounts,
+    device: Device,
+}
+
+impl Objective {
+    /// How many values each term sums.
+    pub fn counts(&self) -> LossCounts {
+        self.counts
+    }
+
+    /// The scalar to back-propagate, every term's sum divided by its count in `counts` (the
+    /// batch's own, or for a shard of a batch the whole batch's), and its parts as numbers.
+    pub fn averaged(self, counts: LossCounts) -> (Tensor<1>, LossParts) {
+        let mut total = Tensor::<1>::zeros([1], &self.device);
+        let mut values = [0.0; TERMS];
+        for (t, sum) in self.sums.into_iter().enumerate() {
+            let Some(sum) = sum else { continue };
+            let term = sum.div_scalar(counts.0[t].max(1.0));
+            values[t] = term.clone().into_scalar::<f32>();
+            total = total + term;
+        }
+        (total, LossParts::of_terms(values))
     }
 }
 
@@ -87,8 +161,7 @@ fn state_in(frame: &Pose, pose: &Pose) -> [f32; STATE_VALUES] {
     [x, y, heading.cos(), heading.sin()]
 }
 
-/// The objective of one teacher-forced batch; returns the scalar to back-propagate and its
-/// parts.
+/// The objective of one teacher-forced batch, its terms summed (see [`Objective::averaged`]).
 pub fn objective(
     samples: &[&TrainingSample],
     output: &TeacherForced,
@@ -96,7 +169,7 @@ pub fn objective(
     anchors: &Anchors,
     config: &AmpConfig,
     device: &Device,
-) -> (Tensor<1>, LossParts) {
+) -> Objective {
     let steps = config.steps_per_token;
     let horizon = config.future_steps();
     let n = output.tokens.len();
@@ -133,41 +206,45 @@ pub fn objective(
     }
     let tensor3 =
         |v: Vec<f32>, d: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, d), device);
-    let reg_short = huber(
+    let short_values = short.len() as f32;
+    let long_values = long_mask.iter().sum::<f32>();
+    let reg_short = huber_sum(
         output.decoded.short.clone(),
         tensor3(short, [n, steps, STATE_VALUES]),
         None,
     );
-    let reg_long = huber(
+    let reg_long = huber_sum(
         output.decoded.long.clone(),
         tensor3(long, [n, horizon, STATE_VALUES]),
         Some(tensor3(long_mask, [n, horizon, STATE_VALUES])),
     );
-    let cls_long = cross_entropy(output.mode_logits.clone(), modes, device);
-    let cls_short = cross_entropy(output.decoded.short_logits.clone(), &short_class, device);
-    let reg_dense = dense_loss(samples, output.dense_future.as_ref(), horizon, device);
-    let mut total = reg_short.clone() + cls_short.clone() + reg_long.clone() + cls_long.clone();
-    if let Some(dense) = &reg_dense {
-        total = total + dense.clone();
+    let cls_long = cross_entropy_sum(output.mode_logits.clone(), modes, device);
+    let cls_short = cross_entropy_sum(output.decoded.short_logits.clone(), &short_class, device);
+    let (reg_dense, dense_values) =
+        match dense_loss_sum(samples, output.dense_future.as_ref(), horizon, device) {
+            Some((sum, values)) => (Some(sum), values),
+            None => (None, 0.0),
+        };
+    Objective {
+        sums: [
+            Some(reg_short),
+            Some(cls_short),
+            Some(reg_long),
+            Some(cls_long),
+            reg_dense,
+        ],
+        counts: LossCounts([short_values, n as f32, long_values, n as f32, dense_values]),
+        device: device.clone(),
     }
-    let value = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
-    let parts = LossParts {
-        total: value(&total),
-        reg_short: value(&reg_short),
-        cls_short: value(&cls_short),
-        reg_long: value(&reg_long),
-        cls_long: value(&cls_long),
-        reg_dense: reg_dense.as_ref().map_or(0.0, value),
-    };
-    (total, parts)
 }
 
-fn dense_loss(
+/// The dense term's sum and how many values it sums; `None` without a real dense value.
+fn dense_loss_sum(
     samples: &[&TrainingSample],
     dense_future: Option<&Tensor<2>>,
     horizon: usize,
     device: &Device,
-) -> Option<Tensor<1>> {
+) -> Option<(Tensor<1>, f32)> {
     let dense_future = dense_future?;
     let mut target = Vec::new();
     let mut mask = Vec::new();
@@ -175,21 +252,21 @@ fn dense_loss(
         target.extend_from_slice(&d.positions);
         mask.extend(d.mask.iter().flat_map(|&m| [f32::from(u8::from(m)); 2]));
     }
-    if !mask.iter().any(|&m| m > 0.0) {
+    let values = mask.iter().sum::<f32>();
+    if values == 0.0 {
         return None;
     }
     let rows = target.len() / (2 * horizon);
     let tensor =
         |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [rows, 2 * horizon]), device);
-    Some(huber(
-        dense_future.clone(),
-        tensor(target),
-        Some(tensor(mask)),
+    Some((
+        huber_sum(dense_future.clone(), tensor(target), Some(tensor(mask))),
+        values,
     ))
 }
 
-/// Smooth L1 with delta 1, averaged over the entries where `mask` is 1 (all without a mask).
-fn huber<const D: usize>(
+/// Smooth L1 with delta 1, summed over the entries where `mask` is 1 (all without a mask).
+fn huber_sum<const D: usize>(
     prediction: Tensor<D>,
     target: Tensor<D>,
     mask: Option<Tensor<D>>,
@@ -198,17 +275,14 @@ fn huber<const D: usize>(
     let m = d.clone().clamp_max(1.0);
     let h = m.clone() * m.clone() * 0.5 + (d - m);
     match mask {
-        None => h.mean(),
-        Some(mask) => {
-            let count = mask.clone().sum().clamp_min(1.0);
-            (h * mask).sum() / count
-        }
+        None => h.sum(),
+        Some(mask) => (h * mask).sum(),
     }
 }
 
-/// Mean negative log-likelihood of `classes` under `logits` (`[n, k]`).
-fn cross_entropy(logits: Tensor<2>, classes: &[usize], device: &Device) -> Tensor<1> {
+/// Summed negative log-likelihood of `classes` under `logits` (`[n, k]`).
+fn cross_entropy_sum(logits: Tensor<2>, classes: &[usize], device: &Device) -> Tensor<1> {
     let n = classes.len();
     let index = int_tensor(classes, device).reshape([n, 1]);
-    log_softmax(logits, 1).gather(1, index).mean().neg()
+    log_softmax(logits, 1).gather(1, index).sum().neg()
 }

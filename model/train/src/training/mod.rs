@@ -4,11 +4,13 @@
 //! - [`anchors`]: k-means goal anchors of a training set.
 //! - [`loss`]: the objective of eq. 11.
 //! - [`trainer`]: the loop, its schedule and checkpoints.
+//! - [`parallel`]: a batch split across devices (data parallelism).
 //! - [`curve`]: the loss curve as CSV and SVG.
 
 pub mod anchors;
 pub mod curve;
 pub mod loss;
+mod parallel;
 pub mod sample;
 pub mod trainer;
 
@@ -26,6 +28,9 @@ pub enum TrainingError {
     /// The optimizer state or the run state could not be read or written.
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+    /// The worker of a data-parallel device stopped (its thread panicked or could not start).
+    #[error("the data-parallel worker of device {0} stopped")]
+    Replica(String),
     /// A tensor could not be read back.
     #[error("reading a tensor: {0:?}")]
     Tensor(burn::tensor::TensorReadError),

@@ -1,6 +1,7 @@
 //! The training loop: AdamW with gradient clipping, a step learning-rate schedule, BatchNorm
 //! statistics frozen late and dropout off for the last epochs (the paper's section 6 recipe),
-//! checkpoints that resume exactly.
+//! checkpoints that resume exactly, batches split across devices where several are given
+//! ([`Trainer::with_replicas`], see [`super::parallel`]).
 //!
 //! A checkpoint directory holds the weights (`model.ampw`, the validation module: running
 //! statistics included), the optimizer moments (`optimizer.bpk`) and `state.json` (epoch,
@@ -12,14 +13,15 @@ use std::path::Path;
 use burn::{
     grad_clipping::GradientClippingConfig,
     module::{Module, ParamGroup},
-    optim::{AdamWConfig, GradientsParams, ModuleOptimizer},
+    optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer},
     prelude::*,
 };
 use serde::{Deserialize, Serialize};
 
 use super::{
     TrainingError,
-    loss::{LossParts, objective, positive_modes},
+    loss::{LossParts, Objective, objective, positive_modes},
+    parallel::Replica,
     sample::TrainingSample,
 };
 use amp_network::{AmpNetwork, Anchors, TrainingScene, weights};
@@ -99,6 +101,8 @@ pub struct Trainer {
     options: TrainOptions,
     state: TrainState,
     device: Device,
+    /// Workers of the other devices a batch is split across.
+    replicas: Vec<Replica>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -106,6 +110,7 @@ impl std::fmt::Debug for Trainer {
         f.debug_struct("Trainer")
             .field("options", &self.options)
             .field("state", &self.state)
+            .field("replicas", &self.replicas)
             .finish_non_exhaustive()
     }
 }
@@ -123,7 +128,7 @@ impl Trainer {
         device: &Device,
     ) -> Result<Self, TrainingError> {
         let anchors = network.detokenizer().anchors()?;
-        Ok(Self {
+        let mut trainer = Self {
             network: network.train(),
             optimizer: optimizer(&options),
             anchors,
@@ -135,7 +140,10 @@ impl Trainer {
                 curve: Vec::new(),
             },
             device: device.clone(),
-        })
+            replicas: Vec::new(),
+        };
+        trainer.apply_schedule(0);
+        Ok(trainer)
     }
 
     /// Continues the run checkpointed in `dir` with `options` (epochs may grow).
@@ -157,14 +165,30 @@ impl Trainer {
             TrainingError::Checkpoint(format!("{}: {e}", dir.join(STATE_FILE).display()))
         })?;
         let anchors = network.detokenizer().anchors()?;
-        Ok(Self {
+        let epoch = state.epochs_done;
+        let mut trainer = Self {
             network,
             optimizer,
             anchors,
             options,
             state,
             device: device.clone(),
-        })
+            replicas: Vec::new(),
+        };
+        trainer.apply_schedule(epoch);
+        Ok(trainer)
+    }
+
+    /// Splits every batch between this trainer's device and `devices` (autodiff devices, one
+    /// worker thread each; a CPU device may be named more than once), summing the gradients on
+    /// the trainer's device. The objective and the checkpoints are the same as on one device.
+    pub fn with_replicas(mut self, devices: &[Device]) -> Self {
+        let main = self.device.clone().without_autodiff();
+        self.replicas = devices
+            .iter()
+            .map(|d| Replica::start(d.clone(), main.clone(), self.anchors.clone()))
+            .collect();
+        self
     }
 
     /// The run so far.
@@ -253,17 +277,52 @@ impl Trainer {
     }
 
     fn step(&mut self, samples: &[&TrainingSample], lr: f64) -> Result<LossParts, TrainingError> {
-        let (loss, parts) = forward_loss(&self.network, samples, &self.anchors, &self.device);
+        let (grads, parts) = self.gradients(samples)?;
         if !parts.total.is_finite() {
             return Err(TrainingError::Diverged {
                 step: self.state.steps,
                 loss: parts.total,
             });
         }
-        let grads = GradientsParams::from_grads(loss.backward(), &self.network);
         self.network = self.optimizer.step(lr, self.network.clone(), grads);
         self.state.steps += 1;
         Ok(parts)
+    }
+
+    /// The gradient of the objective over one batch, as a step takes it, and the batch's loss:
+    /// the batch in consecutive shards, one per device (fewer for a batch smaller than the
+    /// devices), each averaged by the whole batch's counts, the gradients summed.
+    pub fn gradients(
+        &mut self,
+        samples: &[&TrainingSample],
+    ) -> Result<(GradientsParams, LossParts), TrainingError> {
+        let shard = samples.len().div_ceil(1 + self.replicas.len()).max(1);
+        let mut shards = samples.chunks(shard);
+        let own = shards.next().unwrap_or_default();
+        let helpers: Vec<&Replica> = self
+            .replicas
+            .iter()
+            .zip(shards)
+            .map(|(replica, samples)| replica.forward(&self.network, samples).map(|()| replica))
+            .collect::<Result<_, _>>()?;
+        let objective = forward_objective(&self.network, own, &self.anchors, &self.device);
+        let mut batch = objective.counts();
+        for replica in &helpers {
+            batch = batch + replica.counts()?;
+        }
+        let (loss, own_parts) = objective.averaged(batch);
+        let mut sum = GradientsAccumulator::new();
+        sum.accumulate(
+            &self.network,
+            GradientsParams::from_grads(loss.backward(), &self.network),
+        );
+        let mut parts = vec![own_parts];
+        for replica in &helpers {
+            let (grads, shard_parts) = replica.backward(batch)?;
+            sum.accumulate(&self.network, grads);
+            parts.push(shard_parts);
+        }
+        Ok((sum.grads(), LossParts::sum(&parts)))
     }
 
     /// The mean teacher-forced loss over `samples` with the inference module (no gradients,
@@ -281,7 +340,9 @@ impl Trainer {
         let mut parts = Vec::new();
         for batch in samples.chunks(self.options.batch_size.max(1)) {
             let refs: Vec<&TrainingSample> = batch.iter().collect();
-            parts.push(forward_loss(&network, &refs, &self.anchors, &device).1);
+            let objective = forward_objective(&network, &refs, &self.anchors, &device);
+            let counts = objective.counts();
+            parts.push(objective.averaged(counts).1);
         }
         Ok(Some(LossParts::mean(&parts)))
     }
@@ -303,12 +364,12 @@ impl Trainer {
 }
 
 /// The teacher-forced forward of a batch and its objective.
-fn forward_loss(
+pub(super) fn forward_objective(
     network: &AmpNetwork,
     samples: &[&TrainingSample],
     anchors: &Anchors,
     device: &Device,
-) -> (Tensor<1>, LossParts) {
+) -> Objective {
     let config = network.config();
     let modes = positive_modes(samples, anchors, config);
     let scenes: Vec<TrainingScene<'_>> = samples

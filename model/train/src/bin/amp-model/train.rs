@@ -60,6 +60,10 @@ pub(crate) struct Args {
     /// or `--features cuda`.
     #[arg(long, value_parser = DeviceChoice::parse, default_value = "flex")]
     device: DeviceChoice,
+    /// Devices to split every batch across (data parallelism): the first N GPUs of `--device`,
+    /// or N worker threads on a CPU device. The objective is the same as on one device.
+    #[arg(long, default_value_t = 1)]
+    data_parallel: usize,
 }
 
 #[derive(Serialize)]
@@ -74,6 +78,7 @@ struct RunReport<'a> {
     epochs_done: usize,
     steps: usize,
     train_seconds: f64,
+    data_parallel: usize,
     seconds_per_epoch: f64,
     scenes_per_second: f64,
 }
@@ -95,8 +100,8 @@ fn load(
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let config = AmpConfig::preset(&args.config)
         .with_context(|| format!("unknown --config {:?} (tiny, small or paper)", args.config))?;
-    if args.batch_size == 0 || args.epochs == 0 {
-        bail!("--batch-size and --epochs must be positive");
+    if args.batch_size == 0 || args.epochs == 0 || args.data_parallel == 0 {
+        bail!("--batch-size, --epochs and --data-parallel must be positive");
     }
     let checkpoint = args.out.join("checkpoint");
     std::fs::create_dir_all(&args.out)
@@ -127,8 +132,12 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         dropout_off_last: 1.min(args.epochs - 1),
         seed: args.seed,
     };
-    let device = args.device.device();
-    let mut trainer = if args.resume {
+    let devices = args
+        .device
+        .devices(args.data_parallel)
+        .map_err(|e| anyhow::anyhow!("--data-parallel: {e}"))?;
+    let device = devices[0].clone();
+    let trainer = if args.resume {
         Trainer::resume(&checkpoint, options.clone(), &device.autodiff())
             .with_context(|| format!("resuming from {}", checkpoint.display()))?
     } else {
@@ -140,6 +149,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             &device.autodiff(),
         )?
     };
+    let replicas: Vec<_> = devices[1..].iter().map(|d| d.clone().autodiff()).collect();
+    let mut trainer = trainer.with_replicas(&replicas);
     eprintln!(
         "{} training samples, {} validation samples, {} targets; epochs {}..{}",
         train.len(),
@@ -180,6 +191,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             epochs_done,
             steps: state.steps,
             train_seconds: state.seconds,
+            data_parallel: devices.len(),
             seconds_per_epoch: state.seconds / epochs_done.max(1) as f64,
             scenes_per_second: (train.len() * epochs_done) as f64 / state.seconds.max(1e-9),
         };

@@ -1,27 +1,27 @@
-//! Device parity with the `wgpu` feature: the same weights file, loaded on burn's wgpu device
-//! (in CI Mesa's lavapipe, a Vulkan driver that runs on the CPU), predicts what the flex CPU
-//! device predicts, to 1e-3 m. It shows the network, the engine and the weights file work on a
-//! GPU backend's kernels (shaders compiled by CubeCL); it says nothing of GPU speed, since
-//! lavapipe is a CPU emulation.
+//! Device parity: the same weights file, loaded on burn's wgpu device (here Mesa's lavapipe, a
+//! Vulkan driver that runs on the CPU, which `tests/setup.sh` installs), predicts what the flex
+//! CPU device predicts, to 1e-3 m. It shows the network, the engine and the weights file work on
+//! a GPU backend's kernels (shaders compiled by CubeCL); it says nothing of GPU speed, since
+//! lavapipe is a CPU emulation. This crate's tests turn amp-network's `wgpu` feature on (a
+//! dev-dependency), so the test build has it and the default build does not.
 
-#![cfg(feature = "wgpu")]
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
 use amp_network::{
+    AmpNetwork, Anchors,
     engine::{DecodeRequest, Engine, SceneState},
     weights,
 };
-use amp_scene::config::AmpConfig;
-use amp_test_kit::scenes::tokens_of;
+use amp_scene::{PolylineChunking, config::AmpConfig};
+use amp_test_kit::{data, scenes::tokens_of};
+use amp_womd::{read_scenarios, scenario_to_scene};
 use burn::{prelude::*, tensor::DeviceKind};
-use common::{network, real_scenes};
-
-mod common;
 
 /// Every returned trajectory of a scene decoded to `horizon` on `device`: (probability, x, y).
 fn decode(net: &amp_network::AmpNetwork, device: &Device, horizon: usize) -> Vec<[f64; 3]> {
-    let scene = &real_scenes(2)[1];
-    let tokens = tokens_of(scene, net.config());
+    let scenarios = read_scenarios(&data("womd/real6/scenarios.tfrecord")).unwrap();
+    let scene = scenario_to_scene(&scenarios[1], &PolylineChunking::default()).unwrap();
+    let tokens = tokens_of(&scene, net.config());
     let engine = Engine::new(net, device.clone());
     let request = DecodeRequest::new(&tokens, horizon)
         .with_decode_modes(8)
@@ -58,7 +58,9 @@ fn flatten(state: &SceneState, nms: f32) -> Vec<[f64; 3]> {
 #[test]
 fn the_wgpu_device_predicts_what_the_cpu_predicts() {
     let config = AmpConfig::tiny();
-    let (net, cpu) = network(&config, 41);
+    let cpu = Device::flex();
+    cpu.seed(41);
+    let net = AmpNetwork::new(&config, &Anchors::spread(&config), &cpu);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("tiny.ampw");
     weights::save(&net, &path).unwrap();
