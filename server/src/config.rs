@@ -3,7 +3,7 @@
 
 use std::{net::SocketAddr, path::PathBuf, time::Duration};
 
-use amp_network::devices::DeviceChoice;
+use amp_network::devices::{DeviceChoice, Precision};
 use amp_scene::{MAX_FOCAL_AGENTS, MAX_TRAJECTORIES, config::AmpConfig};
 
 use crate::connections::ConnectionLimits;
@@ -59,6 +59,11 @@ pub struct ServerConfig {
     /// `--features wgpu` or `--features cuda`.
     #[arg(long, env = "AMP_DEVICE", value_parser = DeviceChoice::parse, default_value = "flex")]
     pub device: DeviceChoice,
+    /// Float type the device computes in: f32, or f16 / bf16 (half precision, where the
+    /// device supports it: flex, cuda, wgpu with shader-f16; the README gives its accuracy
+    /// cost).
+    #[arg(long, env = "AMP_FLOAT", value_parser = Precision::parse, default_value = "f32")]
+    pub float: Precision,
     /// Requests that may wait for admission; beyond it requests are refused at once (429 /
     /// RESOURCE_EXHAUSTED).
     #[arg(long, env = "AMP_QUEUE_CAPACITY", default_value_t = 64)]
@@ -299,5 +304,12 @@ mod tests {
             err.contains("unknown device \"tpu\"") && err.contains("--features cuda"),
             "{err}"
         );
+        assert_eq!(default.float, Precision::F32);
+        let half = ServerConfig::try_parse_from(["amp-server", "--float=bf16"]).unwrap();
+        assert_eq!(half.float, Precision::Bf16);
+        let err = ServerConfig::try_parse_from(["amp-server", "--float=f8"])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("f32, f16 or bf16"), "{err}");
     }
 }

@@ -71,7 +71,10 @@ pub struct RunningServer {
 pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     // Before the model is loaded: loading runs on rayon's pool, which starts then.
     priority::lower_compute_pool(config.compute_nice);
-    let device = config.device.device();
+    let device = config
+        .float
+        .device(config.device)
+        .map_err(|e| anyhow::anyhow!("--device / --float: {e}"))?;
     let path = config.model_path();
     let network = weights::load(&path, &device)
         .with_context(|| format!("loading the model {}", path.display()))?;

@@ -170,8 +170,10 @@ pub fn from_bytes(bytes: &[u8], file: &str, device: &Device) -> Result<AmpNetwor
     only_f32(payload).map_err(corrupt)?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(payload.to_vec()))
         .map_err(|e| corrupt(format!("payload: {e}")))?;
+    // The parameters take the device's float type (f32, or half precision where the device
+    // was configured so), whatever the file stores.
     AmpNetwork::new(&config, &Anchors::spread(&config), device)
-        .try_load_record(record)
+        .try_load_record(record.cast_to_module_dtype())
         .map_err(|e| WeightsError::Mismatch {
             file: file.to_owned(),
             problem: e.to_string(),

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use amp_network::{
     AmpNetwork, Anchors,
-    devices::DeviceChoice,
+    devices::{DeviceChoice, Precision},
     engine::{DecodeRequest, Engine, SceneState},
     flops::{SceneShape, scene_flops},
 };
@@ -32,6 +32,10 @@ pub(crate) struct Args {
     /// Devices to measure on.
     #[arg(long, value_delimiter = ',', default_value = "flex,ndarray")]
     devices: Vec<String>,
+    /// Float type the devices compute in: f32, f16 or bf16 (one per process: a device's type
+    /// is set before its first tensor).
+    #[arg(long, value_parser = Precision::parse, default_value = "f32")]
+    float: Precision,
     /// Polylines per generated scene (each run of the benchmark per value).
     #[arg(long, value_delimiter = ',', default_value = "256,768")]
     polylines: Vec<usize>,
@@ -109,6 +113,7 @@ struct BatchTiming {
 struct Report {
     config: String,
     device: String,
+    float: &'static str,
     polylines: usize,
     parameters: usize,
     map_tokens: usize,
@@ -122,10 +127,9 @@ struct Report {
     gflop_per_scene_prefill: f64,
 }
 
-fn device(name: &str) -> anyhow::Result<Device> {
-    Ok(DeviceChoice::parse(name)
-        .map_err(anyhow::Error::msg)?
-        .device())
+fn device(name: &str, float: Precision) -> anyhow::Result<Device> {
+    let choice = DeviceChoice::parse(name).map_err(anyhow::Error::msg)?;
+    float.device(choice).map_err(anyhow::Error::msg)
 }
 
 /// Peak resident memory of this process so far (VmHWM), MiB.
@@ -171,7 +175,7 @@ struct Shape<'a> {
 
 fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
     let config = shape.config;
-    let device = device(shape.device)?;
+    let device = device(shape.device, args.float)?;
     device.seed(7);
     let network = AmpNetwork::new(config, &Anchors::spread(config), &device);
     let engine = Engine::new(&network, device.clone());
@@ -246,6 +250,7 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
     Ok(Report {
         config: config.name.clone(),
         device: shape.device.to_owned(),
+        float: args.float.name(),
         polylines: shape.polylines,
         parameters: network.num_params(),
         map_tokens: scene_shape.map_tokens,
@@ -305,9 +310,10 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
 
 fn print_text(r: &Report) {
     println!(
-        "{} on {} ({} polylines -> {} map tokens, {} agent tokens; {} focal x {} modes x {} tokens): {} parameters",
+        "{} on {} in {} ({} polylines -> {} map tokens, {} agent tokens; {} focal x {} modes x {} tokens): {} parameters",
         r.config,
         r.device,
+        r.float,
         r.polylines,
         r.map_tokens,
         r.context_agent_tokens,

@@ -4,7 +4,11 @@
 
 use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
 
-use amp_network::{devices::DeviceChoice, engine::JOINT_MODES_PER_RETURNED, weights};
+use amp_network::{
+    devices::{DeviceChoice, Precision},
+    engine::JOINT_MODES_PER_RETURNED,
+    weights,
+};
 use amp_train::evaluation::{
     Decoding, predict::TRAJECTORIES, predict_scenarios, render::render_svg, to_joint_submission,
     to_submission,
@@ -58,6 +62,10 @@ pub(crate) struct Args {
     /// or `--features cuda`.
     #[arg(long, value_parser = DeviceChoice::parse, default_value = "flex")]
     device: DeviceChoice,
+    /// Float type the device computes in: f32, f16 or bf16 (half precision: its accuracy
+    /// cost is this command's difference from f32).
+    #[arg(long, value_parser = Precision::parse, default_value = "f32")]
+    float: Precision,
 }
 
 impl Args {
@@ -99,7 +107,7 @@ fn summary(report: &MetricsReport) -> Summary {
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let device = args.device.device();
+    let device = args.float.device(args.device).map_err(anyhow::Error::msg)?;
     let network = weights::load(&args.model, &device)?;
     let mut scenarios: Vec<_> = read_scenarios(&args.scenarios)?
         .into_iter()
