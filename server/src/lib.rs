@@ -42,7 +42,6 @@ use tower_layer::Layer;
 
 use api::admission::Admitted;
 use auth::Authenticated;
-use axum::response::IntoResponse;
 use config::ServerConfig;
 use connections::Protocols;
 use lifecycle::{Lifecycle, Phase};
@@ -212,7 +211,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
                 service.clone(),
                 Protocol::Http,
                 api::http::PREDICTIONS,
-                IntoResponse::into_response,
+                api::http::before_the_body,
             ),
             keys,
             api::http::unauthenticated,

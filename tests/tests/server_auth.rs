@@ -55,6 +55,9 @@ async fn calls_without_a_valid_token_are_refused_on_both_ports() {
             .unwrap();
         assert_eq!(r.status(), 401, "token {token:?}");
         assert_eq!(r.headers()["www-authenticate"], "Bearer");
+        // The body was never read: the connection closes, and says so, so the next call
+        // opens a new one instead of failing on this one.
+        assert_eq!(r.headers()["connection"], "close");
         let error: Value = r.json().await.unwrap();
         assert_eq!(error["error"]["code"], "UNAUTHENTICATED");
     }

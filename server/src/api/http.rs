@@ -196,10 +196,22 @@ async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> 
 
 /// The answer to a call without a valid token.
 pub fn unauthenticated() -> Response {
-    let mut response = ServeError::Unauthenticated.into_response();
+    let mut response = before_the_body(ServeError::Unauthenticated);
     response
         .headers_mut()
         .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+    response
+}
+
+/// The answer to a call refused before its body was read (no token, a full queue). The
+/// connection then closes (the unread body is still on it), and says so: an HTTP/1 client
+/// that reused it for its next call would see it end under that call. (HTTP/2 drops the
+/// header; its streams end alone.)
+pub fn before_the_body(error: ServeError) -> Response {
+    let mut response = error.into_response();
+    response
+        .headers_mut()
+        .insert(header::CONNECTION, HeaderValue::from_static("close"));
     response
 }
 
