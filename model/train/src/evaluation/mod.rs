@@ -2,9 +2,11 @@
 //! autoregressive trajectories and, for the paper's comparison, the first token's one-shot
 //! long-term trajectories), and pictures of chosen scenes.
 //!
+//! - [`bootstrap`]: 95% intervals by resampling the scenes.
 //! - [`predict`]: running the engine over scenarios in batches.
 //! - [`render`]: a scene with its map, history, ground truth and predictions as SVG.
 
+pub mod bootstrap;
 pub mod predict;
 pub mod render;
 

@@ -13,6 +13,10 @@
 //! - `polygon`: oriented box intersection for the overlap rate.
 //! - `precision`: precision-recall buckets and mAP.
 //! - [`report`]: the per-breakdown numbers and their JSON form.
+//!
+//! [`score_scenarios`] keeps each scenario's statistics apart ([`ScenarioScores`]), so the
+//! report of any subset or resample of the scenarios (a bootstrap's) is made without measuring
+//! again; [`compute_metrics`] is the report over all of them.
 
 pub mod config;
 mod ground_truth;
@@ -54,10 +58,61 @@ pub fn compute_metrics(
     scenarios: &[pb::Scenario],
     submission: &pb::MotionChallengeSubmission,
 ) -> Result<MetricsReport, MetricsError> {
+    let scores = score_scenarios(config, scenarios, submission)?;
+    let all: Vec<usize> = (0..scores.len()).collect();
+    Ok(scores.report(config, &all))
+}
+
+/// The statistics of one submission, scenario by scenario (in submission order).
+#[derive(Debug, Clone)]
+pub struct ScenarioScores {
+    ids: Vec<String>,
+    stats: Vec<HashMap<(i32, usize), Stats>>,
+}
+
+impl ScenarioScores {
+    /// Scenarios scored.
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Whether no scenario was scored.
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+
+    /// Their ids, in submission order.
+    pub fn ids(&self) -> &[String] {
+        &self.ids
+    }
+
+    /// The report over the scenarios at `indices` (into [`Self::ids`]; an index repeated
+    /// counts its scenario again, as a bootstrap resample does).
+    pub fn report(&self, config: &MetricsConfig, indices: &[usize]) -> MetricsReport {
+        let mut merged: HashMap<(i32, usize), Stats> = HashMap::new();
+        for &i in indices {
+            for (key, stats) in &self.stats[i] {
+                merged.entry(*key).or_default().merge(stats);
+            }
+        }
+        let ids = indices.iter().map(|&i| self.ids[i].clone()).collect();
+        MetricsReport::new(config, ids, &merged)
+    }
+}
+
+/// Scores `submission` against `scenarios` as [`compute_metrics`] does, keeping every
+/// scenario's statistics apart.
+pub fn score_scenarios(
+    config: &MetricsConfig,
+    scenarios: &[pb::Scenario],
+    submission: &pb::MotionChallengeSubmission,
+) -> Result<ScenarioScores, MetricsError> {
     let by_id: HashMap<&str, &pb::Scenario> =
         scenarios.iter().map(|s| (s.scenario_id(), s)).collect();
-    let mut stats: HashMap<(i32, usize), Stats> = HashMap::new();
-    let mut scenario_ids = Vec::new();
+    let mut scores = ScenarioScores {
+        ids: Vec::new(),
+        stats: Vec::new(),
+    };
     for predictions in &submission.scenario_predictions {
         let id = predictions.scenario_id();
         let fail = |problem: String| MetricsError {
@@ -78,6 +133,7 @@ pub fn compute_metrics(
             })
             .map(GtTrack::of)
             .collect();
+        let mut stats: HashMap<(i32, usize), Stats> = HashMap::new();
         for object in &objects {
             for step in &config.step_configurations {
                 stats
@@ -86,9 +142,10 @@ pub fn compute_metrics(
                     .add(config, step, object, &others);
             }
         }
-        scenario_ids.push(id.to_owned());
+        scores.ids.push(id.to_owned());
+        scores.stats.push(stats);
     }
-    Ok(MetricsReport::new(config, scenario_ids, &stats))
+    Ok(scores)
 }
 
 /// The predictions of one scenario, checked against its objects to predict: one per object

@@ -173,6 +173,11 @@ impl Mean {
         self.count += 1;
     }
 
+    fn merge(&mut self, other: &Mean) {
+        self.total += other.total;
+        self.count += other.count;
+    }
+
     /// The mean, 0 without samples (as the official accumulator).
     pub(super) fn value(&self) -> f64 {
         if self.count == 0 {
@@ -194,6 +199,15 @@ pub(super) struct Stats {
 }
 
 impl Stats {
+    /// Adds `other`'s measurements (of other objects) to these.
+    pub(super) fn merge(&mut self, other: &Stats) {
+        self.min_ade.merge(&other.min_ade);
+        self.min_fde.merge(&other.min_fde);
+        self.miss_rate.merge(&other.miss_rate);
+        self.overlap_rate.merge(&other.overlap_rate);
+        self.precision.merge(&other.precision);
+    }
+
     /// Adds one prediction's measurements at `step`; `others` are the scenario's tracks valid
     /// now.
     pub(super) fn add(

@@ -32,6 +32,14 @@ impl Default for PrecisionStats {
 }
 
 impl PrecisionStats {
+    /// Adds `other`'s samples and objects, bucket by bucket.
+    pub(super) fn merge(&mut self, other: &PrecisionStats) {
+        for (bucket, more) in self.0.iter_mut().zip(&other.0) {
+            bucket.samples.extend_from_slice(&more.samples);
+            bucket.objects += more.objects;
+        }
+    }
+
     /// The mean over buckets that hold samples of their average precision; 0 without any.
     pub(super) fn mean_average_precision(&self) -> f64 {
         let scored: Vec<f64> = self

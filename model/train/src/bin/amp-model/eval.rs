@@ -1,6 +1,7 @@
 //! `amp-model eval --model M --scenarios F --out DIR`: the model's metrics next to the
 //! baselines', the one-shot comparison, a fuse ablation, and pictures of chosen scenes; with
-//! `--joint`, all of it scored jointly on interacting pairs.
+//! `--joint`, all of it scored jointly on interacting pairs. Every mean at 8 s comes with its 95%
+//! bootstrap interval over scenes, and the served output's paired differences with the others.
 
 use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
 
@@ -10,13 +11,17 @@ use amp_network::{
     weights,
 };
 use amp_train::evaluation::{
-    Decoding, predict::TRAJECTORIES, predict_scenarios, render::render_svg, to_joint_submission,
-    to_submission,
+    Decoding,
+    bootstrap::{Interval, Statistic, difference_of, interval_of, resampled, resamples},
+    predict::TRAJECTORIES,
+    predict_scenarios,
+    render::render_svg,
+    to_joint_submission, to_submission,
 };
 use amp_womd::{
     baseline::Baseline,
     joint::{JointRule, joint_of_marginal},
-    metrics::{MetricsConfig, MetricsReport, comparison_table, compute_metrics},
+    metrics::{MetricsConfig, MetricsReport, ScenarioScores, comparison_table, score_scenarios},
     pb, read_scenarios,
     submission::write_submission,
 };
@@ -66,7 +71,19 @@ pub(crate) struct Args {
     /// cost is this command's difference from f32).
     #[arg(long, value_parser = Precision::parse, default_value = "f32")]
     float: Precision,
+    /// Bootstrap resamples of the scenes for the 95% intervals (0: none).
+    #[arg(long, default_value_t = 1000)]
+    bootstrap: usize,
 }
+
+/// Seed of the bootstrap's resamples (fixed: the same scenes give the same intervals).
+const BOOTSTRAP_SEED: u64 = 2026;
+
+/// The summarised statistics, with their intervals: mAP and minFDE, mean over types at 8 s.
+const STATISTICS: [Statistic; 2] = [
+    |r| r.mean_over_types(15, |b| b.map),
+    |r| r.mean_over_types(15, |b| b.min_fde),
+];
 
 impl Args {
     /// `submission` as it is scored: itself, or with `--joint` its joint combination by
@@ -93,15 +110,35 @@ struct Summary {
     min_fde_8s: Option<f64>,
     min_ade_8s: Option<f64>,
     miss_rate_8s: Option<f64>,
+    /// 95% bootstrap intervals of `map_8s` and `min_fde_8s`.
+    map_8s_95: Option<Interval>,
+    min_fde_8s_95: Option<Interval>,
 }
 
-fn summary(report: &MetricsReport) -> Summary {
+fn summary(report: &MetricsReport, resampled: &[Vec<f64>]) -> Summary {
     Summary {
         map_8s: report.mean_over_types(15, |b| b.map),
         min_fde_8s: report.mean_over_types(15, |b| b.min_fde),
         min_ade_8s: report.mean_over_types(15, |b| b.min_ade),
         miss_rate_8s: report.mean_over_types(15, |b| b.miss_rate),
+        map_8s_95: interval_of(resampled, 0),
+        min_fde_8s_95: interval_of(resampled, 1),
     }
+}
+
+/// The served output minus another submission, on the same resamples.
+#[derive(Serialize)]
+struct Difference {
+    map_8s_95: Option<Interval>,
+    min_fde_8s_95: Option<Interval>,
+}
+
+/// `[low, high]`, or `[-]` without resamples.
+fn bounds(interval: Option<Interval>, digits: usize) -> String {
+    interval.map_or_else(
+        || "[-]".to_owned(),
+        |i| format!("[{:.digits$}, {:.digits$}]", i.low, i.high),
+    )
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
@@ -117,7 +154,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         scenarios.truncate(limit);
     }
     let config = MetricsConfig::challenge();
-    let mut reports: BTreeMap<String, MetricsReport> = BTreeMap::new();
+    let mut scores: BTreeMap<String, ScenarioScores> = BTreeMap::new();
     let mut seconds = BTreeMap::new();
     let own_tau = network.config().fuse_tau;
     let mut taus = vec![own_tau];
@@ -151,13 +188,13 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let marginal = to_submission(&predictions, &name, false);
         let fused = args.scored(&marginal, &scenarios, JointRule::Product);
         write_submission(&args.out.join(format!("{name}.binproto")), &fused)?;
-        reports.insert(name.clone(), compute_metrics(&config, &scenarios, &fused)?);
+        scores.insert(name.clone(), score_scenarios(&config, &scenarios, &fused)?);
         if args.joint {
             let rule = JointRule::AvoidCollisions;
             let avoiding = args.scored(&marginal, &scenarios, rule);
             let name = format!("{name}_{}", rule.name());
             write_submission(&args.out.join(format!("{name}.binproto")), &avoiding)?;
-            reports.insert(name, compute_metrics(&config, &scenarios, &avoiding)?);
+            scores.insert(name, score_scenarios(&config, &scenarios, &avoiding)?);
         }
         if first_predictions.is_none() {
             let independent = args.scored(
@@ -166,16 +203,16 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 JointRule::Product,
             );
             write_submission(&args.out.join("amp_independent.binproto"), &independent)?;
-            reports.insert(
+            scores.insert(
                 "amp_independent".into(),
-                compute_metrics(&config, &scenarios, &independent)?,
+                score_scenarios(&config, &scenarios, &independent)?,
             );
             if args.joint {
                 let rollout = to_joint_submission(&predictions, "amp_joint_rollout");
                 write_submission(&args.out.join("amp_joint_rollout.binproto"), &rollout)?;
-                reports.insert(
+                scores.insert(
                     "amp_joint_rollout".into(),
-                    compute_metrics(&config, &scenarios, &rollout)?,
+                    score_scenarios(&config, &scenarios, &rollout)?,
                 );
             }
             first_predictions = Some(predictions);
@@ -191,11 +228,30 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             &args.out.join(format!("{}.binproto", baseline.name)),
             &submission,
         )?;
-        reports.insert(
+        scores.insert(
             baseline.name.into(),
-            compute_metrics(&config, &scenarios, &submission)?,
+            score_scenarios(&config, &scenarios, &submission)?,
         );
     }
+    let reports: BTreeMap<String, MetricsReport> = scores
+        .iter()
+        .map(|(name, s)| {
+            let all: Vec<usize> = (0..s.len()).collect();
+            (name.clone(), s.report(&config, &all))
+        })
+        .collect();
+    let draws = resamples(scenarios.len(), args.bootstrap, BOOTSTRAP_SEED);
+    let values: BTreeMap<&String, Vec<Vec<f64>>> = scores
+        .iter()
+        .map(|(name, s)| {
+            let usable = if s.len() == scenarios.len() {
+                &draws[..]
+            } else {
+                &[]
+            };
+            (name, resampled(s, &config, usable, &STATISTICS))
+        })
+        .collect();
     let own = format!("amp_tau{own_tau}");
     let columns: Vec<(&str, &MetricsReport)> = [
         own.as_str(),
@@ -209,17 +265,40 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     .collect();
     println!("{} scenarios scored\n", scenarios.len());
     print!("{}", comparison_table(&columns));
-    println!("\nmean over types at 8 s:");
-    let summaries: BTreeMap<&String, Summary> =
-        reports.iter().map(|(k, r)| (k, summary(r))).collect();
+    println!(
+        "\nmean over types at 8 s, [95% interval over {} bootstrap resamples of the scenes]:",
+        args.bootstrap
+    );
+    let summaries: BTreeMap<&String, Summary> = reports
+        .iter()
+        .map(|(k, r)| (k, summary(r, values.get(k).map_or(&[][..], |v| v))))
+        .collect();
     for (name, s) in &summaries {
         println!(
-            "  {name:<18} mAP {:.4}  minFDE {:.3}  minADE {:.3}  MR {:.3}",
+            "  {name:<18} mAP {:.4} {}  minFDE {:.3} {}  minADE {:.3}  MR {:.3}",
             s.map_8s.unwrap_or(f64::NAN),
+            bounds(s.map_8s_95, 4),
             s.min_fde_8s.unwrap_or(f64::NAN),
+            bounds(s.min_fde_8s_95, 3),
             s.min_ade_8s.unwrap_or(f64::NAN),
             s.miss_rate_8s.unwrap_or(f64::NAN)
         );
+    }
+    let mut differences = BTreeMap::new();
+    if let Some(served) = values.get(&own) {
+        println!("\n{own} minus each, paired on the same resamples (95%):");
+        for (name, other) in values.iter().filter(|(n, _)| ***n != own) {
+            let difference = Difference {
+                map_8s_95: difference_of(served, other, 0),
+                min_fde_8s_95: difference_of(served, other, 1),
+            };
+            println!(
+                "  {name:<18} mAP {}  minFDE {}",
+                bounds(difference.map_8s_95, 4),
+                bounds(difference.min_fde_8s_95, 3)
+            );
+            differences.insert(name.to_string(), difference);
+        }
     }
     let wanted: Vec<String> = if args.render.is_empty() {
         scenarios
@@ -251,7 +330,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         scenarios: String,
         num_scenarios: usize,
         predict_seconds: &'a BTreeMap<String, f64>,
+        bootstrap_resamples: usize,
         summaries: &'a BTreeMap<&'a String, Summary>,
+        served_minus: &'a BTreeMap<String, Difference>,
         reports: &'a BTreeMap<String, MetricsReport>,
     }
     let output = Output {
@@ -259,7 +340,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         scenarios: args.scenarios.display().to_string(),
         num_scenarios: scenarios.len(),
         predict_seconds: &seconds,
+        bootstrap_resamples: args.bootstrap,
         summaries: &summaries,
+        served_minus: &differences,
         reports: &reports,
     };
     std::fs::write(
