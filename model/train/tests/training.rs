@@ -10,6 +10,17 @@ use amp_train::training::{TrainOptions, Trainer, TrainingSample, fit_anchors, tr
 use amp_womd::read_scenarios;
 use burn::prelude::*;
 
+/// Held by each test that seeds the device's random generator for its whole run: the
+/// generator is the process's, so two such tests running at once interleave their draws (and
+/// the reproducibility test then fails).
+static SEEDED: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn seeded() -> std::sync::MutexGuard<'static, ()> {
+    SEEDED
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn samples(config: &AmpConfig, count: usize) -> Vec<TrainingSample> {
     read_scenarios(&data("womd/metrics/sumo40/scenarios.tfrecord"))
         .unwrap()
@@ -83,6 +94,7 @@ fn samples_hold_every_target_with_a_full_future() {
 
 #[test]
 fn training_lowers_the_loss_reproducibly_and_resumes_exactly() {
+    let _seeded = seeded();
     let config = AmpConfig::tiny();
     let train = samples(&config, 4);
     let anchors = fit_anchors(&train, &config, 1);
@@ -153,6 +165,7 @@ fn gradients_of(trainer: &Trainer, grads: &burn::optim::GradientsParams) -> Vec<
 
 #[test]
 fn a_batch_split_across_devices_has_the_whole_batch_gradient() {
+    let _seeded = seeded();
     let config = AmpConfig::tiny();
     let train = samples(&config, 5);
     let anchors = fit_anchors(&train, &config, 1);
@@ -169,7 +182,7 @@ fn a_batch_split_across_devices_has_the_whole_batch_gradient() {
         let network = AmpNetwork::new(&config, &anchors, &device);
         Trainer::new(network, frozen.clone(), &device.autodiff()).unwrap()
     };
-    let mut alone = build();
+    let alone = build();
     let (whole, whole_loss) = alone.gradients(&refs).unwrap();
     // Shards of 2, 2 and 1 scenes: flex, the ndarray device (another backend: the gradients
     // cross devices) and a second worker on flex.

@@ -100,12 +100,14 @@ impl Replica {
         }
     }
 
-    /// The shard's gradients (on the main device) and loss parts, averaged by `batch`.
-    pub(crate) fn backward(
-        &self,
-        batch: LossCounts,
-    ) -> Result<(GradientsParams, LossParts), TrainingError> {
-        self.send(Order::Counts(batch))?;
+    /// Hands the replica the whole batch's counts: it averages its shard by them and
+    /// back-propagates.
+    pub(crate) fn backward(&self, batch: LossCounts) -> Result<(), TrainingError> {
+        self.send(Order::Counts(batch))
+    }
+
+    /// The shard's gradients (on the main device) and loss parts, once back-propagated.
+    pub(crate) fn gradients(&self) -> Result<(GradientsParams, LossParts), TrainingError> {
         match self.answers.recv() {
             Ok(Answer::Gradients(grads, parts)) => Ok((grads, parts)),
             _ => Err(self.gone()),

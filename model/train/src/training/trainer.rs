@@ -293,7 +293,7 @@ impl Trainer {
     /// the batch in consecutive shards, one per device (fewer for a batch smaller than the
     /// devices), each averaged by the whole batch's counts, the gradients summed.
     pub fn gradients(
-        &mut self,
+        &self,
         samples: &[&TrainingSample],
     ) -> Result<(GradientsParams, LossParts), TrainingError> {
         let shard = samples.len().div_ceil(1 + self.replicas.len()).max(1);
@@ -310,6 +310,9 @@ impl Trainer {
         for replica in &helpers {
             batch = batch + replica.counts()?;
         }
+        for replica in &helpers {
+            replica.backward(batch)?;
+        }
         let (loss, own_parts) = objective.averaged(batch);
         let mut sum = GradientsAccumulator::new();
         sum.accumulate(
@@ -318,7 +321,7 @@ impl Trainer {
         );
         let mut parts = vec![own_parts];
         for replica in &helpers {
-            let (grads, shard_parts) = replica.backward(batch)?;
+            let (grads, shard_parts) = replica.gradients()?;
             sum.accumulate(&self.network, grads);
             parts.push(shard_parts);
         }
