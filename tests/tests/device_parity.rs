@@ -9,7 +9,7 @@
 
 use amp_network::{
     AmpNetwork, Anchors,
-    engine::{DecodeRequest, Engine, SceneState},
+    engine::{DecodeRequest, Engine, SceneState, Selection},
     weights,
 };
 use amp_scene::{PolylineChunking, config::AmpConfig};
@@ -34,16 +34,16 @@ fn decode(net: &amp_network::AmpNetwork, device: &Device, horizon: usize) -> Vec
         !state.finish_joint(3, 1.0).is_empty(),
         "the scene has a pair: the joint path is compared too"
     );
-    flatten(&state, net.config().nms_distance as f32)
+    flatten(&state, &Selection::of(net.config()))
 }
 
-fn flatten(state: &SceneState, nms: f32) -> Vec<[f64; 3]> {
+fn flatten(state: &SceneState, selection: &Selection) -> Vec<[f64; 3]> {
     let marginal = state
-        .finish(6, nms)
+        .finish(6, selection)
         .into_iter()
         .flat_map(|a| a.trajectories);
     let joint = state
-        .finish_joint(3, nms)
+        .finish_joint(3, selection.nms_distance)
         .into_iter()
         .flat_map(|j| j.agents);
     marginal

@@ -17,6 +17,7 @@ use super::{
 use amp_scene::{
     config::AmpConfig,
     tokens::{AGENT_FEATURES, SceneTokens},
+    trajectory::Confidence,
 };
 
 /// The AMP network.
@@ -84,6 +85,13 @@ impl AmpNetwork {
     /// trying another needs no retraining.
     pub fn with_fuse_tau(mut self, tau: f64) -> Self {
         self.config.fuse_tau = tau;
+        self
+    }
+
+    /// The same weights with another learned confidence for the final trajectories (`None`:
+    /// the first token's scores rank them): fitted after training, on the model's rollouts.
+    pub fn with_confidence(mut self, confidence: Option<Confidence>) -> Self {
+        self.config.confidence = confidence;
         self
     }
 

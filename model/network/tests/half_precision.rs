@@ -8,7 +8,7 @@
 use amp_network::{
     AmpNetwork,
     devices::{DeviceChoice, Precision},
-    engine::{DecodeRequest, Engine, Trajectory},
+    engine::{DecodeRequest, Engine, Selection, Trajectory},
     weights,
 };
 use amp_scene::PolylineChunking;
@@ -28,7 +28,7 @@ fn predict(net: &AmpNetwork, device: &Device) -> Vec<Vec<Trajectory>> {
         engine.step(&mut [&mut state]).unwrap();
     }
     state
-        .finish(6, net.config().nms_distance as f32)
+        .finish(6, &Selection::of(net.config()))
         .into_iter()
         .map(|a| a.trajectories)
         .collect()

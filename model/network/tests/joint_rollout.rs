@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use amp_network::engine::{DecodeRequest, Engine, SceneState, StepOutput};
+use amp_network::engine::{DecodeRequest, Engine, SceneState, Selection, StepOutput};
 use amp_scene::{config::AmpConfig, tokens::SceneTokens};
 use amp_test_kit::scenes::tokens_of;
 use common::{network, real_scenes};
@@ -70,7 +70,11 @@ fn joint_modes_start_from_the_pairs_own_chunks_then_see_each_other() {
     let mut states = vec![marginal, state];
     run_to_end(&engine, &mut states);
     let [marginal, state] = <[SceneState; 2]>::try_from(states).unwrap();
-    let nms_of_all = |s: &SceneState| s.finish(8, 0.0);
+    let every_end = Selection {
+        nms_distance: 0.0,
+        confidence: None,
+    };
+    let nms_of_all = |s: &SceneState| s.finish(8, &every_end);
     assert_eq!(
         nms_of_all(&marginal),
         nms_of_all(&state),

@@ -95,7 +95,7 @@ fn a_later_token_never_changes_an_earlier_output() {
     );
 }
 
-use amp_network::engine::{AgentTrajectories, DecodeRequest, Engine, SceneState};
+use amp_network::engine::{AgentTrajectories, DecodeRequest, Engine, SceneState, Selection};
 
 /// Runs scenes through the engine to the full horizon; returns states and final predictions.
 fn predict(
@@ -122,7 +122,7 @@ fn predict(
     states
         .into_iter()
         .map(|s| {
-            let done = s.finish(6, net.config().nms_distance as f32);
+            let done = s.finish(6, &Selection::of(net.config()));
             (s, done)
         })
         .collect()
@@ -242,7 +242,7 @@ fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
         engine.step(&mut refs).unwrap();
     }
     assert_eq!(states.len(), 8);
-    let batched = states[1].finish(6, config.nms_distance as f32);
+    let batched = states[1].finish(6, &Selection::of(&config));
     let difference = max_difference(&flatten(&alone[0].1), &flatten(&batched));
     assert!(
         difference < 1e-5,
@@ -277,7 +277,7 @@ fn observed_tokens_are_cached_once_per_agent_not_per_mode() {
         );
         assert_eq!(state.future_cache_rows(layer), agents * config.modes * 3);
     }
-    let done = state.finish(6, config.nms_distance as f32);
+    let done = state.finish(6, &Selection::of(&config));
     for agent in &done {
         assert_eq!(agent.trajectories.len(), 6);
         assert!(
@@ -540,11 +540,7 @@ fn modes_keep_the_first_tokens_scores_to_the_end() {
         first_scores,
         "the streamed scores never change"
     );
-    for (agent, kept) in state
-        .finish(6, config.nms_distance as f32)
-        .iter()
-        .enumerate()
-    {
+    for (agent, kept) in state.finish(6, &Selection::of(&config)).iter().enumerate() {
         let total: f32 = kept
             .trajectories
             .iter()
@@ -593,8 +589,8 @@ fn pruned_decoding_keeps_the_best_modes_and_their_exact_trajectories() {
         full_steps, all_steps,
         "every mode, however asked for, is the same decode"
     );
-    let nms = config.nms_distance as f32;
-    assert_eq!(full.finish(6, nms), all.finish(6, nms));
+    let selection = Selection::of(&config);
+    assert_eq!(full.finish(6, &selection), all.finish(6, &selection));
 
     let keep = 6;
     let (pruned, pruned_steps) = decode_alone(&net, &device, &tokens, horizon, keep);
@@ -630,7 +626,7 @@ fn pruned_decoding_keeps_the_best_modes_and_their_exact_trajectories() {
     for step in &pruned_steps[1..] {
         assert!(step.agents.iter().all(|modes| modes.len() == keep));
     }
-    let pruned_done = pruned.finish(6, nms);
+    let pruned_done = pruned.finish(6, &selection);
     assert!(pruned_done.iter().all(|a| a.trajectories.len() == 6));
     assert!(pruned.long_prediction(0, usize::MAX, 0).is_none());
 }
@@ -663,5 +659,57 @@ fn thirty_two_mixed_scenes_predict_as_each_alone() {
             difference < 1e-5,
             "scene {i} differs by {difference} in a batch of 32"
         );
+    }
+}
+
+#[test]
+fn a_learned_confidence_ranks_the_rollouts_and_first_token_weights_change_nothing() {
+    use amp_scene::trajectory::Confidence;
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 23);
+    let tokens = tokens_of(&real_scenes(3)[2], &config);
+    let (state, _) = decode_alone(&net, &device, &tokens, 6, usize::MAX);
+    let plain = state.finish(6, &Selection::of(&config));
+    let with = |confidence: Confidence| Selection {
+        confidence: Some(confidence),
+        ..Selection::of(&config)
+    };
+    let unchanged = state.finish(6, &with(Confidence::first_token(2.0)));
+    for (a, b) in plain.iter().zip(&unchanged) {
+        for (p, q) in a.trajectories.iter().zip(&b.trajectories) {
+            assert_eq!((p.mode, &p.states), (q.mode, &q.states));
+            assert!((p.probability - q.probability).abs() < 1e-5);
+        }
+    }
+    let density = Confidence {
+        weights: vec![[0.0, 1.0, 0.0, 0.0]; 3],
+        bandwidth: 2.0,
+    };
+    let calibrated = net.clone().with_confidence(Some(density.clone()));
+    let bytes = amp_network::weights::to_bytes(&calibrated, "calibrated.ampw").unwrap();
+    let reloaded = amp_network::weights::from_bytes(&bytes, "calibrated.ampw", &device).unwrap();
+    assert_eq!(
+        reloaded.config().confidence.as_ref(),
+        Some(&density),
+        "the confidence travels in the weights file"
+    );
+    let ranked = state.finish(6, &Selection::of(reloaded.config()));
+    for (agent, kept) in ranked.iter().enumerate() {
+        let kind = tokens.focal[agent].kind;
+        let scores = density.scores(kind, &state.candidates(agent));
+        let best = (0..scores.len())
+            .max_by(|&i, &j| scores[i].total_cmp(&scores[j]).then(j.cmp(&i)))
+            .unwrap();
+        assert_eq!(kept.trajectories[0].mode, best, "agent {agent}");
+        let total: f32 = kept.trajectories.iter().map(|t| scores[t.mode]).sum();
+        for t in &kept.trajectories {
+            assert!((t.probability - scores[t.mode] / total).abs() < 1e-5);
+            let end = t.states.last().unwrap();
+            assert_eq!(
+                [end.x, end.y],
+                state.candidates(agent)[t.mode].end,
+                "a kept trajectory is the rollout of its mode"
+            );
+        }
     }
 }

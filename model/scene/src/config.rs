@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::trajectory::Confidence;
+
 /// The shape and behaviour of one AMP model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AmpConfig {
@@ -50,6 +52,11 @@ pub struct AmpConfig {
     pub fuse_tau: f64,
     /// End points closer than this (metres) are suppressed by NMS.
     pub nms_distance: f64,
+    /// The confidence of each final trajectory, learned on the model's own rollouts
+    /// (`amp-model calibrate`); without one, the first token's scores rank them. Weights files
+    /// written before it existed have none.
+    #[serde(default)]
+    pub confidence: Option<Confidence>,
 }
 
 impl AmpConfig {
@@ -99,6 +106,7 @@ impl AmpConfig {
             dropout: 0.1,
             fuse_tau: 0.5,
             nms_distance: 2.5,
+            confidence: None,
         }
     }
 
@@ -173,7 +181,9 @@ impl AmpConfig {
         if !(0.0..1.0).contains(&self.dropout) {
             return Err(format!("dropout must be in [0, 1), got {}", self.dropout));
         }
-        Ok(())
+        self.confidence
+            .as_ref()
+            .map_or(Ok(()), Confidence::validate)
     }
 
     /// States of the full predicted future.

@@ -7,7 +7,7 @@ use amp_network::{AmpNetwork, Anchors};
 use amp_scene::config::AmpConfig;
 use amp_test_kit::data;
 use amp_train::evaluation::{
-    Decoding, predict_scenarios, render::render_svg, to_joint_submission, to_submission,
+    Decoding, Predicted, predict_scenarios, render::render_svg, to_joint_submission, to_submission,
 };
 use amp_womd::{
     metrics::{MetricsConfig, compute_metrics},
@@ -79,8 +79,8 @@ fn predictions_cover_every_target_score_and_render() {
             .count();
         assert_eq!(red, 6 * prediction.objects.len());
     }
-    for independent in [false, true] {
-        let submission = to_submission(&predictions, "test", independent);
+    for output in [Predicted::Served, Predicted::FirstToken, Predicted::OneShot] {
+        let submission = to_submission(&predictions, "test", output);
         let report = compute_metrics(&MetricsConfig::challenge(), &scenarios, &submission).unwrap();
         assert!(report.metrics["TYPE_VEHICLE_15"].min_fde > 0.0);
     }
@@ -183,7 +183,7 @@ fn the_models_predictions_of_a_pair_combine_into_scored_joint_modes() {
     }
     let scored = compute_metrics(&MetricsConfig::challenge(), &scenarios, &rollout).unwrap();
     assert_eq!(scored.num_scenarios, scenarios.len());
-    let marginal = to_submission(&predictions, "test", false);
+    let marginal = to_submission(&predictions, "test", Predicted::Served);
     let joint = joint_of_marginal(&marginal, &scenarios, JointRule::Product, "joint_test");
     for (single, combined) in marginal
         .scenario_predictions

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use amp_network::{
     AmpNetwork,
-    engine::{DecodeRequest, Engine, SceneState},
+    engine::{DecodeRequest, Engine, SceneState, Selection},
 };
 use burn::prelude::Device;
 
@@ -33,7 +33,7 @@ pub(super) fn run(
 ) {
     let _stopped = Stopped(queue);
     let engine = Engine::new(network, device);
-    let nms_distance = network.config().nms_distance as f32;
+    let selection = Selection::of(network.config());
     let budget = Budget {
         max_active_sequences: config.max_active_sequences,
         max_prefill_scenes: config.max_prefill_scenes,
@@ -44,7 +44,7 @@ pub(super) fn run(
         let now = Instant::now();
         for (scene, outcome) in retire(&mut active, now) {
             if outcome == Outcome::Finished {
-                answer(&scene, nms_distance, now);
+                answer(&scene, &selection, now);
             }
             settle(&scene.job, outcome, now);
         }
@@ -88,14 +88,12 @@ impl Drop for Stopped<'_> {
 }
 
 /// Sends a finished scene its kept trajectories.
-fn answer(scene: &Scene, nms_distance: f32, now: Instant) {
+fn answer(scene: &Scene, selection: &Selection, now: Instant) {
     let job = &scene.job;
-    let agents = scene
-        .state
-        .finish(job.options.num_trajectories, nms_distance);
+    let agents = scene.state.finish(job.options.num_trajectories, selection);
     let joint = scene
         .state
-        .finish_joint(job.options.num_trajectories, nms_distance);
+        .finish_joint(job.options.num_trajectories, selection.nms_distance);
     let ms = |from: Instant, to: Instant| to.duration_since(from).as_secs_f64() * 1000.0;
     let total_ms = ms(job.received, now);
     let queue_ms = ms(job.received, scene.admitted);

@@ -28,7 +28,9 @@ mod step;
 
 pub use joint::{JOINT_MODES_PER_RETURNED, JointTrajectory};
 pub use prefill::DecodeRequest;
-pub use state::{AgentTrajectories, JointStep, ModeStep, SceneState, StepOutput, Trajectory};
+pub use state::{
+    AgentTrajectories, JointStep, ModeStep, SceneState, Selection, StepOutput, Trajectory,
+};
 
 /// The one error of the engine: a tensor that could not be read back from the device (a
 /// backend fault, never an input problem: inputs are validated before they reach the engine).

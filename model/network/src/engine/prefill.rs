@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::{
     Engine, EngineError,
     fuse::{fuse_chunk, row_states},
-    state::{LayerCache, SceneState, Sequence, StepOutput, softmax},
+    state::{LayerCache, SceneState, Sequence, StepOutput},
 };
 use crate::{
     attention::Arena,
@@ -16,7 +16,7 @@ use crate::{
     observed::push_observed,
     queries::{QueryLists, context_table},
 };
-use amp_scene::tokens::SceneTokens;
+use amp_scene::{tokens::SceneTokens, trajectory::softmax};
 
 /// Scenes prefilled in one forward at most. Larger groups gain nothing on a CPU (a scene's
 /// PointNet inputs are already thousands of rows) but make every intermediate tensor so large
@@ -156,7 +156,7 @@ impl Engine<'_> {
                 .mode_logits(features.clone(), int_tensor(&agent_types, device)),
         )?;
         let mut kept = Vec::with_capacity(agent_rows.len());
-        let mut scores = Vec::with_capacity(agent_rows.len());
+        let mut scores: Vec<Vec<f32>> = Vec::with_capacity(agent_rows.len());
         let (mut pair_rows, mut pair_types, mut pair_modes) = (Vec::new(), Vec::new(), Vec::new());
         let mut agent = 0;
         for (scene, request) in tokens.iter().zip(scenes) {
@@ -169,7 +169,8 @@ impl Engine<'_> {
                     pair_types.push(agent_types[agent]);
                     pair_modes.push(mode);
                 }
-                scores.push(softmax(agent_logits.iter().copied()));
+                let logits: Vec<f64> = agent_logits.iter().copied().map(f64::from).collect();
+                scores.push(softmax(&logits).into_iter().map(|p| p as f32).collect());
                 kept.push(best);
                 agent += 1;
             }

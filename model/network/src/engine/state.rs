@@ -5,8 +5,9 @@ use crate::{
     queries::{Key, SceneContext},
 };
 use amp_scene::{
+    config::AmpConfig,
     tokens::{FocalAgent, Pose},
-    trajectory::nms,
+    trajectory::{Candidate, Confidence, nms},
 };
 
 /// One decoder layer's cache for a scene, on the host: its context projected for the
@@ -194,24 +195,42 @@ impl SceneState {
         [(self.sequences.len() - joint, 1), (joint, 2)]
     }
 
-    /// The final trajectories: `count` per agent by NMS over the end points with the
-    /// first token's scores, `distance` metres apart.
-    pub fn finish(&self, count: usize, distance: f32) -> Vec<AgentTrajectories> {
+    /// The decoded rollouts of focal agent `agent`, in mode order, as the confidence sees them.
+    pub fn candidates(&self, agent: usize) -> Vec<Candidate> {
+        let start = self.focal.get(agent).map_or([0.0, 0.0], |f| xy(&f.current));
+        self.agent_sequences(agent)
+            .iter()
+            .map(|s| {
+                let last = s.states.len().saturating_sub(1);
+                let one_shot = s.long.first().and_then(|l| l.get(last).or(l.last()));
+                Candidate {
+                    probability: s.score,
+                    end: s.states.last().map_or(start, xy),
+                    one_shot_end: one_shot.map_or(start, xy),
+                    start,
+                }
+            })
+            .collect()
+    }
+
+    /// The final trajectories: `count` per agent by NMS over the end points, ranked as
+    /// `selection` says.
+    pub fn finish(&self, count: usize, selection: &Selection) -> Vec<AgentTrajectories> {
         self.focal
             .iter()
             .enumerate()
-            .map(|(a, _)| {
+            .map(|(a, focal)| {
                 let sequences = self.agent_sequences(a);
-                let ends: Vec<[f32; 2]> = sequences
+                let candidates = self.candidates(a);
+                let ends: Vec<[f32; 2]> = candidates
                     .iter()
-                    .map(|s| {
-                        s.states
-                            .last()
-                            .map_or([0.0, 0.0], |p| [p.x as f32, p.y as f32])
-                    })
+                    .map(|c| [c.end[0] as f32, c.end[1] as f32])
                     .collect();
-                let scores: Vec<f32> = sequences.iter().map(|s| s.score).collect();
-                let trajectories = nms(&ends, &scores, distance, count)
+                let scores: Vec<f32> = match &selection.confidence {
+                    Some(confidence) => confidence.scores(focal.kind, &candidates),
+                    None => sequences.iter().map(|s| s.score).collect(),
+                };
+                let trajectories = nms(&ends, &scores, selection.nms_distance, count)
                     .into_iter()
                     .map(|kept| Trajectory {
                         mode: sequences[kept.mode].mode,
@@ -272,11 +291,27 @@ impl SceneState {
     }
 }
 
-/// Softmax of a few logits, in f64 for stability.
-pub(super) fn softmax(logits: impl Iterator<Item = f32>) -> Vec<f32> {
-    let logits: Vec<f64> = logits.map(f64::from).collect();
-    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let exp: Vec<f64> = logits.iter().map(|l| (l - max).exp()).collect();
-    let total: f64 = exp.iter().sum();
-    exp.iter().map(|e| (e / total) as f32).collect()
+/// How the final trajectories are picked among an agent's decoded rollouts: NMS over their end
+/// points, `nms_distance` metres apart, ranked by the model's learned confidence where it has
+/// one and by the first token's scores where it has none.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Selection {
+    /// End points closer than this (metres) are suppressed.
+    pub nms_distance: f32,
+    /// The learned confidence, if the model has one.
+    pub confidence: Option<Confidence>,
+}
+
+impl Selection {
+    /// The selection a model's configuration asks for.
+    pub fn of(config: &AmpConfig) -> Self {
+        Self {
+            nms_distance: config.nms_distance as f32,
+            confidence: config.confidence.clone(),
+        }
+    }
+}
+
+fn xy(pose: &Pose) -> [f64; 2] {
+    [pose.x, pose.y]
 }

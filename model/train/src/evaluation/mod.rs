@@ -3,16 +3,18 @@
 //! long-term trajectories), and pictures of chosen scenes.
 //!
 //! - [`bootstrap`]: 95% intervals by resampling the scenes.
+//! - [`calibration`]: fitting the learned confidence on the model's own rollouts.
 //! - [`predict`]: running the engine over scenarios in batches.
 //! - [`render`]: a scene with its map, history, ground truth and predictions as SVG.
 
 pub mod bootstrap;
+pub mod calibration;
 pub mod predict;
 pub mod render;
 
 pub use predict::{
-    Decoding, JointFuture, ObjectPrediction, ScenarioPrediction, predict_scenarios,
-    to_joint_submission, to_submission,
+    Decoding, JointFuture, ObjectPrediction, Predicted, ScenarioPrediction, Scored,
+    predict_scenarios, to_joint_submission, to_submission,
 };
 
 /// An evaluation that could not run.

@@ -5,12 +5,12 @@ use burn::prelude::*;
 use super::EvalError;
 use amp_network::{
     AmpNetwork,
-    engine::{DecodeRequest, Engine, SceneState},
+    engine::{AgentTrajectories, DecodeRequest, Engine, SceneState, Selection},
 };
 use amp_scene::{
-    Map, PolylineChunking, SceneMap,
+    AgentType, Map, PolylineChunking, SceneMap,
     tokens::{Pose, SceneTokens},
-    trajectory::nms,
+    trajectory::{Candidate, nms},
 };
 use amp_womd::{
     pb, scenario_to_scene,
@@ -20,16 +20,38 @@ use amp_womd::{
 /// Trajectories returned per object, as the challenge scores.
 pub const TRAJECTORIES: usize = 6;
 
-/// One object's predictions: (probability, 10 Hz positions) best first.
+/// Trajectories with their probabilities, best first: (probability, 10 Hz positions).
+pub type Scored = Vec<(f32, Vec<[f32; 2]>)>;
+
+/// One object's predictions.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObjectPrediction {
     /// The track id.
     pub object_id: i32,
-    /// The fused autoregressive trajectories (what the server returns).
-    pub fused: Vec<(f32, Vec<[f32; 2]>)>,
+    /// Its type.
+    pub kind: AgentType,
+    /// The fused autoregressive trajectories, picked and scored as the model's configuration
+    /// says (what the server returns).
+    pub fused: Scored,
+    /// The same rollouts picked and scored by the first token's scores alone (equal to
+    /// `fused` for a model without a learned confidence): the confidence's control.
+    pub first_token: Scored,
     /// The first token's long-term trajectories with the first token's scores: the one-shot
     /// ("independent") prediction the paper compares against.
-    pub independent: Vec<(f32, Vec<[f32; 2]>)>,
+    pub independent: Scored,
+    /// Every decoded rollout, in mode order, as the learned confidence sees it.
+    pub candidates: Vec<Candidate>,
+}
+
+/// Which of an object's predictions a submission holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Predicted {
+    /// The served trajectories ([`ObjectPrediction::fused`]).
+    Served,
+    /// The rollouts ranked by the first token's scores ([`ObjectPrediction::first_token`]).
+    FirstToken,
+    /// The one-shot trajectories ([`ObjectPrediction::independent`]).
+    OneShot,
 }
 
 /// One joint future of a scenario's pair: (probability, each agent's 10 Hz positions).
@@ -86,7 +108,11 @@ pub fn predict_scenarios(
                 SceneMap::Stored(_) => &empty,
             };
             let tokens = SceneTokens::new(&scene, map, config);
-            let ids: Vec<i32> = scene.focal.iter().map(|&a| scene.agents[a].id).collect();
+            let ids: Vec<(i32, AgentType)> = scene
+                .focal
+                .iter()
+                .map(|&a| (scene.agents[a].id, scene.agents[a].kind))
+                .collect();
             scenes.push((scenario.scenario_id().to_owned(), tokens, ids));
         }
         let requests: Vec<DecodeRequest<'_>> = scenes
@@ -113,7 +139,12 @@ pub fn predict_scenarios(
             })
             .collect();
         let mut states: Vec<SceneState> = admitted.into_iter().map(|(s, _)| s).collect();
-        let nms_distance = config.nms_distance as f32;
+        let selection = Selection::of(config);
+        let nms_distance = selection.nms_distance;
+        let unranked = Selection {
+            confidence: None,
+            ..selection.clone()
+        };
         loop {
             let mut active: Vec<&mut SceneState> =
                 states.iter_mut().filter(|s| !s.is_finished()).collect();
@@ -123,18 +154,21 @@ pub fn predict_scenarios(
             engine.step(&mut active)?;
         }
         for (((id, _, ids), state), scores) in scenes.iter().zip(&states).zip(&first_scores) {
-            let fused = state.finish(TRAJECTORIES, nms_distance);
+            let fused = state.finish(TRAJECTORIES, &selection);
+            let first_token = match selection.confidence {
+                Some(_) => state.finish(TRAJECTORIES, &unranked),
+                None => fused.clone(),
+            };
             let objects = ids
                 .iter()
                 .enumerate()
-                .map(|(a, &object_id)| ObjectPrediction {
+                .map(|(a, &(object_id, kind))| ObjectPrediction {
                     object_id,
-                    fused: fused[a]
-                        .trajectories
-                        .iter()
-                        .map(|t| (t.probability, positions(&t.states)))
-                        .collect(),
+                    kind,
+                    fused: scored(&fused[a]),
+                    first_token: scored(&first_token[a]),
                     independent: independent(state, a, &scores[a], nms_distance),
+                    candidates: state.candidates(a),
                 })
                 .collect();
             let joint = state
@@ -156,17 +190,20 @@ pub fn predict_scenarios(
     Ok(out)
 }
 
+fn scored(agent: &AgentTrajectories) -> Scored {
+    agent
+        .trajectories
+        .iter()
+        .map(|t| (t.probability, positions(&t.states)))
+        .collect()
+}
+
 fn positions(states: &[Pose]) -> Vec<[f32; 2]> {
     states.iter().map(|p| [p.x as f32, p.y as f32]).collect()
 }
 
 /// NMS over the first token's long-term predictions of every decoded mode, with its scores.
-fn independent(
-    state: &SceneState,
-    agent: usize,
-    modes: &[(usize, f32)],
-    distance: f32,
-) -> Vec<(f32, Vec<[f32; 2]>)> {
+fn independent(state: &SceneState, agent: usize, modes: &[(usize, f32)], distance: f32) -> Scored {
     let longs: Vec<Vec<[f32; 2]>> = modes
         .iter()
         .map(|&(mode, _)| {
@@ -187,11 +224,11 @@ fn independent(
         .collect()
 }
 
-/// The predictions as a challenge submission; `independent` picks the one-shot trajectories.
+/// The predictions as a challenge submission, holding `output`.
 pub fn to_submission(
     predictions: &[ScenarioPrediction],
     method: &str,
-    independent: bool,
+    output: Predicted,
 ) -> pb::MotionChallengeSubmission {
     let entries = predictions
         .iter()
@@ -201,11 +238,11 @@ pub fn to_submission(
                 .iter()
                 .map(|o| pb::SingleObjectPrediction {
                     object_id: Some(o.object_id),
-                    trajectories: (if independent {
-                        &o.independent
-                    } else {
-                        &o.fused
-                    })
+                    trajectories: match output {
+                        Predicted::Served => &o.fused,
+                        Predicted::FirstToken => &o.first_token,
+                        Predicted::OneShot => &o.independent,
+                    }
                     .iter()
                     .filter_map(|(p, states)| {
                         Some(pb::ScoredTrajectory {

@@ -11,7 +11,7 @@ use amp_network::{
     weights,
 };
 use amp_train::evaluation::{
-    Decoding,
+    Decoding, Predicted,
     bootstrap::{Interval, Statistic, difference_of, interval_of, resampled, resamples},
     predict::TRAJECTORIES,
     predict_scenarios,
@@ -185,7 +185,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let elapsed = started.elapsed().as_secs_f64();
         let name = format!("amp_tau{tau}");
         seconds.insert(name.clone(), elapsed);
-        let marginal = to_submission(&predictions, &name, false);
+        let marginal = to_submission(&predictions, &name, Predicted::Served);
         let fused = args.scored(&marginal, &scenarios, JointRule::Product);
         write_submission(&args.out.join(format!("{name}.binproto")), &fused)?;
         scores.insert(name.clone(), score_scenarios(&config, &scenarios, &fused)?);
@@ -198,7 +198,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }
         if first_predictions.is_none() {
             let independent = args.scored(
-                &to_submission(&predictions, "amp_independent", true),
+                &to_submission(&predictions, "amp_independent", Predicted::OneShot),
                 &scenarios,
                 JointRule::Product,
             );
@@ -207,6 +207,19 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 "amp_independent".into(),
                 score_scenarios(&config, &scenarios, &independent)?,
             );
+            if network.config().confidence.is_some() {
+                let name = "amp_first_token";
+                let unranked = args.scored(
+                    &to_submission(&predictions, name, Predicted::FirstToken),
+                    &scenarios,
+                    JointRule::Product,
+                );
+                write_submission(&args.out.join(format!("{name}.binproto")), &unranked)?;
+                scores.insert(
+                    name.into(),
+                    score_scenarios(&config, &scenarios, &unranked)?,
+                );
+            }
             if args.joint {
                 let rollout = to_joint_submission(&predictions, "amp_joint_rollout");
                 write_submission(&args.out.join("amp_joint_rollout.binproto"), &rollout)?;

@@ -4,6 +4,7 @@
 
 mod baseline;
 mod bench;
+mod calibrate;
 mod eval;
 mod inspect;
 mod metrics;
@@ -45,6 +46,8 @@ enum Command {
     Train(train::Args),
     /// Predict scenarios with a model and score it next to the baselines; render scenes.
     Eval(eval::Args),
+    /// Fit the learned confidence of a model's rollouts on scenes it did not train on.
+    Calibrate(calibrate::Args),
     /// Score a challenge submission with the official WOMD motion metrics.
     Metrics(metrics::Args),
     /// Write a kinematic baseline's predictions as a challenge submission.
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::SumoCity(args) => sumo::run_city(&args),
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
         Command::Baseline(args) => baseline::run(&args),
     };
     match result {
