@@ -31,12 +31,13 @@ pub struct DecoderNeighbors {
     pub agents: Neighbors,
     /// Into the temporal key table: the agent's tokens up to and including the query's.
     pub temporal: Neighbors,
-    /// Token indices for RoPE.
-    pub rotary: Rotary,
-    /// `[queries, hidden]`: TPE of each query's token index.
-    pub temporal_embedding: Tensor<2>,
+    /// Token indices for RoPE (`None`: RoPE switched off).
+    pub rotary: Option<Rotary>,
+    /// `[queries, hidden]`: TPE of each query's token index (`None`: TPE switched off).
+    pub temporal_embedding: Option<Tensor<2>>,
     /// For observed queries (and a joint rollout's future ones): their rows among the queries
-    /// and their neighbours (rows of the query table itself). `None` when there is none.
+    /// and their neighbours (rows of the query table itself). `None` when there is none or
+    /// the spatial attention is switched off.
     pub spatial: Option<(Tensor<1, burn::tensor::Int>, Neighbors)>,
 }
 
@@ -134,7 +135,7 @@ impl DecoderLayer {
         temporal: &Table,
         neighbors: &DecoderNeighbors,
     ) -> Tensor<2> {
-        let tpe = || Some(neighbors.temporal_embedding.clone());
+        let tpe = || neighbors.temporal_embedding.clone();
         let map = self
             .map_attention
             .attend(x.clone(), tpe(), &context.map, &neighbors.map, None);
@@ -146,7 +147,7 @@ impl DecoderLayer {
             None,
             temporal,
             &neighbors.temporal,
-            Some(&neighbors.rotary),
+            neighbors.rotary.as_ref(),
         );
         let spatial = match &neighbors.spatial {
             Some((rows, spatial)) => {

@@ -103,6 +103,9 @@ pub struct Detokenizer {
     short_modes: usize,
     steps_per_token: usize,
     future_steps: usize,
+    /// Whether the short-term classifier's weighted short-goal embeddings feed the short-term
+    /// decoder (the ablation switch of the same name).
+    short_goals: bool,
 }
 
 /// A non-trainable tensor that is saved with the weights.
@@ -137,6 +140,7 @@ impl Detokenizer {
             short_modes: config.short_modes,
             steps_per_token: config.steps_per_token,
             future_steps: config.future_steps(),
+            short_goals: config.ablation.short_goals,
         }
     }
 
@@ -183,9 +187,13 @@ impl Detokenizer {
                 .val()
                 .select(0, short_rows)
                 .reshape([n, self.short_modes, h]);
-        let intention = (weights.unsqueeze_dim::<3>(2) * short_goals)
-            .sum_dim(1)
-            .reshape([n, h]);
+        let intention = if self.short_goals {
+            (weights.unsqueeze_dim::<3>(2) * short_goals)
+                .sum_dim(1)
+                .reshape([n, h])
+        } else {
+            Tensor::zeros([n, h], &paired.device())
+        };
         let feature = self
             .short_update
             .forward(Tensor::cat(vec![intention, paired], 1));

@@ -154,7 +154,12 @@ impl AmpNetwork {
 
     /// The queries' neighbour lists as tensors.
     pub fn neighbors(&self, lists: &QueryLists, device: &Device) -> DecoderNeighbors {
-        lists.to_device(&self.pose, self.temporal_embedding.val(), device)
+        lists.to_device(
+            &self.pose,
+            self.temporal_embedding.val(),
+            self.config.ablation,
+            device,
+        )
     }
 
     /// Every decoder layer's projection of a context table (`[rows, hidden]`).

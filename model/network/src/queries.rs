@@ -9,7 +9,10 @@ use super::{
     attention::Rotary, decoder::DecoderNeighbors, neighbors::HostNeighbors,
     pose_encoding::PoseEncoding,
 };
-use amp_scene::{config::AmpConfig, tokens::Pose};
+use amp_scene::{
+    config::{Ablation, AmpConfig},
+    tokens::Pose,
+};
 
 /// One scene's encoded context, as the decoder reads it.
 #[derive(Clone, Debug)]
@@ -110,18 +113,20 @@ impl QueryLists {
         self.tokens.is_empty()
     }
 
-    /// The lists as tensors; `temporal_embedding` is the `[tokens, hidden]` TPE table.
+    /// The lists as tensors; `temporal_embedding` is the `[tokens, hidden]` TPE table. The
+    /// parts `ablation` switches off are left out.
     pub fn to_device(
         &self,
         pose: &PoseEncoding,
         temporal_embedding: Tensor<2>,
+        ablation: Ablation,
         device: &Device,
     ) -> DecoderNeighbors {
         let n = self.len();
         let k = self.temporal.k;
         let tokens: Vec<i64> = self.tokens.iter().map(|&t| t as i64).collect();
         let tokens = Tensor::<1, Int>::from_data(TensorData::new(tokens, [n]), device);
-        let spatial = (!self.spatial_rows.is_empty()).then(|| {
+        let spatial = (ablation.spatial_attention && !self.spatial_rows.is_empty()).then(|| {
             let rows: Vec<i64> = self.spatial_rows.iter().map(|&r| r as i64).collect();
             let rows = Tensor::<1, Int>::from_data(
                 TensorData::new(rows, [self.spatial_rows.len()]),
@@ -133,13 +138,17 @@ impl QueryLists {
             map: self.map.to_device(pose, device),
             agents: self.agents.to_device(pose, device),
             temporal: self.temporal.to_device(pose, device),
-            rotary: Rotary::new(
-                self.query_position.clone(),
-                self.key_position.clone(),
-                [n, k],
-                device,
-            ),
-            temporal_embedding: temporal_embedding.select(0, tokens),
+            rotary: ablation.rope.then(|| {
+                Rotary::new(
+                    self.query_position.clone(),
+                    self.key_position.clone(),
+                    [n, k],
+                    device,
+                )
+            }),
+            temporal_embedding: ablation
+                .temporal_embedding
+                .then(|| temporal_embedding.select(0, tokens)),
             spatial,
         }
     }

@@ -57,6 +57,44 @@ pub struct AmpConfig {
     /// written before it existed have none.
     #[serde(default)]
     pub confidence: Option<Confidence>,
+    /// The paper's ablations as switches (all on: the full model). Weights files written
+    /// before they existed have every switch on.
+    #[serde(default)]
+    pub ablation: Ablation,
+}
+
+/// Parts of the model the paper ablates (Tables 3-5, section 3.6), each of which can be switched
+/// off; a switched-off part is skipped in training and at inference alike, so a model trained
+/// without it serves without it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Ablation {
+    /// The learnable temporal position embedding (TPE) added to the queries of the decoder's
+    /// map and agent cross-attentions.
+    pub temporal_embedding: bool,
+    /// RoPE on the queries and keys of the decoder's temporal self-attention (off: no temporal
+    /// position there but what the relative poses carry).
+    pub rope: bool,
+    /// The decoder's spatial self-attention among focal agents on observed steps (and between
+    /// a joint rollout's pair, which without it decodes as two marginal rollouts).
+    pub spatial_attention: bool,
+    /// The short-term classifier and the short-goal embeddings it weights (eq. 8): off, the
+    /// short-term decoder sees the token and its goal alone, and the classifier is not trained.
+    pub short_goals: bool,
+    /// Moving non-focal agents as extra training targets (section 3.6).
+    pub extra_targets: bool,
+}
+
+impl Default for Ablation {
+    fn default() -> Self {
+        Self {
+            temporal_embedding: true,
+            rope: true,
+            spatial_attention: true,
+            short_goals: true,
+            extra_targets: true,
+        }
+    }
 }
 
 impl AmpConfig {
@@ -107,6 +145,7 @@ impl AmpConfig {
             fuse_tau: 0.5,
             nms_distance: 2.5,
             confidence: None,
+            ablation: Ablation::default(),
         }
     }
 

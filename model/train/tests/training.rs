@@ -231,3 +231,47 @@ fn a_batch_split_across_devices_has_the_whole_batch_gradient() {
             .all(|p| p.train.total.is_finite())
     );
 }
+
+#[test]
+fn the_ablation_switches_of_training_leave_out_extra_targets_and_the_short_classifier() {
+    let full = AmpConfig::tiny();
+    let mut ablated = AmpConfig::tiny();
+    ablated.ablation.extra_targets = false;
+    ablated.ablation.short_goals = false;
+    // Real scenes: few tracks to predict among many moving agents (the SUMO scenes already
+    // predict up to 8, which leaves extras no room).
+    let scenarios = read_scenarios(&data("womd/real6/scenarios.tfrecord")).unwrap();
+    let (mut with_extras, mut without) = (0, 0);
+    for scenario in &scenarios {
+        let asked: Vec<i32> = amp_womd::tracks_to_predict(scenario)
+            .map(|t| t.id())
+            .collect();
+        if let Some(sample) = training_sample(scenario, &ablated, 7).unwrap() {
+            let scene = sample.tokens.focal.len();
+            without += scene;
+            assert!(scene <= asked.len(), "only the tracks to predict");
+        }
+        if let Some(sample) = training_sample(scenario, &full, 7).unwrap() {
+            with_extras += sample.tokens.focal.len();
+        }
+    }
+    assert!(
+        with_extras > without && without > 0,
+        "{with_extras} targets with extras, {without} without"
+    );
+    let _seeded = seeded();
+    let loss = |config: &AmpConfig| {
+        let samples = samples(config, 4);
+        let anchors = fit_anchors(&samples, config, 1);
+        trainer(config, &anchors, 1)
+            .validate(&samples)
+            .unwrap()
+            .unwrap()
+    };
+    let on = loss(&full);
+    let off = loss(&ablated);
+    assert!(on.cls_short > 0.0);
+    assert_eq!(off.cls_short, 0.0, "the classifier is not trained");
+    let others = off.reg_short + off.reg_long + off.cls_long + off.reg_dense;
+    assert!((off.total - others).abs() < 1e-4 * off.total.abs().max(1.0));
+}

@@ -16,8 +16,15 @@ pub(crate) fn real_scenes(count: usize) -> Vec<Scene> {
         .collect()
 }
 
+/// Held while a network is drawn: the device's generator is the process's, so two tests
+/// drawing at once (the test harness runs them on threads) would interleave their draws.
+static DRAWING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// A network of `config` with random weights drawn from `seed`, on the flex device.
 pub(crate) fn network(config: &AmpConfig, seed: u64) -> (AmpNetwork, Device) {
+    let _drawing = DRAWING
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let device = Device::flex();
     device.seed(seed);
     (

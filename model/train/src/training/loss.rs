@@ -219,7 +219,11 @@ pub fn objective(
         Some(tensor3(long_mask, [n, horizon, STATE_VALUES])),
     );
     let cls_long = cross_entropy_sum(output.mode_logits.clone(), modes, device);
-    let cls_short = cross_entropy_sum(output.decoded.short_logits.clone(), &short_class, device);
+    // Without short goals the classifier feeds nothing, so it is not trained.
+    let cls_short = config
+        .ablation
+        .short_goals
+        .then(|| cross_entropy_sum(output.decoded.short_logits.clone(), &short_class, device));
     let (reg_dense, dense_values) =
         match dense_loss_sum(samples, output.dense_future.as_ref(), horizon, device) {
             Some((sum, values)) => (Some(sum), values),
@@ -228,7 +232,7 @@ pub fn objective(
     Objective {
         sums: [
             Some(reg_short),
-            Some(cls_short),
+            cls_short,
             Some(reg_long),
             Some(cls_long),
             reg_dense,

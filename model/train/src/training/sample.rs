@@ -76,7 +76,7 @@ pub fn training_sample(
         .filter_map(|&a| future_of(a).map(|f| (a, f)))
         .collect();
     let mut extras: Vec<(u64, usize, Vec<Pose>)> = (0..scene.agents.len())
-        .filter(|a| !scene.focal.contains(a))
+        .filter(|a| config.ablation.extra_targets && !scene.focal.contains(a))
         .filter(|&a| {
             let agent = &scene.agents[a];
             agent.kind.is_predictable() && agent.current().valid

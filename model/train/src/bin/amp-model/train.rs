@@ -7,7 +7,7 @@
 use std::{io::Write as _, path::PathBuf, time::Instant};
 
 use amp_network::{AmpNetwork, devices::DeviceChoice, weights};
-use amp_scene::config::AmpConfig;
+use amp_scene::config::{Ablation, AmpConfig};
 use amp_train::training::{
     TrainOptions, Trainer, TrainingSample, curve, fit_anchors, trainer::StepReport, training_sample,
 };
@@ -64,6 +64,37 @@ pub(crate) struct Args {
     /// or N worker threads on a CPU device. The objective is the same as on one device.
     #[arg(long, default_value_t = 1)]
     data_parallel: usize,
+    /// Parts of the model to switch off (the paper's ablations; recorded in the weights'
+    /// config, so the model also serves without them).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    without: Vec<Part>,
+}
+
+/// A part of the model `--without` can switch off.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum Part {
+    /// The temporal position embedding (TPE) of the decoder's cross-attentions.
+    Tpe,
+    /// RoPE in the decoder's temporal self-attention.
+    Rope,
+    /// The decoder's spatial self-attention among focal agents.
+    Spatial,
+    /// The short-term classifier and short-goal embeddings.
+    ShortGoals,
+    /// Moving non-focal agents as extra training targets.
+    ExtraTargets,
+}
+
+impl Part {
+    fn switch_off(self, ablation: &mut Ablation) {
+        match self {
+            Part::Tpe => ablation.temporal_embedding = false,
+            Part::Rope => ablation.rope = false,
+            Part::Spatial => ablation.spatial_attention = false,
+            Part::ShortGoals => ablation.short_goals = false,
+            Part::ExtraTargets => ablation.extra_targets = false,
+        }
+    }
 }
 
 #[derive(Serialize)]
@@ -98,8 +129,11 @@ fn load(
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
-    let config = AmpConfig::preset(&args.config)
+    let mut config = AmpConfig::preset(&args.config)
         .with_context(|| format!("unknown --config {:?} (tiny, small or paper)", args.config))?;
+    for part in &args.without {
+        part.switch_off(&mut config.ablation);
+    }
     if args.batch_size == 0 || args.epochs == 0 || args.data_parallel == 0 {
         bail!("--batch-size, --epochs and --data-parallel must be positive");
     }
