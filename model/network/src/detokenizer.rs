@@ -180,14 +180,15 @@ impl Detokenizer {
         let goal_rows = types.clone() * (self.modes as i64) + modes;
         let paired = Tensor::cat(vec![tokens, self.goals().select(0, goal_rows)], 1);
         let short_logits = self.short_classifier.forward(paired.clone());
-        let weights = softmax(short_logits.clone(), 1);
-        let short_rows = block_index(types, self.short_modes, n).reshape([n * self.short_modes]);
-        let short_goals =
-            self.short_embedding
-                .val()
-                .select(0, short_rows)
-                .reshape([n, self.short_modes, h]);
         let intention = if self.short_goals {
+            let weights = softmax(short_logits.clone(), 1);
+            let short_rows =
+                block_index(types, self.short_modes, n).reshape([n * self.short_modes]);
+            let short_goals =
+                self.short_embedding
+                    .val()
+                    .select(0, short_rows)
+                    .reshape([n, self.short_modes, h]);
             (weights.unsqueeze_dim::<3>(2) * short_goals)
                 .sum_dim(1)
                 .reshape([n, h])
