@@ -19,6 +19,9 @@ use crate::AgentType;
 /// Features per candidate.
 pub const FEATURES: usize = 4;
 
+/// The weights that leave the first token's scores as they are.
+pub const FIRST_TOKEN_WEIGHTS: [f64; FEATURES] = [1.0, 0.0, 0.0, 0.0];
+
 /// Smallest probability taken into a logarithm.
 const FLOOR: f64 = 1e-9;
 
@@ -76,7 +79,7 @@ impl Confidence {
     /// The first token's scores unchanged, for every type.
     pub fn first_token(bandwidth: f64) -> Self {
         Self {
-            weights: vec![[1.0, 0.0, 0.0, 0.0]; 3],
+            weights: vec![FIRST_TOKEN_WEIGHTS; 3],
             bandwidth,
         }
     }
@@ -86,7 +89,7 @@ impl Confidence {
         self.weights
             .get(kind.index())
             .copied()
-            .unwrap_or([1.0, 0.0, 0.0, 0.0])
+            .unwrap_or(FIRST_TOKEN_WEIGHTS)
     }
 
     /// The candidates' confidences: a softmax over the agent's candidates of the weighted

@@ -8,7 +8,9 @@ mod fuse;
 mod joint;
 mod nms;
 
-pub use confidence::{Candidate, Confidence, FEATURES, dot, features, softmax};
+pub use confidence::{
+    Candidate, Confidence, FEATURES, FIRST_TOKEN_WEIGHTS, dot, features, softmax,
+};
 pub use fuse::fuse_weights;
 pub use joint::{JointPick, best_products};
 pub use nms::{Selected, nms};

@@ -10,15 +10,12 @@ use serde::Serialize;
 use super::ScenarioPrediction;
 use amp_scene::{
     AgentType,
-    trajectory::{Confidence, FEATURES, dot, features, softmax},
+    trajectory::{Confidence, FEATURES, FIRST_TOKEN_WEIGHTS, dot, features, softmax},
 };
 use amp_womd::{pb, tracks_to_predict};
 
 /// Agents of a type needed to fit its weights.
 pub const MIN_AGENTS: usize = 20;
-
-/// The weights that leave the first token's scores as they are.
-const FIRST_TOKEN: [f64; FEATURES] = [1.0, 0.0, 0.0, 0.0];
 
 /// One agent's rollouts and the one that ended nearest the truth.
 #[derive(Clone, Debug, PartialEq)]
@@ -95,13 +92,13 @@ pub fn calibrate(choices: &[Choice], bandwidth: f64, ridge: f64) -> (Confidence,
             let weights = if of_kind.len() >= MIN_AGENTS {
                 fit(&of_kind, ridge)
             } else {
-                FIRST_TOKEN
+                FIRST_TOKEN_WEIGHTS
             };
             Fit {
                 kind: format!("{kind:?}"),
                 agents: of_kind.len(),
                 weights,
-                loss_first_token: objective(&of_kind, &FIRST_TOKEN, 0.0).0,
+                loss_first_token: objective(&of_kind, &FIRST_TOKEN_WEIGHTS, 0.0).0,
                 loss_fitted: objective(&of_kind, &weights, 0.0).0,
             }
         })
@@ -115,7 +112,7 @@ pub fn calibrate(choices: &[Choice], bandwidth: f64, ridge: f64) -> (Confidence,
 
 /// Newton's method from the first token's weights, with a backtracking line search.
 fn fit(choices: &[&Choice], ridge: f64) -> [f64; FEATURES] {
-    let mut w = FIRST_TOKEN;
+    let mut w = FIRST_TOKEN_WEIGHTS;
     for _ in 0..100 {
         let (value, gradient, hessian) = objective(choices, &w, ridge);
         let Some(step) = solve(hessian, gradient.map(|g| -g)) else {
@@ -174,7 +171,7 @@ fn objective(
         }
     }
     for i in 0..FEATURES {
-        let off = w[i] - FIRST_TOKEN[i];
+        let off = w[i] - FIRST_TOKEN_WEIGHTS[i];
         value += ridge / 2.0 * off * off;
         gradient[i] += ridge * off;
         hessian[i][i] += ridge;
@@ -252,7 +249,7 @@ mod tests {
         assert!(fits[0].loss_fitted < fits[0].loss_first_token);
         assert_eq!(fits[0].agents, 4000);
         // Pedestrians and cyclists were not seen: they keep the first token's scores.
-        assert_eq!(confidence.weights[1], FIRST_TOKEN);
+        assert_eq!(confidence.weights[1], FIRST_TOKEN_WEIGHTS);
         assert_eq!(fits[2].agents, 0);
     }
 
