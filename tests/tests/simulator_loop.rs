@@ -20,6 +20,7 @@ async fn the_simulator_example_predicts_and_scores_a_sumo_city_online() {
         split: "city".into(),
         duration: 60.0,
         demand_per_minute: (90.0, 45.0),
+        varied: false,
         cutting: Cutting::default(),
         bin_dir: None,
     };

@@ -5,7 +5,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
 use amp_scene::{MAX_FOCAL_AGENTS, PolylineChunking};
-use amp_train::sumo::{SumoOptions, pairs, scenes::Cutting, simulate_network};
+use amp_train::sumo::{
+    SumoOptions, layout, network_seed, pairs, scenes::Cutting, simulate_network,
+};
 use amp_womd::{
     metrics::{MetricsConfig, trajectory_label},
     pb, scenario_to_scene,
@@ -17,6 +19,7 @@ fn options(split: &str) -> SumoOptions {
         split: split.to_owned(),
         duration: 70.0,
         demand_per_minute: (90.0, 45.0),
+        varied: false,
         cutting: Cutting {
             stride_steps: 100,
             ..Cutting::default()
@@ -120,4 +123,28 @@ fn assert_supported_feature(feature: &pb::MapFeature) {
         other => panic!("unexpected map feature {other:?}"),
     };
     assert!(points >= 2);
+}
+
+/// Varied cities are grids and spider webs too, and SUMO simulates every kind into scenes.
+#[test]
+fn varied_grid_and_spider_cities_simulate_into_scenes() {
+    let options = SumoOptions {
+        varied: true,
+        ..options("train")
+    };
+    for layout in ["--grid", "--spider"] {
+        let index = (0..64)
+            .find(|&i| layout::plan(network_seed(&options, i), true).netgenerate[0] == layout)
+            .expect("64 varied networks draw every layout");
+        let city = simulate_network(&options, index).unwrap();
+        assert_eq!(city.netgenerate[0], layout);
+        assert!(
+            !city.scenarios.is_empty(),
+            "{layout} city {index}: no scenes"
+        );
+        for scenario in &city.scenarios {
+            let scene = scenario_to_scene(scenario, &PolylineChunking::default()).unwrap();
+            assert!(!scene.focal.is_empty());
+        }
+    }
 }

@@ -89,14 +89,25 @@ pub fn class_of(id: &str) -> Option<&'static AgentClass> {
     CLASSES.iter().find(|c| c.id == id)
 }
 
-/// The `additional` file declaring every vType.
-pub fn types_xml() -> String {
+/// Pedestrian vType attributes where each draws its own walking speed: 1.4 m/s times a factor
+/// from a normal distribution (deviation 0.35) cut to [0.3, 2], so 0.4 to 2.8 m/s.
+const PEDESTRIAN_SPEED_SPREAD: &str =
+    r#"minGap="0.25" maxSpeed="3.0" desiredMaxSpeed="1.4" speedFactor="normc(1,0.35,0.3,2.0)""#;
+
+/// The `additional` file declaring every vType; with `pedestrian_speed_spread` pedestrians walk
+/// at speeds of their own instead of all at 1.4 m/s.
+pub fn types_xml(pedestrian_speed_spread: bool) -> String {
     let mut out = String::from("<additional>\n");
     for c in &CLASSES {
+        let extra = if pedestrian_speed_spread && c.object_type == ObjectType::TypePedestrian {
+            PEDESTRIAN_SPEED_SPREAD
+        } else {
+            c.extra
+        };
         let _ = writeln!(
             out,
-            r#"    <vType id="{}" vClass="{}" length="{}" width="{}" {}/>"#,
-            c.id, c.vclass, c.length, c.width, c.extra
+            r#"    <vType id="{}" vClass="{}" length="{}" width="{}" {extra}/>"#,
+            c.id, c.vclass, c.length, c.width
         );
     }
     out.push_str("</additional>\n");

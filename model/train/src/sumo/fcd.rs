@@ -40,7 +40,8 @@ pub fn read_fcd(
     timelines: &mut HashMap<String, Timeline>,
 ) -> Result<(), SumoError> {
     let mut lines = text.lines();
-    let Some(header) = lines.next() else {
+    // No one on the move writes no rows; SUMO then leaves the file empty or one blank line.
+    let Some(header) = lines.next().filter(|h| !h.trim().is_empty()) else {
         return Ok(());
     };
     let columns: Vec<&str> = header.split(';').collect();
@@ -96,6 +97,15 @@ pub fn read_fcd(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_output_without_rows_has_no_timelines() {
+        for text in ["", "\n", "  \n"] {
+            let mut timelines = HashMap::new();
+            read_fcd(text, "p:", 0.1, &mut timelines).unwrap();
+            assert!(timelines.is_empty());
+        }
+    }
 
     #[test]
     fn front_bumpers_become_box_centres_and_angles_headings() {

@@ -2,17 +2,19 @@
 //! WOMD `Scenario`s (`../shared/DESIGN.md` section 3 has the recipe this follows).
 //!
 //! Per network: `netgenerate --rand` builds a random city (1-3 lanes, turn pockets, traffic
-//! lights, sidewalks, crossings), seeded random trips for cars, vans, trucks, buses, cyclists
+//! lights, sidewalks, crossings; varied cities are also grids and spider webs with other speed
+//! limits, junction controls and traffic levels: [`layout`]), seeded random trips for cars, vans, trucks, buses, cyclists
 //! and pedestrians are routed by `duarouter`, `sumo` simulates at 0.1 s and writes floating-car
 //! data, and [`scenes::cut_scenes`] cuts 9.1 s windows around ego vehicles. Everything derives
 //! from the seed, the split name and the network index, so train and validation networks never
 //! coincide and a rerun writes the same scenarios.
 //!
-//! - [`net`]: the network file. - [`map`]: its WOMD map features. - [`demand`]: road users and
+//! - [`layout`]: what a network is built from. - [`net`]: the network file. - [`map`]: its WOMD map features. - [`demand`]: road users and
 //!   trips. - [`fcd`]: the simulation output. - [`scenes`]: windows into scenarios.
 
 pub mod demand;
 pub mod fcd;
+pub mod layout;
 pub mod map;
 pub mod net;
 pub mod pairs;
@@ -64,8 +66,12 @@ pub struct SumoOptions {
     pub split: String,
     /// Simulated seconds per network.
     pub duration: f64,
-    /// Traffic.
+    /// Traffic: vehicle and pedestrian departures per simulated minute.
     pub demand_per_minute: (f64, f64),
+    /// Whether each network draws its layout's kind, speed limit, junction control and traffic
+    /// level ([`layout::plan`]) instead of being a random layout at 50 km/h under
+    /// `demand_per_minute`.
+    pub varied: bool,
     /// Scene cutting.
     pub cutting: Cutting,
     /// Where the SUMO binaries are (`None`: `$SUMO_HOME/bin`, else the `PATH`).
@@ -94,44 +100,34 @@ struct City {
     network: net::Network,
 }
 
-/// Builds network `index` of the split and routes its traffic, into `dir`.
-fn build_city(options: &SumoOptions, index: usize, dir: &Path) -> Result<City, SumoError> {
+/// The seed of network `index` of the split: everything about the network derives from it.
+pub fn network_seed(options: &SumoOptions, index: usize) -> u64 {
     let split_key = options
         .split
         .bytes()
         .fold(0u64, |h, b| mix(h ^ u64::from(b)));
-    let network_seed = mix(options.seed ^ mix(split_key ^ index as u64));
+    mix(options.seed ^ mix(split_key ^ index as u64))
+}
+
+/// Builds network `index` of the split and routes its traffic, into `dir`.
+fn build_city(options: &SumoOptions, index: usize, dir: &Path) -> Result<City, SumoError> {
+    let network_seed = network_seed(options, index);
     let path = |name: &str| dir.join(name);
-    let pick = |salt: u64, n: u64| mix(network_seed ^ salt) % n;
-    let netgenerate: Vec<String> = [
-        "--rand".to_owned(),
-        seed_arg(network_seed),
-        format!("--rand.iterations={}", 25 + pick(1, 25)),
-        "--rand.min-distance=50".to_owned(),
-        format!("--rand.max-distance={}", 90 + pick(2, 40)),
-        format!("--default.lanenumber={}", 1 + pick(3, 3)),
-        "--random-lanenumber".to_owned(),
-        "--default.speed=13.89".to_owned(),
-        "--turn-lanes=1".to_owned(),
-        "--turn-lanes.length=30".to_owned(),
-        "--tls.guess".to_owned(),
-        "--tls.guess.threshold=30".to_owned(),
-        "--sidewalks.guess".to_owned(),
-        "--crossings.guess".to_owned(),
-        "--no-turnarounds.except-deadend=true".to_owned(),
-        "--no-warnings".to_owned(),
-    ]
-    .into();
+    let plan = layout::plan(network_seed, options.varied);
+    let netgenerate = plan.netgenerate;
     let mut args = netgenerate.clone();
     args.push(format!("--output-file={}", path("net.net.xml").display()));
     run(options, "netgenerate", &args)?;
     let network = net::Network::parse(&read(&path("net.net.xml"))?)?;
     let demand = Demand {
-        vehicles_per_minute: options.demand_per_minute.0,
-        persons_per_minute: options.demand_per_minute.1,
+        vehicles_per_minute: options.demand_per_minute.0 * plan.demand_factors.0,
+        persons_per_minute: options.demand_per_minute.1 * plan.demand_factors.1,
         until: (options.duration - 20.0).max(1.0),
     };
-    write(&path("types.add.xml"), &types_xml())?;
+    write(
+        &path("types.add.xml"),
+        &types_xml(plan.pedestrian_speed_spread),
+    )?;
     write(
         &path("trips.xml"),
         &trips_xml(&network, &demand, network_seed),
@@ -158,6 +154,7 @@ fn build_city(options: &SumoOptions, index: usize, dir: &Path) -> Result<City, S
     })
 }
 
+/// The seed argument of every SUMO tool for one network.
 fn seed_arg(network_seed: u64) -> String {
     format!("--seed={}", network_seed % 1_000_000)
 }
@@ -207,6 +204,9 @@ pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkSc
             "--fcd-output.attributes=x,y,angle,type,speed".to_owned(),
             "--output.column-header=plain".to_owned(),
             "--time-to-teleport=120".to_owned(),
+            // duarouter routes every walk; a few of them cross a junction whose walking areas
+            // SUMO then finds disconnected, and without this the whole run quits for it.
+            "--ignore-route-errors".to_owned(),
             "--no-step-log".to_owned(),
             "--no-warnings".to_owned(),
             "--duration-log.disable".to_owned(),

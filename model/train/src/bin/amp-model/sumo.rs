@@ -1,8 +1,17 @@
 //! `amp-model sumo --out DIR --train-networks N --val-networks M --seed S`.
 
-use std::{collections::BTreeMap, path::PathBuf};
+use std::{
+    collections::BTreeMap,
+    path::PathBuf,
+    sync::{
+        Mutex, PoisonError,
+        atomic::{AtomicUsize, Ordering},
+    },
+};
 
-use amp_train::sumo::{SumoOptions, pairs, scenes::Cutting, simulate_network, write_city};
+use amp_train::sumo::{
+    NetworkScenes, SumoOptions, pairs, scenes::Cutting, simulate_network, write_city,
+};
 use amp_womd::{
     metrics::{MetricsConfig, trajectory_label},
     pb, tfrecord,
@@ -35,6 +44,9 @@ pub(crate) struct Args {
     /// Scenes (ego vehicles at least 60 m apart) per window.
     #[arg(long, default_value_t = 2)]
     egos_per_window: usize,
+    /// Networks simulated at once (each SUMO run is one thread; default: one per core).
+    #[arg(long)]
+    jobs: Option<usize>,
 }
 
 /// How much traffic, and where SUMO is.
@@ -49,6 +61,12 @@ struct Traffic {
     /// Pedestrian departures per simulated minute.
     #[arg(long, default_value_t = 45.0)]
     persons_per_minute: f64,
+    /// Each network draws its layout (random, grid, spider web), speed limit (30-70 km/h),
+    /// junction control and traffic level (0.5-1.5x the vehicles, 0.5-3x the pedestrians),
+    /// and pedestrians their walking speeds; without it every network is a random layout at
+    /// 50 km/h with the traffic given.
+    #[arg(long)]
+    varied: bool,
     /// Directory of the SUMO binaries (default: `$SUMO_HOME/bin`, else the `PATH`).
     #[arg(long, env = "AMP_SUMO_BIN")]
     sumo_bin: Option<PathBuf>,
@@ -61,6 +79,7 @@ impl Traffic {
             split: split.to_owned(),
             duration: self.duration,
             demand_per_minute: (self.vehicles_per_minute, self.persons_per_minute),
+            varied: self.varied,
             cutting,
             bin_dir: self.sumo_bin.clone(),
         }
@@ -129,6 +148,7 @@ struct Manifest {
     duration_seconds: f64,
     vehicles_per_minute: f64,
     persons_per_minute: f64,
+    varied: bool,
     networks: Vec<NetworkEntry>,
     splits: BTreeMap<String, SplitSummary>,
     /// Per scenario: the label of each track to predict, by track id.
@@ -151,6 +171,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         duration_seconds: args.traffic.duration,
         vehicles_per_minute: args.traffic.vehicles_per_minute,
         persons_per_minute: args.traffic.persons_per_minute,
+        varied: args.traffic.varied,
         networks: Vec::new(),
         splits: BTreeMap::new(),
         labels: BTreeMap::new(),
@@ -160,14 +181,13 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let options = args.traffic.options(args.seed, split, cutting);
         let (mut records, mut interactive) = (Vec::new(), Vec::new());
         let summary = manifest.splits.entry(split.to_owned()).or_default();
-        for index in 0..networks {
-            let started = std::time::Instant::now();
-            let result = simulate_network(&options, index)?;
-            eprintln!(
-                "{split} network {index}: {} scenes in {:.1} s",
-                result.scenarios.len(),
-                started.elapsed().as_secs_f64()
-            );
+        let jobs = args.jobs.unwrap_or_else(|| {
+            std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+        });
+        for (index, result) in simulate_all(&options, networks, jobs)?
+            .into_iter()
+            .enumerate()
+        {
             for scenario in &result.scenarios {
                 summary.scenes += 1;
                 summary.tracks += scenario.tracks.len();
@@ -218,6 +238,55 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     std::fs::write(&path, serde_json::to_string_pretty(&manifest)?)
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
+}
+
+/// Simulates networks `0..networks` of a split, `jobs` at a time; their results in order, or the
+/// first failure.
+fn simulate_all(
+    options: &SumoOptions,
+    networks: usize,
+    jobs: usize,
+) -> anyhow::Result<Vec<NetworkScenes>> {
+    let next = AtomicUsize::new(0);
+    let results = Mutex::new((0..networks).map(|_| None).collect::<Vec<_>>());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, networks.max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let index = next.fetch_add(1, Ordering::Relaxed);
+                    if index >= networks {
+                        break;
+                    }
+                    let started = std::time::Instant::now();
+                    let result = simulate_network(options, index);
+                    if let Ok(scenes) = &result {
+                        eprintln!(
+                            "{} network {index}: {} scenes in {:.1} s",
+                            options.split,
+                            scenes.scenarios.len(),
+                            started.elapsed().as_secs_f64()
+                        );
+                    }
+                    let failed = result.is_err();
+                    results.lock().unwrap_or_else(PoisonError::into_inner)[index] = Some(result);
+                    if failed {
+                        next.store(networks, Ordering::Relaxed);
+                    }
+                }
+            });
+        }
+    });
+    results
+        .into_inner()
+        .unwrap_or_else(PoisonError::into_inner)
+        .into_iter()
+        .enumerate()
+        .map(|(index, result)| {
+            result
+                .with_context(|| format!("{} network {index} was not simulated", options.split))?
+                .with_context(|| format!("simulating {} network {index}", options.split))
+        })
+        .collect()
 }
 
 /// A scenario with an interacting pair as the interactive split holds it: the pair is its only
