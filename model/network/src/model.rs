@@ -59,7 +59,9 @@ impl AmpNetwork {
     pub fn new(config: &AmpConfig, anchors: &Anchors, device: &Device) -> Self {
         let tokens = config.history_tokens + config.future_tokens;
         let network = Self {
-            pose: PoseEncodingConfig::new(config.fourier_bands, config.pose_hidden).init(device),
+            pose: PoseEncodingConfig::new(config.fourier_bands, config.pose_hidden)
+                .with_relative(config.ablation.relative_pose)
+                .init(device),
             context: ContextEncoder::new(config, device),
             decoder: (0..config.decoder_layers)
                 .map(|_| DecoderLayer::new(config, device))

@@ -19,6 +19,10 @@ pub(crate) struct PoseEncodingConfig {
     /// frequency's period is twice this.
     #[config(default = 100.0)]
     pub length_scale: f64,
+    /// Whether the poses are encoded at all (the `relative_pose` ablation switch: off, every
+    /// pose is encoded as the zero pose).
+    #[config(default = true)]
+    pub relative: bool,
 }
 
 /// Fourier features of a relative pose, then an MLP.
@@ -27,6 +31,7 @@ pub struct PoseEncoding {
     mlp: Mlp,
     bands: usize,
     length_scale: f64,
+    relative: bool,
 }
 
 impl PoseEncodingConfig {
@@ -36,6 +41,7 @@ impl PoseEncodingConfig {
             mlp: MlpConfig::new(features(self.bands), self.d_output, self.d_output).init(device),
             bands: self.bands,
             length_scale: self.length_scale,
+            relative: self.relative,
         }
     }
 }
@@ -50,6 +56,13 @@ impl PoseEncoding {
     /// - `relative`: `rows x 3` relative poses `(dx, dy, dθ)`, row-major -> `[rows, d_output]`
     pub fn encode(&self, relative: &[f32], device: &Device) -> Tensor<2> {
         let rows = relative.len() / 3;
+        let zero_poses;
+        let relative = if self.relative {
+            relative
+        } else {
+            zero_poses = vec![0.0; relative.len()];
+            &zero_poses
+        };
         let features = fourier(relative, self.bands, self.length_scale);
         let width = features.len() / rows.max(1);
         self.mlp.forward(Tensor::from_data(

@@ -103,8 +103,9 @@ fn largest(a: &[Row], b: &[Row], part: usize, which: impl Fn(usize, usize) -> bo
 fn every_switch_is_on_by_default_and_old_configs_read_as_the_full_model() {
     let full = AmpConfig::small().ablation;
     assert_eq!(full, Ablation::default());
-    assert!(full.temporal_embedding && full.rope && full.spatial_attention);
-    assert!(full.short_goals && full.extra_targets);
+    assert!(full.relative_pose && full.temporal_embedding && full.rope);
+    assert!(full.spatial_attention && full.short_goals && full.extra_targets);
+    assert!(full.batch_norm_freeze);
     let mut json = serde_json::to_value(AmpConfig::small()).unwrap();
     json.as_object_mut().unwrap().remove("ablation");
     let old: AmpConfig = serde_json::from_value(json).unwrap();
@@ -117,6 +118,36 @@ fn every_switch_is_on_by_default_and_old_configs_read_as_the_full_model() {
             ..Ablation::default()
         }
     );
+}
+
+#[test]
+fn without_relative_poses_a_focal_agent_no_longer_sees_where_another_stands() {
+    // Two focal agents alone (no map, no context): moving the second one's whole history by
+    // 2 m leaves its own tokens as they were (each is in its own frame) and both in each
+    // other's lists, so only the pose encoding of the pair carries the move to the first.
+    let scene = &real_scenes(3)[2];
+    let mut pair = scene.clone();
+    pair.agents = scene.focal_agents().take(2).cloned().collect();
+    assert_eq!(pair.agents.len(), 2, "the scene needs two focal agents");
+    pair.focal = vec![0, 1];
+    pair.map = SceneMap::Inline(Default::default());
+    let mut moved = pair.clone();
+    for state in &mut moved.agents[1].history {
+        state.x += 2.0;
+        state.y -= 1.0;
+    }
+    for (config, sees) in [
+        (AmpConfig::tiny(), true),
+        (without(|a| a.relative_pose = false), false),
+    ] {
+        let before = outputs(&config, &pair);
+        let after = outputs(&config, &moved);
+        let first = largest(&before, &after, FEATURES, |agent, _| agent == 0);
+        assert_eq!(first > 1e-4, sees, "agent 0 changed by {first}");
+        if !sees {
+            assert!(first < 1e-6, "agent 0 changed by {first}");
+        }
+    }
 }
 
 #[test]

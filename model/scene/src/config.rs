@@ -69,6 +69,10 @@ pub struct AmpConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct Ablation {
+    /// The relative pose encoding of eq. 3 in every attention (off: every pair is encoded as
+    /// if its two elements stood at the same pose, so no attention knows where its keys are,
+    /// the paper's "w/o Spatial"; the neighbour lists are still chosen by distance).
+    pub relative_pose: bool,
     /// The learnable temporal position embedding (TPE) added to the queries of the decoder's
     /// map and agent cross-attentions.
     pub temporal_embedding: bool,
@@ -83,16 +87,22 @@ pub struct Ablation {
     pub short_goals: bool,
     /// Moving non-focal agents as extra training targets (section 3.6).
     pub extra_targets: bool,
+    /// Freezing BatchNorm's running statistics from the training's freeze epoch on (section
+    /// 3.6, "F-BN"); off, they follow the data to the last epoch. Training only: inference
+    /// reads the statistics either way.
+    pub batch_norm_freeze: bool,
 }
 
 impl Default for Ablation {
     fn default() -> Self {
         Self {
+            relative_pose: true,
             temporal_embedding: true,
             rope: true,
             spatial_attention: true,
             short_goals: true,
             extra_targets: true,
+            batch_norm_freeze: true,
         }
     }
 }

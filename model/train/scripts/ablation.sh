@@ -4,12 +4,14 @@
 # served fuse exponent. Rows share data, seed and epochs. Usage (from the repository root,
 # after `cargo build --release --bin amp-model` and the two `amp-model sumo` commands of the
 # README): bash model/train/scripts/ablation.sh [EPOCHS] [ROW ...]
-# Rows: full tpe rope spatial short-goals extra-targets. Each run lands in runs/abl-ROW.
+# Rows: full relpose tpe rope spatial short-goals extra-targets bn-freeze. Each run lands in
+# runs/abl-ROW. bn-freeze differs from full only from the freeze epoch (3/5 of the epochs,
+# rounded up) on: it needs EPOCHS >= 2.
 set -euo pipefail
 epochs=${1:-1}
 shift || true
 rows=("$@")
-[ ${#rows[@]} -gt 0 ] || rows=(full tpe rope spatial short-goals extra-targets)
+[ ${#rows[@]} -gt 0 ] || rows=(full relpose tpe rope spatial short-goals extra-targets bn-freeze)
 for row in "${rows[@]}"; do
     without=()
     [ "$row" = full ] || without=(--without "$row")

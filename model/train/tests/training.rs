@@ -275,3 +275,33 @@ fn the_ablation_switches_of_training_leave_out_extra_targets_and_the_short_class
     let others = off.reg_short + off.reg_long + off.cls_long + off.reg_dense;
     assert!((off.total - others).abs() < 1e-4 * off.total.abs().max(1.0));
 }
+
+#[test]
+fn without_the_batch_norm_freeze_the_statistics_follow_the_data_after_the_freeze_epoch() {
+    let _seeded = seeded();
+    // Learning rate 0 and the freeze from the first epoch: only BatchNorm's running statistics
+    // can change what validation (which reads them) sees.
+    for (freeze, moves) in [(true, false), (false, true)] {
+        let mut config = AmpConfig::tiny();
+        config.ablation.batch_norm_freeze = freeze;
+        let train = samples(&config, 4);
+        let anchors = fit_anchors(&train, &config, 1);
+        let device = Device::flex();
+        device.seed(5);
+        let network = AmpNetwork::new(&config, &anchors, &device);
+        let frozen_at_once = TrainOptions {
+            learning_rate: 0.0,
+            freeze_batch_norm_from: 0,
+            ..options(1)
+        };
+        let mut trainer = Trainer::new(network, frozen_at_once, &device.autodiff()).unwrap();
+        let before = trainer.validate(&train).unwrap().unwrap().total;
+        trainer.run_epoch(&train, &train, &mut |_| {}).unwrap();
+        let after = trainer.validate(&train).unwrap().unwrap().total;
+        assert_eq!(
+            (after - before).abs() > 1e-6 * before.abs(),
+            moves,
+            "freeze {freeze}: validation loss {before} -> {after}"
+        );
+    }
+}

@@ -264,7 +264,8 @@ impl Trainer {
 
     fn apply_schedule(&mut self, epoch: usize) {
         let network = self.network.clone();
-        let network = if epoch >= self.options.freeze_batch_norm_from {
+        let freeze = self.network.config().ablation.batch_norm_freeze;
+        let network = if freeze && epoch >= self.options.freeze_batch_norm_from {
             network.freeze_group(ParamGroup::from_predicates(vec!["norms", "training"]))
         } else {
             network

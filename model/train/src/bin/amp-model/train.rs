@@ -73,6 +73,8 @@ pub(crate) struct Args {
 /// A part of the model `--without` can switch off.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 enum Part {
+    /// The relative pose encoding in every attention (the paper's "w/o Spatial").
+    Relpose,
     /// The temporal position embedding (TPE) of the decoder's cross-attentions.
     Tpe,
     /// RoPE in the decoder's temporal self-attention.
@@ -83,16 +85,20 @@ enum Part {
     ShortGoals,
     /// Moving non-focal agents as extra training targets.
     ExtraTargets,
+    /// Freezing BatchNorm's statistics from the freeze epoch on ("F-BN").
+    BnFreeze,
 }
 
 impl Part {
     fn switch_off(self, ablation: &mut Ablation) {
         match self {
+            Part::Relpose => ablation.relative_pose = false,
             Part::Tpe => ablation.temporal_embedding = false,
             Part::Rope => ablation.rope = false,
             Part::Spatial => ablation.spatial_attention = false,
             Part::ShortGoals => ablation.short_goals = false,
             Part::ExtraTargets => ablation.extra_targets = false,
+            Part::BnFreeze => ablation.batch_norm_freeze = false,
         }
     }
 }
