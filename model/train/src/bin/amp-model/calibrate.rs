@@ -30,8 +30,9 @@ pub(crate) struct Args {
     #[arg(long, requires = "scenarios")]
     confidence: bool,
     /// Scenarios (WOMD TFRecord) the model did not train on, and that it will not be scored
-    /// on (a split of its own), for `--confidence`.
-    #[arg(long)]
+    /// on (a split of its own), for `--confidence` (refused without it: nothing else reads
+    /// them).
+    #[arg(long, requires = "confidence")]
     scenarios: Option<PathBuf>,
     /// Where to write the calibrated weights; the report goes beside it (`NAME-calibration.json`).
     #[arg(long)]

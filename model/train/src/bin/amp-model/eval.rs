@@ -80,10 +80,9 @@ pub(crate) struct Args {
 const BOOTSTRAP_SEED: u64 = 2026;
 
 /// The summarised statistics, with their intervals: mAP and minFDE, mean over types at 8 s.
-const STATISTICS: [Statistic; 2] = [
-    |r| r.mean_over_types(15, |b| b.map),
-    |r| r.mean_over_types(15, |b| b.min_fde),
-];
+const STATISTICS: [Statistic; 2] = [MAP_8S, MIN_FDE_8S];
+const MAP_8S: Statistic = |r| r.mean_over_types(15, |b| b.map);
+const MIN_FDE_8S: Statistic = |r| r.mean_over_types(15, |b| b.min_fde);
 
 impl Args {
     /// `submission` as it is scored: itself, or with `--joint` its joint combination by
@@ -117,8 +116,8 @@ struct Summary {
 
 fn summary(report: &MetricsReport, resampled: &[Vec<f64>]) -> Summary {
     Summary {
-        map_8s: report.mean_over_types(15, |b| b.map),
-        min_fde_8s: report.mean_over_types(15, |b| b.min_fde),
+        map_8s: MAP_8S(report),
+        min_fde_8s: MIN_FDE_8S(report),
         min_ade_8s: report.mean_over_types(15, |b| b.min_ade),
         miss_rate_8s: report.mean_over_types(15, |b| b.miss_rate),
         map_8s_95: interval_of(resampled, 0),

@@ -75,3 +75,24 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn calibrating_refuses_scenarios_without_the_confidence_they_are_for() {
+        let parse = |extra: &[&str]| {
+            let args = ["amp-model", "calibrate", "--model", "m", "--out", "o"];
+            Cli::try_parse_from(args.iter().chain(extra))
+        };
+        let refused = parse(&["--scenarios", "s"]).unwrap_err().to_string();
+        assert!(refused.contains("--confidence"), "{refused}");
+        assert!(
+            parse(&["--confidence"]).is_err(),
+            "--confidence needs --scenarios"
+        );
+        assert!(parse(&["--confidence", "--scenarios", "s"]).is_ok());
+        assert!(parse(&["--fuse-tau", "-1"]).is_ok());
+    }
+}
