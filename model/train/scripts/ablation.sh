@@ -5,13 +5,23 @@
 # after `cargo build --release --bin amp-model` and the two `amp-model sumo` commands of the
 # README): bash model/train/scripts/ablation.sh [EPOCHS] [ROW ...]
 # Rows: full relpose tpe rope spatial short-goals extra-targets bn-freeze. Each run lands in
-# runs/abl-ROW. bn-freeze differs from full only from the freeze epoch (3/5 of the epochs,
-# rounded up) on: it needs EPOCHS >= 2.
+# runs/abl-ROW. bn-freeze differs from full only from the freeze epoch on (epoch index 3/5 of
+# EPOCHS, rounded up, of indices 0..EPOCHS): it needs EPOCHS >= 3, and the default rows hold it
+# only then.
 set -euo pipefail
 epochs=${1:-1}
 shift || true
 rows=("$@")
-[ ${#rows[@]} -gt 0 ] || rows=(full relpose tpe rope spatial short-goals extra-targets bn-freeze)
+if [ ${#rows[@]} -eq 0 ]; then
+    rows=(full relpose tpe rope spatial short-goals extra-targets)
+    if [ "$epochs" -ge 3 ]; then rows+=(bn-freeze); fi
+fi
+for row in "${rows[@]}"; do
+    if [ "$row" = bn-freeze ] && [ "$epochs" -lt 3 ]; then
+        echo "bn-freeze needs EPOCHS >= 3: with $epochs the freeze epoch never comes" >&2
+        exit 2
+    fi
+done
 for row in "${rows[@]}"; do
     without=()
     [ "$row" = full ] || without=(--without "$row")
