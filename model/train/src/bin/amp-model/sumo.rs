@@ -240,6 +240,22 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Hands out no further networks once dropped with its network not done: a failure and a
+/// panic alike stop the other workers at their current network.
+struct StopUnlessDone<'a> {
+    next: &'a AtomicUsize,
+    networks: usize,
+    done: bool,
+}
+
+impl Drop for StopUnlessDone<'_> {
+    fn drop(&mut self) {
+        if !self.done {
+            self.next.store(self.networks, Ordering::Relaxed);
+        }
+    }
+}
+
 /// Simulates networks `0..networks` of a split, `jobs` at a time; their results in order, or the
 /// first failure.
 fn simulate_all(
@@ -257,8 +273,14 @@ fn simulate_all(
                     if index >= networks {
                         break;
                     }
+                    let mut stop = StopUnlessDone {
+                        next: &next,
+                        networks,
+                        done: false,
+                    };
                     let started = std::time::Instant::now();
                     let result = simulate_network(options, index);
+                    stop.done = result.is_ok();
                     if let Ok(scenes) = &result {
                         eprintln!(
                             "{} network {index}: {} scenes in {:.1} s",
@@ -267,11 +289,7 @@ fn simulate_all(
                             started.elapsed().as_secs_f64()
                         );
                     }
-                    let failed = result.is_err();
                     results.lock().unwrap_or_else(PoisonError::into_inner)[index] = Some(result);
-                    if failed {
-                        next.store(networks, Ordering::Relaxed);
-                    }
                 }
             });
         }
