@@ -90,6 +90,13 @@ impl AmpNetwork {
         self
     }
 
+    /// The same weights with another NMS distance between the final trajectories' end
+    /// points: picked after decoding, so also tried without retraining.
+    pub fn with_nms_distance(mut self, metres: f64) -> Self {
+        self.config.nms_distance = metres;
+        self
+    }
+
     /// The same weights with another learned confidence for the final trajectories (`None`:
     /// the first token's scores rank them): fitted after training, on the model's rollouts.
     pub fn with_confidence(mut self, confidence: Option<Confidence>) -> Self {

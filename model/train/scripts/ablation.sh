@@ -5,9 +5,9 @@
 # after `cargo build --release --bin amp-model` and the two `amp-model sumo` commands of the
 # README): bash model/train/scripts/ablation.sh [EPOCHS] [ROW ...]
 # Rows: full relpose tpe rope spatial short-goals extra-targets bn-freeze. Each run lands in
-# runs/abl-ROW. bn-freeze differs from full only from the freeze epoch on (epoch index 3/5 of
-# EPOCHS, rounded up, of indices 0..EPOCHS): it needs EPOCHS >= 3, and the default rows hold it
-# only then.
+# runs/ablation-eEPOCHS/ROW, so tables at different budgets do not overwrite each other.
+# bn-freeze differs from full only from the freeze epoch on (epoch index 3/5 of EPOCHS, rounded
+# up, of indices 0..EPOCHS): it needs EPOCHS >= 3, and the default rows hold it only then.
 set -euo pipefail
 epochs=${1:-1}
 shift || true
@@ -25,7 +25,8 @@ done
 for row in "${rows[@]}"; do
     without=()
     [ "$row" = full ] || without=(--without "$row")
-    out=runs/abl-$row
+    out=runs/ablation-e$epochs/$row
+    mkdir -p "runs/ablation-e$epochs"
     ./target/release/amp-model train --train data/sumo-abl/train.tfrecord \
         --val data/sumo-val/val.tfrecord --val-scenes 16 --out "$out" --config small \
         --epochs "$epochs" --batch-size 8 --learning-rate 1e-3 --seed 1 --data-parallel 2 \

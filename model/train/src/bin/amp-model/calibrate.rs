@@ -47,6 +47,10 @@ pub(crate) struct Args {
     /// `--confidence`) [default: the model's own].
     #[arg(long, allow_hyphen_values = true)]
     fuse_tau: Option<f64>,
+    /// NMS distance (metres between kept end points) to write into the weights [default: the
+    /// model's own].
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::metres)]
+    nms_distance: Option<f64>,
     /// Width (metres) of the kernel of the end-point density.
     #[arg(long, default_value_t = 2.0)]
     bandwidth: f64,
@@ -65,6 +69,7 @@ pub(crate) struct Args {
 struct Report {
     model: String,
     fuse_tau: f64,
+    nms_distance: f64,
     /// With `--confidence`: what it was fitted on, and the fits.
     confidence: Option<Fitted>,
 }
@@ -92,6 +97,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     if let Some(tau) = args.fuse_tau {
         network = network.with_fuse_tau(tau);
     }
+    if let Some(metres) = args.nms_distance {
+        network = network.with_nms_distance(metres);
+    }
     let network = network.with_confidence(None);
     let (confidence, fitted) = match &args.scenarios {
         Some(path) if args.confidence => {
@@ -105,6 +113,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let report = Report {
         model: args.model.display().to_string(),
         fuse_tau: calibrated.config().fuse_tau,
+        nms_distance: calibrated.config().nms_distance,
         confidence: fitted,
     };
     let stem = args
@@ -115,8 +124,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
     eprintln!(
-        "weights with fuse tau {} and {} written to {}, report to {}",
+        "weights with fuse tau {}, NMS distance {} m and {} written to {}, report to {}",
         report.fuse_tau,
+        report.nms_distance,
         if report.confidence.is_some() {
             "a learned confidence"
         } else {

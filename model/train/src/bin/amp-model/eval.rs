@@ -1,5 +1,6 @@
 //! `amp-model eval --model M --scenarios F --out DIR`: the model's metrics next to the
-//! baselines', the one-shot comparison, a fuse ablation, and pictures of chosen scenes; with
+//! baselines', the one-shot comparison, sweeps of the settings that need no retraining (fuse
+//! exponent, NMS distance, score temperature), and pictures of chosen scenes; with
 //! `--joint`, all of it scored jointly on interacting pairs. Every mean at 8 s comes with its 95%
 //! bootstrap interval over scenes, and the served output's paired differences with the others.
 
@@ -11,7 +12,7 @@ use amp_network::{
     weights,
 };
 use amp_train::evaluation::{
-    Decoding, Predicted,
+    Decoding, Predicted, ScenarioPrediction, Scored,
     bootstrap::{Interval, Statistic, difference_of, interval_of, resampled, resamples},
     predict::TRAJECTORIES,
     predict_scenarios,
@@ -54,6 +55,15 @@ pub(crate) struct Args {
     /// Further fuse exponents to score (the model's own is always scored).
     #[arg(long, value_delimiter = ',')]
     fuse_taus: Vec<f64>,
+    /// Further NMS distances (metres between kept end points) to score, each with the
+    /// model's own fuse exponent.
+    #[arg(long, value_delimiter = ',', value_parser = crate::metres)]
+    nms_distances: Vec<f64>,
+    /// Temperatures to score the served trajectories' probabilities at, each agent's raised
+    /// to 1/T and renormalised (the model's own is 1): an agent's ranking of its own
+    /// trajectories is unchanged, only how agents rank against each other in mAP moves.
+    #[arg(long, value_delimiter = ',', value_parser = crate::positive)]
+    score_temperatures: Vec<f64>,
     /// Render these scenario ids (default: the first two).
     #[arg(long, value_delimiter = ',')]
     render: Vec<String>,
@@ -132,6 +142,29 @@ struct Difference {
     min_fde_8s_95: Option<Interval>,
 }
 
+/// The served trajectories with each agent's probabilities raised to 1/`temperature` and
+/// renormalised.
+fn tempered(predictions: &[ScenarioPrediction], temperature: f64) -> Vec<ScenarioPrediction> {
+    let mut tempered = predictions.to_vec();
+    for object in tempered.iter_mut().flat_map(|p| &mut p.objects) {
+        temper(&mut object.fused, temperature);
+    }
+    tempered
+}
+
+/// One agent's probabilities raised to 1/`temperature` and renormalised.
+fn temper(scored: &mut Scored, temperature: f64) {
+    let powered: Vec<f64> = (scored.iter())
+        .map(|(p, _)| f64::from(p.max(0.0)).powf(1.0 / temperature))
+        .collect();
+    let total: f64 = powered.iter().sum();
+    if total > 0.0 {
+        for ((p, _), powered) in scored.iter_mut().zip(&powered) {
+            *p = (powered / total) as f32;
+        }
+    }
+}
+
 /// `[low, high]`, or `[-]` without resamples.
 fn bounds(interval: Option<Interval>, digits: usize) -> String {
     interval.map_or_else(
@@ -156,11 +189,21 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let mut scores: BTreeMap<String, ScenarioScores> = BTreeMap::new();
     let mut seconds = BTreeMap::new();
     let own_tau = network.config().fuse_tau;
-    let mut taus = vec![own_tau];
-    taus.extend(args.fuse_taus.iter().copied().filter(|t| *t != own_tau));
+    let own_nms = network.config().nms_distance;
+    let own = format!("amp_tau{own_tau}");
+    // The model's own settings first: its pass is the one the other submissions come from.
+    let mut variants = vec![(own.clone(), own_tau, own_nms)];
+    variants.extend(
+        (args.fuse_taus.iter().filter(|t| **t != own_tau))
+            .map(|&t| (format!("amp_tau{t}"), t, own_nms)),
+    );
+    variants.extend(
+        (args.nms_distances.iter().filter(|d| **d != own_nms))
+            .map(|&d| (format!("{own}_nms{d}"), own_tau, d)),
+    );
     let mut first_predictions = None;
-    for tau in taus {
-        let network = network.clone().with_fuse_tau(tau);
+    for (name, tau, nms) in variants {
+        let network = network.clone().with_fuse_tau(tau).with_nms_distance(nms);
         let started = Instant::now();
         let total = scenarios.len();
         let predictions = predict_scenarios(
@@ -176,13 +219,12 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                     .then_some(JOINT_MODES_PER_RETURNED * TRAJECTORIES),
             },
             &mut |done| {
-                let _ = write!(std::io::stderr(), "\rtau {tau}: {done}/{total} scenarios ");
+                let _ = write!(std::io::stderr(), "\r{name}: {done}/{total} scenarios ");
                 let _ = std::io::stderr().flush();
             },
         )?;
         eprintln!();
         let elapsed = started.elapsed().as_secs_f64();
-        let name = format!("amp_tau{tau}");
         seconds.insert(name.clone(), elapsed);
         let marginal = to_submission(&predictions, &name, Predicted::Served);
         let fused = args.scored(&marginal, &scenarios, JointRule::Product);
@@ -218,6 +260,20 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                     name.into(),
                     score_scenarios(&config, &scenarios, &unranked)?,
                 );
+            }
+            for &temperature in &args.score_temperatures {
+                let name = format!("{name}_temperature{temperature}");
+                let tempered = args.scored(
+                    &to_submission(
+                        &tempered(&predictions, temperature),
+                        &name,
+                        Predicted::Served,
+                    ),
+                    &scenarios,
+                    JointRule::Product,
+                );
+                write_submission(&args.out.join(format!("{name}.binproto")), &tempered)?;
+                scores.insert(name, score_scenarios(&config, &scenarios, &tempered)?);
             }
             if args.joint {
                 let rollout = to_joint_submission(&predictions, "amp_joint_rollout");
@@ -264,7 +320,6 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             (name, resampled(s, &config, usable, &STATISTICS))
         })
         .collect();
-    let own = format!("amp_tau{own_tau}");
     let columns: Vec<(&str, &MetricsReport)> = [
         own.as_str(),
         "amp_joint_rollout",
@@ -362,4 +417,30 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         serde_json::to_string_pretty(&output)?,
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_temperature_keeps_each_agents_order_and_total_and_moves_the_spread() {
+        let scored = |ps: &[f32]| -> Scored { ps.iter().map(|&p| (p, vec![[0.0, 0.0]])).collect() };
+        let probabilities = |s: &Scored| s.iter().map(|(p, _)| *p).collect::<Vec<f32>>();
+        let original = scored(&[0.6, 0.3, 0.1]);
+        for (temperature, sharper) in [(0.5, true), (2.0, false)] {
+            let mut tempered = original.clone();
+            temper(&mut tempered, temperature);
+            let p = probabilities(&tempered);
+            assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-6, "{p:?}");
+            assert!(p[0] > p[1] && p[1] > p[2], "order kept: {p:?}");
+            assert_eq!(p[0] > 0.6, sharper, "T = {temperature}: {p:?}");
+            assert_eq!(tempered[0].1, original[0].1, "trajectories untouched");
+        }
+        let mut same = original.clone();
+        temper(&mut same, 1.0);
+        for (a, b) in probabilities(&same).iter().zip(probabilities(&original)) {
+            assert!((a - b).abs() < 1e-6);
+        }
+    }
 }

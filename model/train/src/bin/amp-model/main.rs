@@ -54,6 +54,24 @@ enum Command {
     Baseline(baseline::Args),
 }
 
+/// A distance option: a finite, non-negative number of metres.
+fn metres(value: &str) -> Result<f64, String> {
+    match value.parse::<f64>() {
+        Ok(m) if m.is_finite() && m >= 0.0 => Ok(m),
+        _ => Err(format!(
+            "expected a non-negative number of metres, got {value:?}"
+        )),
+    }
+}
+
+/// A scale option: a finite number above 0.
+fn positive(value: &str) -> Result<f64, String> {
+    match value.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("expected a finite number above 0, got {value:?}")),
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -94,5 +112,38 @@ mod tests {
         );
         assert!(parse(&["--confidence", "--scenarios", "s"]).is_ok());
         assert!(parse(&["--fuse-tau", "-1"]).is_ok());
+    }
+
+    #[test]
+    fn nms_distances_are_non_negative_metres() {
+        let calibrate = |d: &str| {
+            let args = ["amp-model", "calibrate", "--model", "m", "--out", "o"];
+            Cli::try_parse_from(args.iter().chain(&["--nms-distance", d]))
+        };
+        assert!(calibrate("1.5").is_ok());
+        assert!(calibrate("0").is_ok());
+        for bad in ["-1", "NaN", "inf", "two"] {
+            let refused = calibrate(bad).unwrap_err().to_string();
+            assert!(
+                refused.contains("non-negative number of metres"),
+                "{refused}"
+            );
+        }
+        let eval = |d: &str| {
+            let args = [
+                "amp-model",
+                "eval",
+                "--model",
+                "m",
+                "--scenarios",
+                "s",
+                "--out",
+                "o",
+            ];
+            Cli::try_parse_from(args.iter().chain(&["--nms-distances", d]))
+        };
+        assert!(eval("1,2.5,4").is_ok());
+        let refused = eval("1,-2").unwrap_err().to_string();
+        assert!(refused.contains("\"-2\""), "{refused}");
     }
 }
