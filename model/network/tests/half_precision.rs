@@ -1,7 +1,8 @@
 //! Half precision: the shipped weights file (f32) loaded on a flex device computing in f16
 //! holds f16 parameters and predicts what the same file predicts in f32 on the ndarray device,
-//! every end point within 0.25 m after 8 s (0.14 m measured). Its own test file: a device's float type is set once per
-//! process, before its first tensor, and flex is one device for the whole process.
+//! every end point within 0.25 m after 8 s (0.08 m measured with the shipped model). Its own
+//! test file: a device's float type is set once per process, before its first tensor, and flex
+//! is one device for the whole process.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
