@@ -6,7 +6,11 @@
 //! A checkpoint directory holds the weights (`model.ampw`, the validation module: running
 //! statistics included), the optimizer moments (`optimizer.bpk`) and `state.json` (epoch,
 //! options, loss history). Every random choice derives from the seed and the epoch, so a run
-//! resumed from a checkpoint continues exactly as the uninterrupted run would.
+//! on one device resumed from a checkpoint continues exactly as the uninterrupted run would.
+//! With replicas on a CPU device it does not: burn-flex draws every random tensor (the dropout
+//! masks) from one process-wide generator, which the workers' threads reach in whichever order
+//! they run, so two such runs with the same seed differ (by as much as 0.3 in the validation
+//! loss after an epoch of `small`).
 
 use std::path::Path;
 
