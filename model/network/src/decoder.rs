@@ -11,12 +11,13 @@
 //!   mode attend to each other at every step (`engine::DecodeRequest::with_joint_rollout`).
 
 use burn::{
-    nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig},
+    nn::{LayerNorm, LayerNormConfig},
     prelude::*,
 };
 
 use super::{
     attention::{KeyValues, Neighbors, RelativeAttention, RelativeAttentionConfig, Rotary, Table},
+    dropout::Dropout,
     mlp::{Mlp, MlpConfig},
 };
 use amp_scene::config::AmpConfig;
@@ -104,7 +105,7 @@ impl DecoderLayer {
             spatial_attention: attention(),
             update: MlpConfig::new(5 * h, 2 * h, h).init(device),
             norm: LayerNormConfig::new(h).init(device),
-            dropout: DropoutConfig::new(config.dropout).init(),
+            dropout: Dropout::new(config.dropout),
         }
     }
 

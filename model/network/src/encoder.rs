@@ -4,13 +4,14 @@
 //! per scene; the decoder only reads its output.
 
 use burn::{
-    nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig},
+    nn::{LayerNorm, LayerNormConfig},
     prelude::*,
 };
 
 use super::{
     attention::{Neighbors, RelativeAttention, RelativeAttentionConfig},
     context_batch::ContextBatch,
+    dropout::Dropout,
     mlp::{Mlp, MlpConfig},
     pointnet::{PointIndex, PointNet, PointNetConfig},
     pose_encoding::PoseEncoding,
@@ -40,7 +41,7 @@ impl EncoderLayer {
             attention_norm: LayerNormConfig::new(h).init(device),
             feed_forward: MlpConfig::new(h, 2 * h, h).init(device),
             feed_forward_norm: LayerNormConfig::new(h).init(device),
-            dropout: DropoutConfig::new(config.dropout).init(),
+            dropout: Dropout::new(config.dropout),
         }
     }
 

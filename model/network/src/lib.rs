@@ -16,6 +16,7 @@ mod context_batch;
 mod decoder;
 mod detokenizer;
 pub mod devices;
+pub mod dropout;
 mod encoder;
 pub mod engine;
 pub mod flops;

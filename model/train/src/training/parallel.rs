@@ -26,7 +26,7 @@ use super::{
     sample::TrainingSample,
     trainer::forward_objective,
 };
-use amp_network::{AmpNetwork, Anchors};
+use amp_network::{AmpNetwork, Anchors, dropout};
 
 /// What the trainer sends a replica.
 enum Order {
@@ -34,6 +34,7 @@ enum Order {
     Shard {
         network: Box<AmpNetwork>,
         samples: Vec<TrainingSample>,
+        mask_seed: u64,
     },
     /// The whole batch's counts: average by them and back-propagate.
     Counts(LossCounts),
@@ -80,15 +81,17 @@ impl Replica {
         }
     }
 
-    /// Hands the replica its shard of a step.
+    /// Hands the replica its shard of a step and the seed of its dropout masks.
     pub(crate) fn forward(
         &self,
         network: &AmpNetwork,
         samples: &[&TrainingSample],
+        mask_seed: u64,
     ) -> Result<(), TrainingError> {
         self.send(Order::Shard {
             network: Box::new(network.clone()),
             samples: samples.iter().map(|&s| s.clone()).collect(),
+            mask_seed,
         })
     }
 
@@ -144,7 +147,13 @@ fn serve(
     orders: &Receiver<Order>,
     answers: &Sender<Answer>,
 ) {
-    while let Ok(Order::Shard { network, samples }) = orders.recv() {
+    while let Ok(Order::Shard {
+        network,
+        samples,
+        mask_seed,
+    }) = orders.recv()
+    {
+        dropout::seed_masks(mask_seed);
         let replica = network.fork(device);
         let refs: Vec<&TrainingSample> = samples.iter().collect();
         let objective = forward_objective(&replica, &refs, anchors, device);

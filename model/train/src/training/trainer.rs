@@ -5,12 +5,14 @@
 //!
 //! A checkpoint directory holds the weights (`model.ampw`, the validation module: running
 //! statistics included), the optimizer moments (`optimizer.bpk`) and `state.json` (epoch,
-//! options, loss history). Every random choice derives from the seed and the epoch, so a run
-//! on one device resumed from a checkpoint continues exactly as the uninterrupted run would.
-//! With replicas on a CPU device it does not: burn-flex draws every random tensor (the dropout
-//! masks) from one process-wide generator, which the workers' threads reach in whichever order
-//! they run, so two such runs with the same seed differ (by as much as 0.3 in the validation
-//! loss after an epoch of `small`).
+//! options, loss history). Every random choice derives from the seed, the epoch and the step
+//! (the dropout masks from the seed, the step and the shard, whichever thread draws them:
+//! [`amp_network::dropout`]), so a run on one device resumed from a checkpoint continues exactly
+//! as the uninterrupted run would. With replicas on a CPU device two runs still differ: before
+//! the freeze BatchNorm's running statistics are shared by the workers' threads and averaged
+//! whenever one reads them (burn's `RunningState`), and with BatchNorm frozen a `tiny` run of a
+//! few steps still differed in 1 of 3 tries (a source not found yet; a parallel kernel's
+//! reduction order under two workers is the suspect).
 
 use std::path::Path;
 
@@ -28,7 +30,7 @@ use super::{
     parallel::Replica,
     sample::TrainingSample,
 };
-use amp_network::{AmpNetwork, Anchors, TrainingScene, weights};
+use amp_network::{AmpNetwork, Anchors, TrainingScene, dropout, weights};
 use amp_support::seeded::mix;
 
 /// How a run trains.
@@ -308,8 +310,12 @@ impl Trainer {
             .replicas
             .iter()
             .zip(shards)
-            .map(|(replica, samples)| replica.forward(&self.network, samples).map(|()| replica))
+            .enumerate()
+            .map(|(i, (replica, samples))| {
+                (replica.forward(&self.network, samples, self.mask_seed(i + 1))).map(|()| replica)
+            })
             .collect::<Result<_, _>>()?;
+        dropout::seed_masks(self.mask_seed(0));
         let objective = forward_objective(&self.network, own, &self.anchors, &self.device);
         let mut batch = objective.counts();
         for replica in &helpers {
@@ -331,6 +337,12 @@ impl Trainer {
             parts.push(shard_parts);
         }
         Ok((sum.grads(), LossParts::sum(&parts)))
+    }
+
+    /// The seed of the dropout masks of one shard of this step: a function of the run's seed,
+    /// the step and the shard, whichever thread draws them and when.
+    fn mask_seed(&self, shard: usize) -> u64 {
+        mix(self.options.seed ^ 0xd509 ^ ((self.state.steps as u64) << 16) ^ shard as u64)
     }
 
     /// The mean teacher-forced loss over `samples` with the inference module (no gradients,
