@@ -231,8 +231,6 @@ impl Trainer {
         report: &mut dyn FnMut(&StepReport),
     ) -> Result<(), TrainingError> {
         let epoch = self.state.epochs_done;
-        self.device
-            .seed(mix(self.options.seed ^ ((epoch as u64) << 32)));
         self.apply_schedule(epoch);
         let lr = self.learning_rate(epoch);
         let order = shuffled(train.len(), self.options.seed, epoch);

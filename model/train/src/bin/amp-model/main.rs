@@ -56,19 +56,19 @@ enum Command {
 
 /// A distance option: a finite, non-negative number of metres.
 fn metres(value: &str) -> Result<f64, String> {
-    match value.parse::<f64>() {
-        Ok(m) if m.is_finite() && m >= 0.0 => Ok(m),
-        _ => Err(format!(
-            "expected a non-negative number of metres, got {value:?}"
-        )),
-    }
+    finite(value, |m| m >= 0.0, "a non-negative number of metres")
 }
 
 /// A scale option: a finite number above 0.
 fn positive(value: &str) -> Result<f64, String> {
+    finite(value, |x| x > 0.0, "a finite number above 0")
+}
+
+/// `value` as a finite number that `holds`, or an error saying it is not `what`.
+fn finite(value: &str, holds: fn(f64) -> bool, what: &str) -> Result<f64, String> {
     match value.parse::<f64>() {
-        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-        _ => Err(format!("expected a finite number above 0, got {value:?}")),
+        Ok(x) if x.is_finite() && holds(x) => Ok(x),
+        _ => Err(format!("expected {what}, got {value:?}")),
     }
 }
 
