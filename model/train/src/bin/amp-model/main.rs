@@ -146,4 +146,30 @@ mod tests {
         let refused = eval("1,-2").unwrap_err().to_string();
         assert!(refused.contains("\"-2\""), "{refused}");
     }
+
+    #[test]
+    fn a_fine_tune_takes_its_config_from_the_weights_and_is_not_a_resume() {
+        let train = |extra: &[&str]| {
+            let args = [
+                "amp-model",
+                "train",
+                "--train",
+                "t",
+                "--val",
+                "v",
+                "--out",
+                "o",
+            ];
+            Cli::try_parse_from(args.iter().chain(extra))
+        };
+        assert!(train(&["--init", "w", "--freeze-batch-norm-from", "0"]).is_ok());
+        for clash in [
+            &["--init", "w", "--resume"][..],
+            &["--init", "w", "--config", "tiny"],
+            &["--init", "w", "--without", "tpe"],
+        ] {
+            let refused = train(clash).unwrap_err().to_string();
+            assert!(refused.contains("--init"), "{clash:?}: {refused}");
+        }
+    }
 }

@@ -1,4 +1,4 @@
-//! `amp-model train --train F --val F --out DIR [--config small] [--epochs N] [--resume]`.
+//! `amp-model train --train F --val F --out DIR [--config small] [--epochs N] [--resume | --init W]`.
 //!
 //! Writes into `DIR`: `checkpoint/` (resumable), `model.ampw` (the inference weights after the
 //! latest epoch), `loss.csv`, `loss.svg` and `run.json` (the command's options, data seeds,
@@ -41,6 +41,10 @@ pub(crate) struct Args {
     /// Epochs at which the learning rate halves (default: at 60%, 75% and 90% of the run).
     #[arg(long, value_delimiter = ',')]
     lr_halvings: Option<Vec<usize>>,
+    /// Epochs done before BatchNorm's statistics freeze (default: 60% of the run; 0 keeps a
+    /// fine-tuned model's statistics as they are).
+    #[arg(long)]
+    freeze_batch_norm_from: Option<usize>,
     /// AdamW weight decay.
     #[arg(long, default_value_t = 5e-3)]
     weight_decay: f32,
@@ -56,6 +60,10 @@ pub(crate) struct Args {
     /// Continue the run checkpointed in `OUT/checkpoint`.
     #[arg(long)]
     resume: bool,
+    /// Fine-tune: start from these weights (their config, inference settings and anchors)
+    /// with a fresh optimizer and schedule.
+    #[arg(long, conflicts_with_all = ["resume", "config", "without"])]
+    init: Option<PathBuf>,
     /// Device to run on: flex or ndarray (CPU), wgpu or cuda in a build with `--features wgpu`
     /// or `--features cuda`.
     #[arg(long, value_parser = DeviceChoice::parse, default_value = "flex")]
@@ -135,14 +143,32 @@ fn load(
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
-    let mut config = AmpConfig::preset(&args.config)
-        .with_context(|| format!("unknown --config {:?} (tiny, small or paper)", args.config))?;
-    for part in &args.without {
-        part.switch_off(&mut config.ablation);
-    }
     if args.batch_size == 0 || args.epochs == 0 || args.data_parallel == 0 {
         bail!("--batch-size, --epochs and --data-parallel must be positive");
     }
+    let devices = args
+        .device
+        .devices(args.data_parallel)
+        .map_err(|e| anyhow::anyhow!("--data-parallel: {e}"))?;
+    let device = devices[0].clone();
+    let init = match &args.init {
+        Some(path) => Some(
+            weights::load(path, &device).with_context(|| format!("--init {}", path.display()))?,
+        ),
+        None => None,
+    };
+    let config = match &init {
+        Some(network) => network.config().clone(),
+        None => {
+            let mut config = AmpConfig::preset(&args.config).with_context(|| {
+                format!("unknown --config {:?} (tiny, small or paper)", args.config)
+            })?;
+            for part in &args.without {
+                part.switch_off(&mut config.ablation);
+            }
+            config
+        }
+    };
     let checkpoint = args.out.join("checkpoint");
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -168,26 +194,22 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }),
         weight_decay: args.weight_decay,
         grad_clip: args.grad_clip,
-        freeze_batch_norm_from: (args.epochs * 3).div_ceil(5),
+        freeze_batch_norm_from: args
+            .freeze_batch_norm_from
+            .unwrap_or((args.epochs * 3).div_ceil(5)),
         dropout_off_last: 1.min(args.epochs - 1),
         seed: args.seed,
     };
-    let devices = args
-        .device
-        .devices(args.data_parallel)
-        .map_err(|e| anyhow::anyhow!("--data-parallel: {e}"))?;
-    let device = devices[0].clone();
     let trainer = if args.resume {
         Trainer::resume(&checkpoint, options.clone(), &device.autodiff())
             .with_context(|| format!("resuming from {}", checkpoint.display()))?
     } else {
-        let anchors = fit_anchors(&train, &config, args.seed);
-        device.seed(args.seed);
-        Trainer::new(
-            AmpNetwork::new(&config, &anchors, &device),
-            options.clone(),
-            &device.autodiff(),
-        )?
+        let network = init.unwrap_or_else(|| {
+            let anchors = fit_anchors(&train, &config, args.seed);
+            device.seed(args.seed);
+            AmpNetwork::new(&config, &anchors, &device)
+        });
+        Trainer::new(network, options.clone(), &device.autodiff())?
     };
     let replicas: Vec<_> = devices[1..].iter().map(|d| d.clone().autodiff()).collect();
     let mut trainer = trainer.with_replicas(&replicas);
