@@ -20,6 +20,9 @@ data:
   AMP_KEEPALIVE_S: "30"
   # HTTP bodies held at once, MiB: well inside the pod's memory limit.
   AMP_BODY_BUDGET_MIB: "256"
+  # The pod's cgroup holds only this server, so its computing threads can run under
+  # SCHED_IDLE: async workers (refusals, probes, streamed steps) take a core from them at once.
+  AMP_COMPUTE_IDLE: "true"
   # Secure by default in the cluster: bearer tokens from the amp-serve-keys Secret (see
   # deploy/README.md, "Security"), metrics on their own port for the scraper.
   AMP_API_KEYS: /etc/amp/keys/keys

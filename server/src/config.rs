@@ -6,7 +6,7 @@ use std::{net::SocketAddr, path::PathBuf, time::Duration};
 use amp_network::devices::{DeviceChoice, Precision};
 use amp_scene::{MAX_FOCAL_AGENTS, MAX_TRAJECTORIES, config::AmpConfig};
 
-use crate::connections::ConnectionLimits;
+use crate::{connections::ConnectionLimits, priority::ComputePriority};
 
 /// The shortest connection timeout a flag may set, seconds (below it a slow but honest client
 /// on a loaded machine would be cut off).
@@ -120,6 +120,12 @@ pub struct ServerConfig {
     /// get a core before them; 0 leaves every thread alike.
     #[arg(long, env = "AMP_COMPUTE_NICE", default_value_t = 10)]
     pub compute_nice: i32,
+    /// Run the threads that compute under SCHED_IDLE instead of a nice value: a woken async
+    /// worker then takes a core from them at once (refusals, probes and steps wait less).
+    /// For a container, whose cgroup holds nothing else that computes; on a shared machine
+    /// any other busy process starves the model.
+    #[arg(long, env = "AMP_COMPUTE_IDLE", conflicts_with = "compute_nice")]
+    pub compute_idle: bool,
     /// Deadline for requests that bring none, milliseconds (none by default).
     #[arg(long, env = "AMP_DEFAULT_TIMEOUT_MS")]
     pub default_timeout_ms: Option<u64>,
@@ -271,6 +277,15 @@ impl ServerConfig {
         self.decode_workers.unwrap_or_else(|| {
             std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get)
         })
+    }
+
+    /// How the threads that compute stand back for the async workers.
+    pub fn compute_priority(&self) -> ComputePriority {
+        if self.compute_idle {
+            ComputePriority::Idle
+        } else {
+            ComputePriority::Nice(self.compute_nice)
+        }
     }
 
     /// The limits both ports hold their connections to (call after [`Self::validate`]).

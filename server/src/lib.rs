@@ -69,7 +69,7 @@ pub struct RunningServer {
 /// marks the server ready.
 pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     // Before the model is loaded: loading runs on rayon's pool, which starts then.
-    priority::lower_compute_pool(config.compute_nice);
+    priority::lower_compute_pool(config.compute_priority());
     let device = config
         .float
         .device(config.device)
@@ -89,7 +89,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             max_active_sequences: config.max_active_sequences,
             max_prefill_scenes: config.max_prefill_scenes,
             retry_after_s: config.retry_after_s,
-            compute_nice: config.compute_nice,
+            compute_priority: config.compute_priority(),
         },
         lifecycle.clone(),
     )?;
@@ -101,7 +101,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             default_timeout: config.default_timeout_ms.map(Duration::from_millis),
             decode_modes: config.decode_modes(&model),
             decode_workers: config.decode_workers(),
-            compute_nice: config.compute_nice,
+            compute_priority: config.compute_priority(),
         },
         model,
         parameters,

@@ -25,7 +25,7 @@ use crate::{
     lifecycle::Lifecycle,
     maps::MapStore,
     observability::{self, Protocol, RequestOutcome},
-    priority,
+    priority::ComputePriority,
     scheduler::{Job, JobEvent, Scheduler},
 };
 
@@ -40,8 +40,8 @@ pub struct ServiceConfig {
     pub decode_modes: DecodeModes,
     /// Requests decoded, validated and tokenized at once at most, each on a blocking thread.
     pub decode_workers: usize,
-    /// Nice value of those threads (see [`crate::priority`]).
-    pub compute_nice: i32,
+    /// Priority of those threads.
+    pub compute_priority: ComputePriority,
 }
 
 /// Scenarios one [`Service::requests_from_womd`] call converts at most.
@@ -64,7 +64,7 @@ pub struct Service {
     default_timeout: Option<Duration>,
     decode_modes: DecodeModes,
     decoders: Semaphore,
-    compute_nice: i32,
+    compute_priority: ComputePriority,
 }
 
 /// A prediction call as its front end decoded it: the request and its deadline, or why not.
@@ -186,7 +186,7 @@ impl Service {
             default_timeout: config.default_timeout,
             decode_modes: config.decode_modes,
             decoders: Semaphore::new(config.decode_workers.max(1)),
-            compute_nice: config.compute_nice,
+            compute_priority: config.compute_priority,
         }
     }
 
@@ -251,9 +251,9 @@ impl Service {
             .acquire()
             .await
             .map_err(|_| ServeError::Unavailable("shutting down"))?;
-        let nice = self.compute_nice;
+        let priority = self.compute_priority;
         tokio::task::spawn_blocking(move || {
-            priority::lower_this_thread(nice);
+            priority.apply_to_this_thread();
             work()
         })
         .await

@@ -1,5 +1,6 @@
 //! The real binary: under SIGTERM unready at once, new work refused, the in-flight stream
-//! completes, exit status 0; and its computing threads niced below the async workers.
+//! completes, exit status 0; and its computing threads below the async workers (niced, or
+//! under SCHED_IDLE with `--compute-idle`).
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -20,7 +21,7 @@ use tonic::transport::Channel;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_drains_in_flight_streams_and_refuses_new_ones() {
-    let (mut child, mut client, _dir) = start_server().await;
+    let (mut child, mut client, _dir) = start_server(&[]).await;
     let size = SceneSize {
         focal: 8,
         others: 32,
@@ -78,7 +79,9 @@ fn request(seed: u64, size: SceneSize, horizon_tokens: Option<u32>) -> pb::Predi
 
 /// The binary serving a random `small` model on free ports: the child, a client of it and the
 /// directory holding the model.
-async fn start_server() -> (Child, MotionPredictorClient<Channel>, tempfile::TempDir) {
+async fn start_server(
+    flags: &[&str],
+) -> (Child, MotionPredictorClient<Channel>, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let config = AmpConfig::small();
     let network = AmpNetwork::new(&config, &Anchors::spread(&config), &Device::flex());
@@ -90,6 +93,7 @@ async fn start_server() -> (Child, MotionPredictorClient<Channel>, tempfile::Tem
             "--grpc-addr=127.0.0.1:0",
             "--http-addr=127.0.0.1:0",
         ])
+        .args(flags)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -114,51 +118,100 @@ async fn start_server() -> (Child, MotionPredictorClient<Channel>, tempfile::Tem
     (child, client, dir)
 }
 
-/// The nice value of each thread of process `pid`, by thread name.
-fn thread_nice(pid: u32) -> Vec<(String, i32)> {
+/// A thread's scheduling: its nice value and policy (`SCHED_OTHER` 0, `SCHED_IDLE` 5).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Scheduling {
+    nice: i32,
+    policy: u32,
+}
+
+const SCHED_OTHER: u32 = 0;
+const SCHED_IDLE: u32 = 5;
+
+/// The scheduling of each thread of process `pid`, by thread name.
+fn thread_scheduling(pid: u32) -> Vec<(String, Scheduling)> {
     std::fs::read_dir(format!("/proc/{pid}/task"))
         .unwrap()
         .map(|task| {
             let task = task.unwrap().path();
             let name = std::fs::read_to_string(task.join("comm")).unwrap();
             let stat = std::fs::read_to_string(task.join("stat")).unwrap();
-            // Fields after the parenthesised name start at the third; nice is the 19th.
+            // Fields after the parenthesised name start at the third; nice is the 19th and
+            // the policy the 41st.
             let fields: Vec<&str> = stat
                 .rsplit_once(')')
                 .unwrap()
                 .1
                 .split_whitespace()
                 .collect();
-            (name.trim().to_owned(), fields[16].parse().unwrap())
+            let scheduling = Scheduling {
+                nice: fields[16].parse().unwrap(),
+                policy: fields[38].parse().unwrap(),
+            };
+            (name.trim().to_owned(), scheduling)
         })
         .collect()
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn computing_threads_run_below_the_async_workers() {
-    let (mut child, mut client, _dir) = start_server().await;
-    // A prediction puts a request decoder (a blocking thread) to work as well.
+/// The scheduling of `flags`' server's threads, by thread name, after one prediction (which
+/// puts a request decoder, a blocking thread, to work as well).
+async fn scheduling_with(flags: &[&str]) -> Vec<(String, Scheduling)> {
+    let (mut child, mut client, _dir) = start_server(flags).await;
     let size = SceneSize {
         focal: 1,
         others: 4,
         polylines: 16,
     };
     client.predict(request(3, size, Some(1))).await.unwrap();
-    let threads = thread_nice(child.id());
+    let threads = thread_scheduling(child.id());
     child.kill().unwrap();
     child.wait().unwrap();
-    let nice_of = |prefix: &str| -> Vec<i32> {
-        threads
-            .iter()
-            .filter(|(n, _)| n.starts_with(prefix))
-            .map(|(_, v)| *v)
-            .collect()
+    threads
+}
+
+/// The scheduling of the threads whose names start with `prefix`.
+fn of(threads: &[(String, Scheduling)], prefix: &str) -> Vec<Scheduling> {
+    threads
+        .iter()
+        .filter(|(n, _)| n.starts_with(prefix))
+        .map(|(_, s)| *s)
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn computing_threads_run_below_the_async_workers() {
+    let threads = scheduling_with(&[]).await;
+    let niced = Scheduling {
+        nice: 10,
+        policy: SCHED_OTHER,
     };
-    let compute = nice_of("amp-compute-");
+    let compute = of(&threads, "amp-compute-");
     assert!(!compute.is_empty(), "no amp-compute threads in {threads:?}");
-    assert!(compute.iter().all(|&n| n == 10), "{threads:?}");
-    assert_eq!(nice_of("amp-inference"), vec![10], "{threads:?}");
+    assert!(compute.iter().all(|&s| s == niced), "{threads:?}");
+    assert_eq!(of(&threads, "amp-inference"), vec![niced], "{threads:?}");
     // Async workers stay at 0; the blocking thread that decoded the request is at 10.
-    let tokio = nice_of("tokio-");
+    let tokio: Vec<i32> = of(&threads, "tokio-").iter().map(|s| s.nice).collect();
     assert!(tokio.contains(&0) && tokio.contains(&10), "{threads:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn compute_idle_puts_the_computing_threads_under_sched_idle() {
+    let threads = scheduling_with(&["--compute-idle"]).await;
+    let compute = of(&threads, "amp-compute-");
+    assert!(!compute.is_empty(), "no amp-compute threads in {threads:?}");
+    assert!(
+        compute.iter().all(|s| s.policy == SCHED_IDLE),
+        "{threads:?}"
+    );
+    let inference: Vec<u32> = of(&threads, "amp-inference")
+        .iter()
+        .map(|s| s.policy)
+        .collect();
+    assert_eq!(inference, vec![SCHED_IDLE], "{threads:?}");
+    // Async workers stay as they were; the decoder's blocking thread is idle too.
+    let tokio: Vec<u32> = of(&threads, "tokio-").iter().map(|s| s.policy).collect();
+    assert!(
+        tokio.contains(&SCHED_OTHER) && tokio.contains(&SCHED_IDLE),
+        "{threads:?}"
+    );
 }

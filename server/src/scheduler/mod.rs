@@ -24,7 +24,7 @@ use std::{sync::Arc, thread::JoinHandle};
 use amp_network::AmpNetwork;
 use burn::prelude::Device;
 
-use crate::{error::ServeError, lifecycle::Lifecycle, priority};
+use crate::{error::ServeError, lifecycle::Lifecycle, priority::ComputePriority};
 pub use job::{Job, JobEvent, Timing};
 use queue::JobQueue;
 use retirement::Outcome;
@@ -40,8 +40,8 @@ pub struct SchedulerConfig {
     pub max_prefill_scenes: usize,
     /// What a refused client is told to wait, seconds.
     pub retry_after_s: u64,
-    /// Nice value of the inference thread (see [`crate::priority`]).
-    pub compute_nice: i32,
+    /// Priority of the inference thread.
+    pub compute_priority: ComputePriority,
 }
 
 /// The handle request handlers submit through.
@@ -67,7 +67,7 @@ impl Scheduler {
             .spawn({
                 let (queue, lifecycle) = (queue.clone(), lifecycle.clone());
                 move || {
-                    priority::lower_this_thread(config.compute_nice);
+                    config.compute_priority.apply_to_this_thread();
                     inference::run(&network, device, &config, &queue, &lifecycle)
                 }
             })?;
