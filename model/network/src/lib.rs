@@ -20,6 +20,7 @@ pub mod dropout;
 mod encoder;
 pub mod engine;
 pub mod flops;
+pub mod interpolation;
 mod mlp;
 mod model;
 mod neighbors;

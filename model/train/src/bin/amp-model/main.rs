@@ -7,6 +7,7 @@ mod bench;
 mod calibrate;
 mod eval;
 mod inspect;
+mod interpolate;
 mod metrics;
 mod sumo;
 mod train;
@@ -48,6 +49,8 @@ enum Command {
     Eval(eval::Args),
     /// Fit the learned confidence of a model's rollouts on scenes it did not train on.
     Calibrate(calibrate::Args),
+    /// Mix a fine-tuned model's weights with those of the model it started from (WiSE-FT).
+    Interpolate(interpolate::Args),
     /// Score a challenge submission with the official WOMD motion metrics.
     Metrics(metrics::Args),
     /// Write a kinematic baseline's predictions as a challenge submission.
@@ -83,6 +86,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
+        Command::Interpolate(args) => interpolate::run(&args),
         Command::Baseline(args) => baseline::run(&args),
     };
     match result {
