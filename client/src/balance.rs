@@ -1,5 +1,6 @@
-//! Client-side balancing: one lazily connected channel per endpoint, calls taken round-robin.
-//! A retry goes to the next endpoint, so a server that is down costs an attempt, not the call.
+//! Client-side balancing: lazily connected channels to each endpoint (`connections` of them),
+//! calls taken round-robin over endpoints and, within each, over its channels. A retry goes to
+//! the next endpoint, so a server that is down costs an attempt, not the call.
 //! Lazy channels reconnect by themselves, so a restarted server is used again without help.
 //! `https://` endpoints speak TLS, trusting the public roots and the configured CA.
 
@@ -10,18 +11,22 @@ use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 
 use crate::{config::ClientConfig, error::ClientError};
 
-/// The configured servers.
+/// The configured servers, each with its channels.
 #[derive(Debug)]
 pub(crate) struct Endpoints {
-    channels: Vec<(String, Channel)>,
+    channels: Vec<(String, Vec<Channel>)>,
     next: AtomicUsize,
 }
 
 impl Endpoints {
-    /// One lazy channel per endpoint (needs a Tokio runtime: the channel's worker is spawned).
+    /// `config.connections` lazy channels per endpoint (needs a Tokio runtime: each channel's
+    /// worker is spawned).
     pub(crate) fn new(config: &ClientConfig) -> Result<Self, ClientError> {
         if config.endpoints.is_empty() {
             return Err(ClientError::NoEndpoint);
+        }
+        if config.connections == 0 {
+            return Err(ClientError::NoConnection);
         }
         let channels = config
             .endpoints
@@ -42,7 +47,11 @@ impl Endpoints {
                     }
                     endpoint = endpoint.tls_config(tls).map_err(invalid)?;
                 }
-                Ok((name.clone(), endpoint.connect_lazy()))
+                // A lazy channel is one connection: each clone of the endpoint opens its own.
+                let channels = (0..config.connections)
+                    .map(|_| endpoint.clone().connect_lazy())
+                    .collect();
+                Ok((name.clone(), channels))
             })
             .collect::<Result<_, ClientError>>()?;
         Ok(Self {
@@ -56,14 +65,17 @@ impl Endpoints {
         self.channels.len()
     }
 
-    /// The endpoint a new call starts on.
+    /// Where a new call starts: an index for [`Self::get`] that counts up call by call.
     pub(crate) fn start(&self) -> usize {
-        self.next.fetch_add(1, Ordering::Relaxed) % self.channels.len()
+        self.next.fetch_add(1, Ordering::Relaxed)
     }
 
-    /// Endpoint `index` (modulo their number): its name and a client on its channel.
+    /// Endpoint `index` modulo their number, its name and a client on one of its channels:
+    /// consecutive indices take every endpoint in turn, then their next channels, so indices
+    /// below [`Self::len`] are the endpoints' first channels.
     pub(crate) fn get(&self, index: usize) -> (&str, MotionPredictorClient<Channel>) {
-        let (name, channel) = &self.channels[index % self.channels.len()];
+        let (name, channels) = &self.channels[index % self.channels.len()];
+        let channel = &channels[(index / self.channels.len()) % channels.len()];
         let client = MotionPredictorClient::new(channel.clone())
             .max_decoding_message_size(usize::MAX)
             .max_encoding_message_size(usize::MAX);

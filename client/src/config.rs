@@ -7,6 +7,10 @@ use std::time::Duration;
 pub struct ClientConfig {
     /// gRPC endpoints (`http://host:port`); calls go round-robin over them.
     pub endpoints: Vec<String>,
+    /// Connections to each endpoint; calls go round-robin over them too. One HTTP/2
+    /// connection carries any number of calls, but they then share its single reader and
+    /// writer at both ends: a load test standing in for many simulators opens many.
+    pub connections: usize,
     /// Limit on opening one connection.
     pub connect_timeout: Duration,
     /// Deadline of one attempt, sent to the server as `grpc-timeout` (for a stream: until its
@@ -22,10 +26,11 @@ pub struct ClientConfig {
 }
 
 impl ClientConfig {
-    /// Defaults for `endpoints`: 2 s to connect, 30 s per attempt, [`RetryPolicy::default`].
+    /// Defaults for `endpoints`: one connection to each, 2 s to connect, 30 s per attempt, [`RetryPolicy::default`].
     pub fn new<S: Into<String>>(endpoints: impl IntoIterator<Item = S>) -> Self {
         Self {
             endpoints: endpoints.into_iter().map(Into::into).collect(),
+            connections: 1,
             connect_timeout: Duration::from_secs(2),
             request_timeout: Some(Duration::from_secs(30)),
             retry: RetryPolicy::default(),

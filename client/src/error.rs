@@ -6,6 +6,9 @@ pub enum ClientError {
     /// The configuration names no endpoint.
     #[error("no endpoint configured: give at least one http://host:port")]
     NoEndpoint,
+    /// The configuration asks for no connection to each endpoint.
+    #[error("connections per endpoint: 0; give at least 1")]
+    NoConnection,
     /// An endpoint is not a valid URI.
     #[error("endpoint {endpoint:?}: {source}")]
     Endpoint {

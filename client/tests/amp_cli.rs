@@ -189,6 +189,11 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
             vec!["--retries=1", "info"],
             vec!["Unavailable"],
         ),
+        (
+            endpoint.as_str(),
+            vec!["--connections", "0", "info"],
+            vec!["--connections", "0 is not in 1..=1024"],
+        ),
     ] {
         let (ok, _, err) = blocking(endpoint, &args).await;
         assert!(
@@ -237,7 +242,10 @@ async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
         "a prediction ends after its first step"
     );
 
+    // Three connections for three callers: the counts are the same as over one.
     let flags = [
+        "--connections",
+        "3",
         "--every",
         "2",
         "--concurrency",

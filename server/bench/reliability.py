@@ -40,6 +40,22 @@ SERVER_ARGS = []
 # Nice value of the load generator (--client-nice): below 0 it gets a core before the server,
 # as a load generator on another machine would have its own.
 CLIENT_NICE = [0]
+# Connections of the load generator to each server (--connections): one HTTP/2 connection
+# carries every call, or several stand in for as many simulators.
+CONNECTIONS = [1]
+# Cores of the servers and of the load generator (--split-cores: the load generator alone on
+# the last core, the servers on the others, as if it ran on a machine of its own); None: all.
+SERVER_CPUS = [None]
+LOAD_CPUS = [None]
+
+
+def pinned(cpus, nice=0):
+    """A preexec_fn that moves the child to `cpus` (when set) at `nice`."""
+    def apply():
+        if cpus is not None:
+            os.sched_setaffinity(0, cpus)
+        os.nice(nice)
+    return apply
 
 
 class Server:
@@ -53,7 +69,7 @@ class Server:
             [str(SERVER[0]), "--grpc-addr", f"127.0.0.1:{self.grpc}", "--http-addr",
              f"127.0.0.1:{self.http}", "--admin-addr", f"127.0.0.1:{self.admin}", *SERVER_ARGS,
              *flags],
-            stdout=self.log, stderr=subprocess.STDOUT)
+            stdout=self.log, stderr=subprocess.STDOUT, preexec_fn=pinned(SERVER_CPUS[0]))
         deadline = time.time() + 120
         while time.time() < deadline:
             try:
@@ -105,12 +121,13 @@ class Server:
 
 def start_load(endpoints, *args, retries=0):
     """Starts `amp load` (JSON report on stdout) against `endpoints`."""
-    command = [str(AMP), "--timeout-ms", "60000", "--retries", str(retries)]
+    command = [str(AMP), "--timeout-ms", "60000", "--retries", str(retries),
+               "--connections", str(CONNECTIONS[0])]
     for endpoint in endpoints:
         command += ["--endpoint", endpoint]
     command += ["load", "--scenarios", str(SCENES), *TICK, "--json", *args]
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            preexec_fn=lambda: os.nice(CLIENT_NICE[0]))
+                            preexec_fn=pinned(LOAD_CPUS[0], CLIENT_NICE[0]))
 
 
 def finished(running):
@@ -247,9 +264,19 @@ def main():
     parser.add_argument("--server-args", default="", help="more flags for every server")
     parser.add_argument("--client-nice", type=int, default=0,
                         help="nice value of amp load (below 0 needs root)")
+    parser.add_argument("--connections", type=int, default=1,
+                        help="connections of amp load to each server")
+    parser.add_argument("--split-cores", action="store_true",
+                        help="the load generator alone on the last core, the servers on the rest")
     args = parser.parse_args()
+    if args.split_cores:
+        cores = sorted(os.sched_getaffinity(0))
+        if len(cores) < 2:
+            sys.exit("--split-cores needs at least 2 cores")
+        SERVER_CPUS[0], LOAD_CPUS[0] = set(cores[:-1]), {cores[-1]}
     SERVER_ARGS.extend(args.server_args.split())
     CLIENT_NICE[0] = args.client_nice
+    CONNECTIONS[0] = args.connections
     SERVER[0] = args.server.resolve()
     for binary in (SERVER[0], AMP):
         if not binary.exists():

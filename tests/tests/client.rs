@@ -1,6 +1,7 @@
 //! The client library against real servers on loopback: unary and stream agree, a restarted
 //! server is found again by retries (with its map re-uploaded), calls are balanced over two
-//! servers, and a full queue's RESOURCE_EXHAUSTED is retried after its Retry-After.
+//! servers and over the connections to each, and a full queue's RESOURCE_EXHAUSTED is retried
+//! after its Retry-After.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -138,9 +139,12 @@ async fn calls_are_balanced_over_two_servers() {
     let (alone_a, alone_b) = (alone(&a).await, alone(&b).await);
     assert!(!same(&alone_a, &alone_b), "the servers differ");
 
-    let both = Client::connect(config(&[grpc_endpoint(&a), grpc_endpoint(&b)]))
-        .await
-        .unwrap();
+    let both = Client::connect(ClientConfig {
+        connections: 2,
+        ..config(&[grpc_endpoint(&a), grpc_endpoint(&b)])
+    })
+    .await
+    .unwrap();
     let (mut from_a, mut from_b) = (0, 0);
     for _ in 0..6 {
         let answer = both.predict(request.clone()).await.unwrap();
@@ -153,6 +157,15 @@ async fn calls_are_balanced_over_two_servers() {
         }
     }
     assert_eq!((from_a, from_b), (3, 3), "round-robin");
+    for server in [&a, &b] {
+        let port = grpc_endpoint(server)
+            .rsplit(':')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        eventually_connected(port, 2).await;
+    }
 
     // One server down: every call still succeeds, on the other.
     b.shutdown().await.unwrap();
@@ -161,6 +174,50 @@ async fn calls_are_balanced_over_two_servers() {
         assert!(same(&answer, &alone_a));
     }
     a.shutdown().await.unwrap();
+}
+
+/// Waits up to 5 s for exactly `expected` established connections to local `port` from this
+/// machine (`/proc/net/tcp*`, client ends only: their remote port is `port`).
+async fn eventually_connected(port: u16, expected: usize) {
+    let count = || {
+        ["/proc/net/tcp", "/proc/net/tcp6"]
+            .iter()
+            .filter_map(|table| std::fs::read_to_string(table).ok())
+            .flat_map(|text| text.lines().skip(1).map(str::to_owned).collect::<Vec<_>>())
+            .filter(|line| {
+                let fields: Vec<&str> = line.split_whitespace().collect();
+                let remote_port = fields[2].rsplit(':').next().unwrap();
+                u16::from_str_radix(remote_port, 16).unwrap() == port && fields[3] == "01"
+            })
+            .count()
+    };
+    let mut seen = count();
+    for _ in 0..50 {
+        if seen == expected {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        seen = count();
+    }
+    panic!("{seen} connections to port {port}, expected {expected}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_connection_per_endpoint_is_refused() {
+    let error = Client::connect(ClientConfig {
+        connections: 0,
+        ..ClientConfig::new(["http://127.0.0.1:1"])
+    })
+    .await
+    .unwrap_err();
+    assert!(
+        matches!(error, amp_client::ClientError::NoConnection),
+        "{error}"
+    );
+    assert!(
+        error.to_string().contains("connections per endpoint"),
+        "{error}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

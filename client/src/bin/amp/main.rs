@@ -34,6 +34,11 @@ struct Connection {
         global = true
     )]
     endpoints: Vec<String>,
+    /// Connections to each endpoint, calls taken round-robin over them: `amp load` standing
+    /// in for many simulators opens many, as they would.
+    #[arg(long, env = "AMP_CONNECTIONS", default_value_t = 1, global = true,
+          value_parser = clap::value_parser!(u16).range(1..=1024))]
+    connections: u16,
     /// Deadline per attempt, milliseconds (sent as grpc-timeout).
     #[arg(long, env = "AMP_TIMEOUT_MS", default_value_t = 30_000, global = true)]
     timeout_ms: u64,
@@ -62,6 +67,7 @@ impl Connection {
     async fn client(&self, retries: u32) -> anyhow::Result<Client> {
         let config = ClientConfig {
             endpoints: self.endpoints.clone(),
+            connections: usize::from(self.connections),
             connect_timeout: Duration::from_millis(self.connect_timeout_ms),
             request_timeout: Some(Duration::from_millis(self.timeout_ms)),
             retry: RetryPolicy {
