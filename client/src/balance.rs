@@ -70,15 +70,19 @@ impl Endpoints {
         self.next.fetch_add(1, Ordering::Relaxed)
     }
 
-    /// Endpoint `index` modulo their number, its name and a client on one of its channels:
-    /// consecutive indices take every endpoint in turn, then their next channels, so indices
-    /// below [`Self::len`] are the endpoints' first channels.
-    pub(crate) fn get(&self, index: usize) -> (&str, MotionPredictorClient<Channel>) {
+    /// Endpoint `index` modulo their number, its name and one of its channels: consecutive
+    /// indices take every endpoint in turn, then their next channels, so indices below
+    /// [`Self::len`] are the endpoints' first channels.
+    pub(crate) fn get(&self, index: usize) -> (&str, Channel) {
         let (name, channels) = &self.channels[index % self.channels.len()];
         let channel = &channels[(index / self.channels.len()) % channels.len()];
-        let client = MotionPredictorClient::new(channel.clone())
-            .max_decoding_message_size(usize::MAX)
-            .max_encoding_message_size(usize::MAX);
-        (name, client)
+        (name, channel.clone())
     }
+}
+
+/// The generated client on `channel`, without message size limits: the server sets them.
+pub(crate) fn predictor(channel: Channel) -> MotionPredictorClient<Channel> {
+    MotionPredictorClient::new(channel)
+        .max_decoding_message_size(usize::MAX)
+        .max_encoding_message_size(usize::MAX)
 }

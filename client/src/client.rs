@@ -7,9 +7,7 @@ use std::{
     sync::{Arc, Mutex},
 };
 
-use amp_proto::amp::v1::{
-    self as pb, motion_predictor_client::MotionPredictorClient, predict_stream_response::Event,
-};
+use amp_proto::amp::v1::{self as pb, predict_stream_response::Event};
 use futures::{StreamExt, stream::BoxStream};
 use tonic::{
     Code, Status,
@@ -17,7 +15,13 @@ use tonic::{
     transport::Channel,
 };
 
-use crate::{balance::Endpoints, config::ClientConfig, error::ClientError, retry::retryable};
+use crate::{
+    balance::{Endpoints, predictor},
+    config::ClientConfig,
+    encoded::{self, EncodedRequest},
+    error::ClientError,
+    retry::retryable,
+};
 
 /// One item of a prediction stream.
 #[derive(Clone, Debug, PartialEq)]
@@ -77,10 +81,18 @@ impl Client {
         &self,
         request: pb::PredictRequest,
     ) -> Result<pb::Prediction, ClientError> {
-        let map = map_id(&request);
-        self.call(map, |mut client| {
-            let request = self.request(request.clone());
-            async move { client.predict(request).await }
+        self.predict_encoded(&EncodedRequest::new(&request)).await
+    }
+
+    /// [`Self::predict`] with a request encoded beforehand: one that is sent many times is
+    /// encoded once.
+    pub async fn predict_encoded(
+        &self,
+        request: &EncodedRequest,
+    ) -> Result<pb::Prediction, ClientError> {
+        let map = request.map_id().map(str::to_owned);
+        self.call(map, |channel| {
+            encoded::predict(channel, self.request(request.bytes()))
         })
         .await
         .map(|(_, prediction)| prediction)
@@ -93,11 +105,19 @@ impl Client {
         &self,
         request: pb::PredictRequest,
     ) -> Result<PredictionStream, ClientError> {
-        let map = map_id(&request);
+        self.predict_stream_encoded(&EncodedRequest::new(&request))
+            .await
+    }
+
+    /// [`Self::predict_stream`] with a request encoded beforehand (what `amp load` sends).
+    pub async fn predict_stream_encoded(
+        &self,
+        request: &EncodedRequest,
+    ) -> Result<PredictionStream, ClientError> {
+        let map = request.map_id().map(str::to_owned);
         let (endpoint, streaming) = self
-            .call(map, |mut client| {
-                let request = self.request(request.clone());
-                async move { client.predict_stream(request).await }
+            .call(map, |channel| {
+                encoded::predict_stream(channel, self.request(request.bytes()))
             })
             .await?;
         let state = (streaming, endpoint, false);
@@ -163,8 +183,8 @@ impl Client {
         };
         let mut deleted = false;
         for index in 0..self.inner.endpoints.len() {
-            let (endpoint, mut client) = self.inner.endpoints.get(index);
-            let reply = client
+            let (endpoint, channel) = self.inner.endpoints.get(index);
+            let reply = predictor(channel)
                 .delete_map(self.request(request.clone()))
                 .await
                 .map_err(|status| status_error(endpoint, status))?;
@@ -175,9 +195,9 @@ impl Client {
 
     /// The served model and the limits a request must respect.
     pub async fn model_info(&self) -> Result<pb::ModelInfo, ClientError> {
-        self.call(None, |mut client| {
+        self.call(None, |channel| {
             let request = self.request(pb::GetModelInfoRequest {});
-            async move { client.get_model_info(request).await }
+            async move { predictor(channel).get_model_info(request).await }
         })
         .await
         .map(|(_, info)| info)
@@ -205,8 +225,8 @@ impl Client {
         index: usize,
         request: &pb::PutMapRequest,
     ) -> Result<pb::PutMapResponse, ClientError> {
-        let (endpoint, mut client) = self.inner.endpoints.get(index);
-        client
+        let (endpoint, channel) = self.inner.endpoints.get(index);
+        predictor(channel)
             .put_map(self.request(request.clone()))
             .await
             .map(tonic::Response::into_inner)
@@ -236,15 +256,15 @@ impl Client {
         attempt: F,
     ) -> Result<(String, T), ClientError>
     where
-        F: Fn(MotionPredictorClient<Channel>) -> Fut,
+        F: Fn(Channel) -> Fut,
         Fut: Future<Output = Result<tonic::Response<T>, Status>>,
     {
         let policy = self.inner.config.retry;
         let mut index = self.inner.endpoints.start();
         let mut retries = 0;
         loop {
-            let (endpoint, client) = self.inner.endpoints.get(index);
-            let status = match attempt(client).await {
+            let (endpoint, channel) = self.inner.endpoints.get(index);
+            let status = match attempt(channel).await {
                 Ok(response) => return Ok((endpoint.to_owned(), response.into_inner())),
                 Err(status) => status,
             };
@@ -274,13 +294,5 @@ fn status_error(endpoint: &str, status: Status) -> ClientError {
     ClientError::Status {
         endpoint: endpoint.to_owned(),
         status: Box::new(status),
-    }
-}
-
-/// The stored map a request names, if it names one.
-fn map_id(request: &pb::PredictRequest) -> Option<String> {
-    match request.scene.as_ref()?.map_source.as_ref()? {
-        pb::scene::MapSource::MapId(id) => Some(id.clone()),
-        pb::scene::MapSource::Map(_) => None,
     }
 }

@@ -3,7 +3,8 @@
 //! burn-free half of `amp-model` (scenes, WOMD files), never on burn.
 //!
 //! - [`Client`]: `predict`, `predict_stream` (a [`futures::Stream`] of steps, then the
-//!   prediction), `put_map`, `delete_map`, `model_info`; deadlines, retries with backoff on
+//!   prediction; both also from an [`EncodedRequest`], encoded once for many sends),
+//!   `put_map`, `delete_map`, `model_info`; deadlines, retries with backoff on
 //!   UNAVAILABLE and RESOURCE_EXHAUSTED (honouring `retry-after`), round-robin over several
 //!   servers.
 //! - [`request_from_scenario`], [`request_from_scene`], [`requests_from_file`]: requests from
@@ -30,11 +31,13 @@
 mod balance;
 mod client;
 mod config;
+mod encoded;
 mod error;
 mod request;
 mod retry;
 
 pub use client::{Client, PredictionStream, StreamEvent};
 pub use config::{ClientConfig, RetryPolicy};
+pub use encoded::EncodedRequest;
 pub use error::ClientError;
 pub use request::{ask_joint, request_from_scenario, request_from_scene, requests_from_file};

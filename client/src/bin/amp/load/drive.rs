@@ -11,7 +11,7 @@ use std::{
     time::{Duration, Instant},
 };
 
-use amp_client::{Client, StreamEvent};
+use amp_client::{Client, EncodedRequest, StreamEvent};
 use amp_proto::amp::v1 as api;
 use amp_scene::MAX_HORIZON_TOKENS;
 use amp_support::seeded::{Uniform, mix};
@@ -49,18 +49,30 @@ pub(crate) struct Faults {
     pub(crate) resends: u32,
 }
 
-/// What every run shares: the client, the scenes (taken in turn), and the finished outcomes.
+/// What every run shares: the client, the requests (taken in turn, each encoded once, with
+/// its number of steps), and the finished outcomes.
 #[derive(Clone, Debug)]
 pub(crate) struct Load {
     client: Client,
     faults: Faults,
-    requests: Arc<Vec<api::PredictRequest>>,
+    requests: Arc<Vec<(EncodedRequest, usize)>>,
     outcomes: Arc<Mutex<Vec<Outcome>>>,
     sent: Arc<AtomicUsize>,
 }
 
 impl Load {
-    pub(crate) fn new(client: Client, requests: Vec<api::PredictRequest>, faults: Faults) -> Self {
+    pub(crate) fn new(client: Client, requests: &[api::PredictRequest], faults: Faults) -> Self {
+        let requests = requests
+            .iter()
+            .map(|request| {
+                let steps = request
+                    .options
+                    .as_ref()
+                    .and_then(|o| o.horizon_tokens)
+                    .map_or(MAX_HORIZON_TOKENS, |t| t as usize);
+                (EncodedRequest::new(request), steps)
+            })
+            .collect();
         Self {
             client,
             faults,
@@ -82,19 +94,14 @@ impl Load {
 
     /// Streams request `n` and records how it went.
     async fn one(&self, n: usize) {
-        let request = &self.requests[n % self.requests.len()];
+        let (request, steps) = &self.requests[n % self.requests.len()];
         let mut draw = Uniform::new(mix(self.faults.seed ^ n as u64));
-        let steps = request
-            .options
-            .as_ref()
-            .and_then(|o| o.horizon_tokens)
-            .map_or(MAX_HORIZON_TOKENS, |t| t as usize);
         let drop_after = (draw.next_f64() < self.faults.disconnect)
-            .then(|| (draw.next_f64() * steps as f64) as usize);
+            .then(|| (draw.next_f64() * *steps as f64) as usize);
         let start = Instant::now();
         let mut resends = 0;
         let outcome = loop {
-            match streamed(&self.client, request.clone(), drop_after, start).await {
+            match streamed(&self.client, request, drop_after, start).await {
                 Attempt::Broken(_) if resends < self.faults.resends => resends += 1,
                 Attempt::Broken(outcome) | Attempt::Finished(outcome) => break outcome,
             }
@@ -208,7 +215,7 @@ enum Attempt {
 /// prediction; dropped after `drop_after` steps when that is set.
 async fn streamed(
     client: &Client,
-    request: api::PredictRequest,
+    request: &EncodedRequest,
     drop_after: Option<usize>,
     start: Instant,
 ) -> Attempt {
@@ -226,7 +233,7 @@ async fn streamed(
             Attempt::Finished(outcome)
         }
     };
-    let mut stream = match client.predict_stream(request).await {
+    let mut stream = match client.predict_stream_encoded(request).await {
         Ok(stream) => stream,
         Err(error) => return failed(error, false),
     };

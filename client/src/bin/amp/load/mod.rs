@@ -149,7 +149,7 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs, retries: u32) -> anyho
         seed: args.seed,
         resends: retries,
     };
-    let load = Load::new(client.clone(), requests, faults);
+    let load = Load::new(client.clone(), &requests, faults);
     if let (Some(fractions), Some(out)) = (&args.sweep, &args.out) {
         let callers = args.concurrency.unwrap_or(32);
         let reports =
