@@ -62,7 +62,10 @@ class Server:
     """One amp-server on its own ports, with an admin port for /metrics."""
 
     def __init__(self, index, *flags):
-        base = 52000 + 10 * index
+        # Below the kernel's ephemeral ports (32768-60999 by default): a load generator that
+        # keeps calling a stopped server opens thousands of connections, and one of them bound
+        # to the port the next server wants would keep that server from starting.
+        base = 22000 + 10 * index
         self.grpc, self.http, self.admin = base, base + 1, base + 2
         self.log = open(ROOT / f"target/reliability-server-{index}.log", "w")
         self.process = subprocess.Popen(
