@@ -41,16 +41,6 @@ impl EncodedRequest {
         }
     }
 
-    /// Its size on the wire, the gRPC frame header aside.
-    pub fn len(&self) -> usize {
-        self.bytes.len()
-    }
-
-    /// Whether it encodes to nothing (a request with every field at its default).
-    pub fn is_empty(&self) -> bool {
-        self.bytes.is_empty()
-    }
-
     /// The stored map the request names, if it names one.
     pub(crate) fn map_id(&self) -> Option<&str> {
         self.map_id.as_deref()
@@ -149,10 +139,7 @@ mod tests {
             Some(request)
         );
         assert_eq!(encoded.map_id(), Some("city-7"));
-        assert_eq!(encoded.len(), encoded.bytes.len());
-        assert!(!encoded.is_empty());
         let inline = EncodedRequest::new(&pb::PredictRequest::default());
         assert_eq!(inline.map_id(), None);
-        assert!(inline.is_empty());
     }
 }

@@ -30,10 +30,10 @@ pub enum InterpolationError {
 }
 
 impl AmpNetwork {
-    /// `(1 - weight) * self + weight * to`, parameter by parameter, with `to`'s inference
-    /// settings (fuse exponent, NMS distance, learned confidence: fitted to `to`, and the
-    /// caller recalibrates the result anyway).
-    pub fn interpolated(self, to: &AmpNetwork, weight: f64) -> Result<Self, InterpolationError> {
+    /// `(1 - weight) * self + weight * to`, parameter by parameter, with `to`'s config and so
+    /// its inference settings (fuse exponent, NMS distance, learned confidence: fitted to `to`,
+    /// and the caller recalibrates the result anyway).
+    pub fn interpolated(&self, to: &AmpNetwork, weight: f64) -> Result<Self, InterpolationError> {
         if !(0.0..=1.0).contains(&weight) {
             return Err(InterpolationError::Weight(weight));
         }
@@ -47,26 +47,25 @@ impl AmpNetwork {
                 to.config(),
             )));
         }
+        // `to` mapped, so the result is `to` in all but its parameters: config, anchors and
+        // every setting come with it.
         let mut values = Values(Vec::new());
-        to.visit(&mut values);
+        self.visit(&mut values);
         let mut mix = Mix {
-            to: values.0.into_iter(),
-            weight,
+            other: values.0.into_iter(),
+            weight: 1.0 - weight,
             problem: None,
         };
-        let mixed = self.map(&mut mix);
+        let mixed = to.clone().map(&mut mix);
         if let Some(problem) = mix.problem {
             return Err(InterpolationError::Parameters(problem));
         }
-        if mix.to.next().is_some() {
+        if mix.other.next().is_some() {
             return Err(InterpolationError::Parameters(
-                "the second network has more parameters".into(),
+                "the first network has more parameters".into(),
             ));
         }
-        Ok(mixed
-            .with_fuse_tau(to.config().fuse_tau)
-            .with_nms_distance(to.config().nms_distance)
-            .with_confidence(to.config().confidence.clone()))
+        Ok(mixed)
     }
 }
 
@@ -93,9 +92,10 @@ impl ModuleVisitor for Values {
     }
 }
 
-/// Mixes each float parameter with the next of `to`'s, in the same module order.
+/// Mixes each float parameter, `(1 - weight) * parameter + weight * other`, with the next of
+/// `other`'s values, taken in the same module order.
 struct Mix {
-    to: std::vec::IntoIter<TensorData>,
+    other: std::vec::IntoIter<TensorData>,
     weight: f64,
     /// The first mismatch; parameters after it are left as they were.
     problem: Option<String>,
@@ -106,14 +106,14 @@ impl ModuleMapper for Mix {
         if self.problem.is_some() {
             return param;
         }
-        let Some(other) = self.to.next() else {
-            self.problem = Some("the second network has fewer parameters".into());
+        let Some(other) = self.other.next() else {
+            self.problem = Some("the first network has fewer parameters".into());
             return param;
         };
         let shape = param.val().shape();
         if other.shape() != &shape {
             self.problem = Some(format!(
-                "a parameter of shape {shape:?} against {:?}",
+                "a parameter of shape {:?} against {shape:?}",
                 other.shape()
             ));
             return param;
@@ -157,7 +157,7 @@ mod tests {
         assert_eq!(a.len(), b.len());
         assert!(a.iter().zip(&b).any(|(x, y)| x != y), "two draws differ");
         let close = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| (p - q).abs() <= 1e-6);
-        let at = |w: f64| values(&from.clone().interpolated(&to, w).unwrap());
+        let at = |w: f64| values(&from.interpolated(&to, w).unwrap());
         assert!(close(&at(0.0), &a));
         assert!(close(&at(1.0), &b));
         let middle: Vec<f32> = a.iter().zip(&b).map(|(x, y)| 0.75 * x + 0.25 * y).collect();
@@ -170,7 +170,7 @@ mod tests {
     fn refuses_other_architectures_and_weights_outside_0_to_1() {
         let (from, to) = two_tiny();
         for weight in [-0.1, 1.5, f64::NAN] {
-            let refused = from.clone().interpolated(&to, weight).unwrap_err();
+            let refused = from.interpolated(&to, weight).unwrap_err();
             assert!(
                 matches!(refused, InterpolationError::Weight(_)),
                 "{refused}"
