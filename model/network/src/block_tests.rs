@@ -182,7 +182,10 @@ fn fused_attention_equals_tensor_attention() {
         // The last query has no real neighbour at all.
         host.mask[32..40].fill(false);
         let fused = host.to_device(&pose, &device);
-        assert!(fused.host.is_some(), "lists off autodiff have no host copy");
+        assert!(
+            fused.host().is_some(),
+            "lists off autodiff have no host copy"
+        );
         let tensors = fused.clone().tensors_only();
         let query: Vec<f32> = (0..40).map(|i| (i / 8 + 3) as f32).collect();
         let key: Vec<f32> = (0..40).map(|i| (i % 8) as f32).collect();

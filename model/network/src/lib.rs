@@ -21,6 +21,7 @@ mod encoder;
 pub mod engine;
 pub mod flops;
 pub mod interpolation;
+mod kernels;
 mod mlp;
 mod model;
 mod neighbors;

@@ -9,6 +9,10 @@ use burn::{
 };
 use rayon::prelude::*;
 
+mod host;
+
+pub(crate) use host::HostMlp;
+
 /// Rows per block below which an inference forward is not split across cores.
 const PARALLEL_ROWS: usize = 1024;
 

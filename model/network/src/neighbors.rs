@@ -9,7 +9,7 @@ use burn::{
 use std::sync::Arc;
 
 use super::{
-    attention::{Neighbors, Slots, host},
+    attention::{Neighbors, PoseEncodings, Slots},
     pose_encoding::PoseEncoding,
 };
 use amp_scene::tokens::{Pose, nearest};
@@ -81,32 +81,34 @@ impl HostNeighbors {
     pub(crate) fn to_device(&self, pose: &PoseEncoding, device: &Device) -> Neighbors {
         let (rows, k) = (self.rows(), self.k);
         let index: Vec<i64> = self.index.iter().map(|&i| i as i64).collect();
-        let encode = |relative: &[f32]| {
-            let encoded = pose.encode(relative, device);
-            let width = encoded.dims()[1];
-            encoded.reshape([rows, k, width])
-        };
-        let pose_query = encode(&self.relative_query);
-        let pose_key = encode(&self.relative_key);
-        let host = (!device.is_autodiff()).then(|| {
-            Arc::new(Slots {
+        let poses = if device.is_autodiff() {
+            let encode = |relative: &[f32]| {
+                let encoded = pose.encode(relative, device);
+                let width = encoded.dims()[1];
+                encoded.reshape([rows, k, width])
+            };
+            PoseEncodings::Tensors {
+                query: encode(&self.relative_query),
+                key: encode(&self.relative_key),
+            }
+        } else {
+            let pose_query = pose.encode_host(&self.relative_query);
+            PoseEncodings::Host(Arc::new(Slots {
                 k,
                 index: self.index.clone(),
                 mask: self.mask.clone(),
-                d_pose: pose_query.dims()[2],
-                pose_query: host(pose_query.clone()),
-                pose_key: host(pose_key.clone()),
-            })
-        });
+                d_pose: pose_query.len() / (rows * k).max(1),
+                pose_query,
+                pose_key: pose.encode_host(&self.relative_key),
+            }))
+        };
         Neighbors {
             index: Tensor::<2, Int>::from_data(TensorData::new(index, [rows, k]), device),
             mask: Tensor::<2, Bool>::from_data(
                 TensorData::new(self.mask.clone(), [rows, k]),
                 device,
             ),
-            pose_query,
-            pose_key,
-            host,
+            poses,
         }
     }
 }

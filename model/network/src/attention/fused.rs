@@ -15,6 +15,7 @@
 use rayon::prelude::*;
 
 use super::table::HostTable;
+use crate::kernels::{add, axpy, dot, dots, matmul};
 
 /// Queries handled by one parallel task: enough to amortise the task, few enough to spread.
 const QUERIES_PER_TASK: usize = 16;
@@ -110,17 +111,24 @@ pub(crate) fn attend(inputs: &Inputs, weights: &PoseWeights) -> Vec<f32> {
     let arch = pulp::Arch::new();
     out.par_chunks_mut(d * QUERIES_PER_TASK)
         .enumerate()
-        .for_each(|(task, rows)| {
-            arch.dispatch(Task {
-                first: task * QUERIES_PER_TASK,
-                rows,
-                inputs,
-                weights,
-                shape,
-                split: split.as_ref(),
-                angles: angles.as_ref(),
-            })
-        });
+        .for_each_init(
+            // Once per piece of work rayon hands a thread, not per task: the per-pair rows
+            // are large enough that allocating them per task had the kernel zeroing fresh
+            // pages for a tenth of a decode step.
+            || Scratch::new(shape),
+            |scratch, (task, rows)| {
+                arch.dispatch(Task {
+                    first: task * QUERIES_PER_TASK,
+                    rows,
+                    scratch,
+                    inputs,
+                    weights,
+                    shape,
+                    split: split.as_ref(),
+                    angles: angles.as_ref(),
+                })
+            },
+        );
     out
 }
 
@@ -129,6 +137,7 @@ pub(crate) fn attend(inputs: &Inputs, weights: &PoseWeights) -> Vec<f32> {
 struct Task<'a> {
     first: usize,
     rows: &'a mut [f32],
+    scratch: &'a mut Scratch,
     inputs: &'a Inputs<'a>,
     weights: &'a PoseWeights,
     shape: Shape,
@@ -141,7 +150,34 @@ impl pulp::WithSimd for Task<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        let mut scratch = Scratch::new(self.shape);
+        let scratch = self.scratch;
+        let Shape { d, heads, p, k, .. } = self.shape;
+        let slots = self.inputs.slots;
+        let pairs = self.rows.len() / d * k;
+        let first = self.first * k * p..(self.first * k + pairs) * p;
+        match (self.split, self.angles) {
+            (Some(split), _) => matmul(
+                &mut scratch.pair_query,
+                &slots.pose_query[first],
+                &split.pose_pose,
+                heads * p,
+            ),
+            (None, Some(_)) => {
+                matmul(
+                    &mut scratch.pair_query,
+                    &slots.pose_query[first.clone()],
+                    &self.weights.query,
+                    d,
+                );
+                matmul(
+                    &mut scratch.pair_key,
+                    &slots.pose_key[first],
+                    &self.weights.key,
+                    d,
+                );
+            }
+            (None, None) => {}
+        }
         for (r, row) in self.rows.chunks_mut(self.shape.d).enumerate() {
             let query = Query {
                 i: self.first + r,
@@ -150,11 +186,11 @@ impl pulp::WithSimd for Task<'_> {
                 shape: self.shape,
             };
             match (self.split, self.angles) {
-                (Some(split), _) => query.logits_split(split, &mut scratch),
-                (None, Some(angles)) => query.logits_rotary(angles, &mut scratch),
+                (Some(split), _) => query.logits_split(split, r, scratch),
+                (None, Some(angles)) => query.logits_rotary(angles, r, scratch),
                 (None, None) => {}
             }
-            query.mix(row, &mut scratch);
+            query.mix(row, scratch);
         }
     }
 }
@@ -338,23 +374,31 @@ struct Scratch {
     logits: Vec<f32>,
     /// `[heads * d_pose]`: `W_kᵀ q`.
     query_pose: Vec<f32>,
-    /// `[heads * d_pose]`: the per-pair pose row.
+    /// `[heads * d_pose]`: the attention-weighted key poses.
     pair: Vec<f32>,
     /// `[d]` each: pose-projected query and key of a rotary pair.
     query: Vec<f32>,
     key: Vec<f32>,
+    /// Per pair of the task: `Pos(i; j) W_q,hᵀ W_k,h` of every head (`[pairs, heads * d_pose]`)
+    /// for the split formulation, `Pos(i; j) W_q` (`[pairs, d]`) for rotary attention.
+    pair_query: Vec<f32>,
+    /// Rotary attention only: `Pos(j; i) W_k` per pair, `[pairs, d]`.
+    pair_key: Vec<f32>,
 }
 
 impl Scratch {
     #[inline(always)]
     fn new(shape: Shape) -> Self {
         let hp = shape.heads * shape.p;
+        let pairs = QUERIES_PER_TASK * shape.k;
         Self {
             logits: vec![0.0; shape.k * shape.heads],
             query_pose: vec![0.0; hp],
             pair: vec![0.0; hp],
             query: vec![0.0; shape.d],
             key: vec![0.0; shape.d],
+            pair_query: vec![0.0; pairs * hp.max(shape.d)],
+            pair_key: vec![0.0; pairs * shape.d],
         }
     }
 }
@@ -388,8 +432,9 @@ impl Query<'_> {
         (&slots.pose_query[at..][..p], &slots.pose_key[at..][..p])
     }
 
+    /// Logits of the split formulation; `r`: the query's row in its task.
     #[inline(always)]
-    fn logits_split(&self, split: &Split, scratch: &mut Scratch) {
+    fn logits_split(&self, split: &Split, r: usize, scratch: &mut Scratch) {
         let Shape {
             heads,
             head,
@@ -409,23 +454,25 @@ impl Query<'_> {
         for s in 0..k {
             let Some(j) = self.neighbor(s) else { continue };
             let (pq, pk) = self.poses(s);
-            let pair = &mut scratch.pair[..hp];
-            pair.copy_from_slice(&scratch.query_pose);
-            for (a, &x) in pq.iter().enumerate() {
-                axpy(pair, x, &split.pose_pose[a * hp..][..hp]);
-            }
+            let pair = &scratch.pair_query[(r * k + s) * hp..][..hp];
             let (key, _) = self.inputs.table.row(j);
             let key_pose = &split.key_pose[j * hp..][..hp];
             for h in 0..heads {
-                let token = dot(&q[h * head..][..head], &key[h * head..][..head]);
-                let poses = dot(pq, &key_pose[h * p..][..p]) + dot(&pair[h * p..][..p], pk);
-                scratch.logits[s * heads + h] = (token + poses) * scale;
+                let part = h * p..(h + 1) * p;
+                let logit = dots([
+                    (&q[h * head..][..head], &key[h * head..][..head]),
+                    (pq, &key_pose[part.clone()]),
+                    (&scratch.query_pose[part.clone()], pk),
+                    (&pair[part], pk),
+                ]);
+                scratch.logits[s * heads + h] = logit * scale;
             }
         }
     }
 
+    /// Logits of rotary attention; `r`: the query's row in its task.
     #[inline(always)]
-    fn logits_rotary(&self, angles: &Angles, scratch: &mut Scratch) {
+    fn logits_rotary(&self, angles: &Angles, r: usize, scratch: &mut Scratch) {
         let Shape {
             d,
             heads,
@@ -437,16 +484,19 @@ impl Query<'_> {
         let Some(positions) = self.inputs.rotary else {
             return;
         };
-        let weights = self.weights;
         for s in 0..k {
             let Some(j) = self.neighbor(s) else { continue };
-            let (pq, pk) = self.poses(s);
-            scratch.query.copy_from_slice(self.q());
-            scratch.key.copy_from_slice(self.inputs.table.row(j).0);
-            for (a, (&x, &y)) in pq.iter().zip(pk).enumerate() {
-                axpy(&mut scratch.query, x, &weights.query[a * d..][..d]);
-                axpy(&mut scratch.key, y, &weights.key[a * d..][..d]);
-            }
+            let pair = (r * k + s) * d..(r * k + s + 1) * d;
+            add(
+                &mut scratch.query,
+                self.q(),
+                &scratch.pair_query[pair.clone()],
+            );
+            add(
+                &mut scratch.key,
+                self.inputs.table.row(j).0,
+                &scratch.pair_key[pair],
+            );
             angles.rotate(&mut scratch.query, positions.query[self.i], self.shape);
             angles.rotate(&mut scratch.key, positions.key[self.i * k + s], self.shape);
             for h in 0..heads {
@@ -517,40 +567,4 @@ impl Query<'_> {
             }
         }
     }
-}
-
-/// `out += a x`.
-#[inline(always)]
-fn axpy(out: &mut [f32], a: f32, x: &[f32]) {
-    for (o, &v) in out.iter_mut().zip(x) {
-        *o += a * v;
-    }
-}
-
-/// `x · y`, with lanes of partial sums so that it vectorises.
-#[inline(always)]
-fn dot(x: &[f32], y: &[f32]) -> f32 {
-    const LANES: usize = 16;
-    let mut lanes = [0f32; LANES];
-    let (xc, yc) = (x.chunks_exact(LANES), y.chunks_exact(LANES));
-    let tail: f32 = xc
-        .remainder()
-        .iter()
-        .zip(yc.remainder())
-        .map(|(a, b)| a * b)
-        .sum();
-    for (a, b) in xc.zip(yc) {
-        for l in 0..LANES {
-            lanes[l] += a[l] * b[l];
-        }
-    }
-    // A tree of halvings, which vectorises, not a chain of scalar adds.
-    let mut width = LANES / 2;
-    while width > 0 {
-        for l in 0..width {
-            lanes[l] += lanes[l + width];
-        }
-        width /= 2;
-    }
-    lanes[0] + tail
 }

@@ -63,19 +63,53 @@ pub struct Neighbors {
     pub index: Tensor<2, Int>,
     /// `[queries, k]`: true for a real neighbour.
     pub mask: Tensor<2, Bool>,
-    /// `[queries, k, d_pose]`: `Pos(i; j)`, the neighbour seen from the query.
-    pub pose_query: Tensor<3>,
-    /// `[queries, k, d_pose]`: `Pos(j; i)`, the query seen from the neighbour.
-    pub pose_key: Tensor<3>,
-    /// The same lists on the host, for the fused pass; `None` on an autodiff device.
-    pub(crate) host: Option<Arc<Slots>>,
+    /// Both pose encodings of every slot.
+    pub(crate) poses: PoseEncodings,
+}
+
+/// Where a list's pose encodings are: tensors on an autodiff device (training), on the host
+/// off one, for the fused pass (the tensor path, taken there only by tests and by rotary
+/// lists without host positions, makes tensors of them when it needs them).
+#[derive(Clone, Debug)]
+pub(crate) enum PoseEncodings {
+    /// `[queries, k, d_pose]` each: `Pos(i; j)`, the neighbour seen from the query, and
+    /// `Pos(j; i)`, the query seen from the neighbour.
+    Tensors { query: Tensor<3>, key: Tensor<3> },
+    /// The lists and both encodings on the host.
+    Host(Arc<Slots>),
 }
 
 impl Neighbors {
+    /// The host copy of the lists, for the fused pass.
+    pub(crate) fn host(&self) -> Option<&Arc<Slots>> {
+        match &self.poses {
+            PoseEncodings::Host(slots) => Some(slots),
+            PoseEncodings::Tensors { .. } => None,
+        }
+    }
+
+    /// Both pose encodings as tensors on `device`.
+    fn pose_tensors(&self, device: &Device) -> (Tensor<3>, Tensor<3>) {
+        match &self.poses {
+            PoseEncodings::Tensors { query, key } => (query.clone(), key.clone()),
+            PoseEncodings::Host(slots) => {
+                let [n, k] = self.index.dims();
+                let tensor = |values: &[f32]| {
+                    Tensor::<3>::from_data(
+                        TensorData::new(values.to_vec(), [n, k, slots.d_pose]),
+                        device,
+                    )
+                };
+                (tensor(&slots.pose_query), tensor(&slots.pose_key))
+            }
+        }
+    }
+
     /// The lists without their host copy: attention over them takes the tensor path.
     #[cfg(test)]
     pub(crate) fn tensors_only(mut self) -> Self {
-        self.host = None;
+        let (query, key) = self.pose_tensors(&self.index.device());
+        self.poses = PoseEncodings::Tensors { query, key };
         self
     }
 }
@@ -201,7 +235,7 @@ impl RelativeAttention {
         if let Some(bias) = query_bias {
             q = q + bias;
         }
-        let fused = match (&neighbors.host, rotary.map(|r| &r.host)) {
+        let fused = match (neighbors.host(), rotary.map(|r| &r.host)) {
             (Some(slots), None) => Some((slots, None)),
             (Some(slots), Some(Some(positions))) => Some((slots, Some(positions.as_ref()))),
             _ => None,
@@ -236,12 +270,12 @@ impl RelativeAttention {
         let [n, k] = neighbors.index.dims();
         let d = q.dims()[1];
         let head = d / self.heads;
-        let q = q.unsqueeze_dim::<3>(1) + self.query_pose.forward(neighbors.pose_query.clone());
+        let (pose_query, pose_key) = neighbors.pose_tensors(&q.device());
+        let q = q.unsqueeze_dim::<3>(1) + self.query_pose.forward(pose_query);
         let rows = neighbors.index.clone().reshape([n * k]);
         let gather = |table: Tensor<2>| table.select(0, rows.clone()).reshape([n, k, d]);
-        let key = gather(table.key.clone()) + self.key_pose.forward(neighbors.pose_key.clone());
-        let value =
-            gather(table.value.clone()) + self.value_pose.forward(neighbors.pose_key.clone());
+        let key = gather(table.key.clone()) + self.key_pose.forward(pose_key.clone());
+        let value = gather(table.value.clone()) + self.value_pose.forward(pose_key);
 
         let (mut q, mut key) = (
             q.reshape([n, k, self.heads, head]),
