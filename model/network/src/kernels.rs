@@ -24,13 +24,28 @@ pub(crate) fn matmul(out: &mut [f32], a: &[f32], b: &[f32], n: usize) {
     let out = &mut out[..rows * n];
     let whole_rows = rows - rows % BLOCK_ROWS;
     let whole_columns = n - n % BLOCK_COLUMNS;
+    // A block of rows of `a` transposed, so that the inner loop reads one short row of it per
+    // row of `b` and indexes nothing it could not prove in bounds.
+    let mut packed = vec![0f32; inner * BLOCK_ROWS];
     for r in (0..whole_rows).step_by(BLOCK_ROWS) {
+        for (i, row) in a[r * inner..(r + BLOCK_ROWS) * inner]
+            .chunks_exact(inner)
+            .enumerate()
+        {
+            for (t, &x) in row.iter().enumerate() {
+                packed[t * BLOCK_ROWS + i] = x;
+            }
+        }
         for c in (0..whole_columns).step_by(BLOCK_COLUMNS) {
             let mut acc = [[0f32; BLOCK_COLUMNS]; BLOCK_ROWS];
-            for t in 0..inner {
-                let column = &b[t * n + c..][..BLOCK_COLUMNS];
-                for (i, acc) in acc.iter_mut().enumerate() {
-                    let x = a[(r + i) * inner + t];
+            for (b_row, a_column) in b.chunks_exact(n).zip(packed.chunks_exact(BLOCK_ROWS)) {
+                let (Some(column), Some(a_column)) = (
+                    b_row[c..].first_chunk::<BLOCK_COLUMNS>(),
+                    a_column.first_chunk::<BLOCK_ROWS>(),
+                ) else {
+                    continue;
+                };
+                for (acc, &x) in acc.iter_mut().zip(a_column) {
                     for (o, &y) in acc.iter_mut().zip(column) {
                         *o = x.mul_add(y, *o);
                     }
@@ -50,14 +65,14 @@ pub(crate) fn matmul(out: &mut [f32], a: &[f32], b: &[f32], n: usize) {
         let row = &mut out[r * n + columns..(r + 1) * n];
         row.fill(0.0);
         for t in 0..inner {
-            axpy(row, a[r * inner + t], &b[t * n + columns..(t + 1) * n]);
+            fused_axpy(row, a[r * inner + t], &b[t * n + columns..(t + 1) * n]);
         }
     }
 }
 
-/// Rows and columns of one register block of [`matmul`]: 4 x 16 accumulators are eight AVX2
+/// Rows and columns of one register block of [`matmul`]: 6 x 16 accumulators are twelve AVX2
 /// registers, leaving room for the loaded row of `b` and the broadcast element of `a`.
-const BLOCK_ROWS: usize = 4;
+const BLOCK_ROWS: usize = 6;
 const BLOCK_COLUMNS: usize = 16;
 
 /// `out += a x`.
@@ -65,6 +80,17 @@ const BLOCK_COLUMNS: usize = 16;
 pub(crate) fn axpy(out: &mut [f32], a: f32, x: &[f32]) {
     for (o, &v) in out.iter_mut().zip(x) {
         *o += a * v;
+    }
+}
+
+/// [`axpy`] as fused multiply-adds, for [`matmul`]'s rows outside its register blocks: they
+/// must round exactly as the blocks do, or a row's result would depend on where in a batch it
+/// falls. (Not [`axpy`] itself: where it accumulates into one row many times, as the fused
+/// attention's head projections do, the longer latency of a fused multiply-add shows.)
+#[inline(always)]
+fn fused_axpy(out: &mut [f32], a: f32, x: &[f32]) {
+    for (o, &v) in out.iter_mut().zip(x) {
+        *o = a.mul_add(v, *o);
     }
 }
 
@@ -205,5 +231,28 @@ mod tests {
             out[rows * n..].iter().all(|v| v.is_nan()),
             "wrote past the rows"
         );
+    }
+
+    /// A row's product is bit for bit the same whether it falls in a register block or in
+    /// the rows and columns the blocks leave, so batch mates never change a row's result.
+    #[test]
+    fn a_row_rounds_alike_wherever_it_falls() {
+        let (inner, n) = (33, 40);
+        let row: Vec<f32> = (0..inner)
+            .map(|t| ((t * 37) % 11) as f32 * 0.1037 - 0.5)
+            .collect();
+        let b: Vec<f32> = (0..inner * n)
+            .map(|i| ((i * 53) % 17) as f32 * 0.0731 - 0.6)
+            .collect();
+        let mut alone = vec![0.0; n];
+        matmul(&mut alone, &row, &b, n);
+        for rows in [BLOCK_ROWS, BLOCK_ROWS + 1, 2 * BLOCK_ROWS + 3] {
+            let a: Vec<f32> = (0..rows).flat_map(|_| row.iter().copied()).collect();
+            let mut out = vec![0.0; rows * n];
+            matmul(&mut out, &a, &b, n);
+            for r in 0..rows {
+                assert_eq!(out[r * n..(r + 1) * n], alone[..], "row {r} of {rows}");
+            }
+        }
     }
 }

@@ -198,9 +198,8 @@ fn multiples(a: f64, sin: &mut [f32], cos: &mut [f32]) {
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)] // test code: failing loudly is the point
-
     use super::*;
+    use amp_test_kit::tensors::{max_difference, values};
 
     /// The host encoding of the inference passes equals the tensor one, with the encoding on
     /// and switched off (every pose the zero pose), over more poses than one task holds.
@@ -216,17 +215,10 @@ mod tests {
             let encoding = PoseEncodingConfig::new(8, 32)
                 .with_relative(relative_on)
                 .init(&device);
-            let expected = encoding
-                .encode(&relative, &device)
-                .try_into_vec_as::<f32>()
-                .unwrap();
+            let expected = values(encoding.encode(&relative, &device));
             let host = encoding.encode_host(&relative);
             assert_eq!(host.len(), rows * 32);
-            let gap = expected
-                .iter()
-                .zip(&host)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f32::max);
+            let gap = max_difference(&expected, &host);
             assert!(gap < 1e-4, "relative {relative_on}: differs by {gap}");
         }
     }

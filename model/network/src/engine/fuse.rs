@@ -2,15 +2,18 @@
 //! one sequence.
 
 use crate::detokenizer::STATE_VALUES;
-use amp_scene::{tokens::Pose, trajectory::fuse_weights};
+use amp_scene::{
+    tokens::{Frame, Pose},
+    trajectory::fuse_weights,
+};
 
 /// A decoded state `[x, y, cos, sin]` in `frame` as a scene-frame pose.
-pub(super) fn to_scene(frame: &Pose, value: &[f32]) -> Pose {
+pub(super) fn to_scene(frame: &Frame, value: &[f32]) -> Pose {
     let [x, y] = frame.to_world(f64::from(value[0]), f64::from(value[1]));
     Pose::new(
         x,
         y,
-        frame.heading + f64::from(value[3]).atan2(f64::from(value[2])),
+        frame.origin().heading + f64::from(value[3]).atan2(f64::from(value[2])),
     )
 }
 
@@ -18,9 +21,10 @@ pub(super) fn to_scene(frame: &Pose, value: &[f32]) -> Pose {
 /// row's token `frame`, as scene-frame poses.
 pub(super) fn row_states(values: &[f32], row: usize, states: usize, frame: &Pose) -> Vec<Pose> {
     let width = states * STATE_VALUES;
+    let frame = frame.frame();
     values[row * width..(row + 1) * width]
         .chunks(STATE_VALUES)
-        .map(|v| to_scene(frame, v))
+        .map(|v| to_scene(&frame, v))
         .collect()
 }
 
@@ -58,7 +62,7 @@ mod tests {
     #[test]
     fn decoded_values_land_in_the_scene_frame() {
         let frame = Pose::new(10.0, 5.0, std::f64::consts::FRAC_PI_2);
-        let p = to_scene(&frame, &[2.0, 0.0, 0.0, 1.0]);
+        let p = to_scene(&frame.frame(), &[2.0, 0.0, 0.0, 1.0]);
         assert!((p.x - 10.0).abs() < 1e-9 && (p.y - 7.0).abs() < 1e-9);
         assert!((p.heading - std::f64::consts::PI).abs() < 1e-9);
     }

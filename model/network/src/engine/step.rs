@@ -80,15 +80,34 @@ impl Engine<'_> {
             }
         }
 
-        let future = config.future_steps();
-        // Read before any sequence grows: `produced` counts the first sequence's chunks.
-        let produced: Vec<usize> = active.iter().map(|&s| scenes[s].produced()).collect();
-        for (pieces, chunk) in plan.iter().zip(&decoded) {
+        // Where each sequence's new token lies: (chunk, row) per sequence of each scene.
+        let mut rows: Vec<Vec<Option<(usize, usize)>>> = active
+            .iter()
+            .map(|&s| vec![None; scenes[s].sequences.len()])
+            .collect();
+        for (c, pieces) in plan.iter().enumerate() {
             let mut r = 0;
             for piece in pieces {
-                let produced = produced[piece.scene];
-                let scene = &mut *scenes[active[piece.scene]];
-                for sequence in &mut scene.sequences[piece.sequences.clone()] {
+                for q in piece.sequences.clone() {
+                    rows[piece.scene][q] = Some((c, r));
+                    r += 1;
+                }
+            }
+        }
+        let future = config.future_steps();
+        // The states in the scene frame and the fuse, sequence by sequence on every core (a
+        // few trigonometric functions per state: serial, this left a core idle for a tenth
+        // of a full scene's step).
+        for (a, &s) in active.iter().enumerate() {
+            // Read before any sequence grows: `produced` counts the first sequence's chunks.
+            let produced = scenes[s].produced();
+            scenes[s]
+                .sequences
+                .par_iter_mut()
+                .zip(&rows[a])
+                .for_each(|(sequence, at)| {
+                    let Some((c, r)) = *at else { return };
+                    let chunk = &decoded[c];
                     let frame = chunk.frames[r];
                     let short_states = row_states(&chunk.short, r, steps, &frame);
                     sequence
@@ -98,9 +117,7 @@ impl Engine<'_> {
                     let fused =
                         fuse_chunk(&short_states, &sequence.long, produced, config.fuse_tau);
                     sequence.states.extend(fused);
-                    r += 1;
-                }
-            }
+                });
         }
         Ok(active
             .iter()

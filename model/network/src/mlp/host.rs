@@ -125,8 +125,7 @@ fn apply(layer: &HostLinear, input: &[f32], out: &mut [f32]) {
 
 #[cfg(test)]
 mod tests {
-    #![allow(clippy::unwrap_used)] // test code: failing loudly is the point
-
+    use amp_test_kit::tensors::{max_difference, values};
     use burn::{module::RunningState, prelude::*, tensor::Distribution};
 
     use super::super::MlpConfig;
@@ -150,17 +149,13 @@ mod tests {
         }
         let rows = 37;
         let x = Tensor::<2>::random([rows, 50], Distribution::Normal(0.0, 1.0), &device);
-        let expected = mlp.forward(x.clone()).try_into_vec_as::<f32>().unwrap();
+        let expected = values(mlp.forward(x.clone()));
         let host = mlp.host();
-        let input = x.try_into_vec_as::<f32>().unwrap();
+        let input = values(x);
         let mut out = vec![f32::NAN; rows * host.outputs()];
         host.forward(&input, &mut out, &mut [Vec::new(), Vec::new()]);
         assert_eq!(host.outputs(), 20);
-        let gap = expected
-            .iter()
-            .zip(&out)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f32::max);
+        let gap = max_difference(&expected, &out);
         assert!(gap < 1e-4, "host forward differs by {gap}");
         assert!(expected.iter().any(|v| v.abs() > 0.1), "a trivial output");
     }

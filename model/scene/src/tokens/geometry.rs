@@ -37,8 +37,17 @@ impl Pose {
 
     /// A point of this pose's frame in the scene frame.
     pub fn to_world(&self, x: f64, y: f64) -> [f64; 2] {
-        let (s, c) = self.heading.sin_cos();
-        [self.x + c * x - s * y, self.y + s * x + c * y]
+        self.frame().to_world(x, y)
+    }
+
+    /// This pose's frame with its rotation computed once, for mapping many points.
+    pub fn frame(&self) -> Frame {
+        let (sin, cos) = self.heading.sin_cos();
+        Frame {
+            origin: *self,
+            sin,
+            cos,
+        }
     }
 
     /// The pose `other` as seen from this one: `(R(-θ_i)(p_j - p_i), wrap(θ_j - θ_i))`, the
@@ -55,6 +64,27 @@ impl Pose {
     /// Squared distance between the two positions.
     pub fn distance_squared(&self, other: &Pose) -> f64 {
         (self.x - other.x).powi(2) + (self.y - other.y).powi(2)
+    }
+}
+
+/// A pose's frame, its heading's sine and cosine computed once ([`Pose::frame`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Frame {
+    origin: Pose,
+    sin: f64,
+    cos: f64,
+}
+
+impl Frame {
+    /// The pose whose frame this is.
+    pub fn origin(&self) -> &Pose {
+        &self.origin
+    }
+
+    /// A point of this frame in the scene frame.
+    pub fn to_world(&self, x: f64, y: f64) -> [f64; 2] {
+        let (s, c) = (self.sin, self.cos);
+        [self.origin.x + c * x - s * y, self.origin.y + s * x + c * y]
     }
 }
 

@@ -12,6 +12,6 @@ mod nearest;
 mod scene_tokens;
 
 pub use features::{AGENT_FEATURES, MAP_FEATURES, agent_token, future_states, map_token};
-pub use geometry::Pose;
+pub use geometry::{Frame, Pose};
 pub use nearest::nearest;
 pub use scene_tokens::{AgentToken, EncodedMap, FocalAgent, MapToken, STEP_SECONDS, SceneTokens};
