@@ -87,10 +87,10 @@ impl HostNeighbors {
                 let width = encoded.dims()[1];
                 encoded.reshape([rows, k, width])
             };
-            PoseEncodings::Tensors {
-                query: encode(&self.relative_query),
-                key: encode(&self.relative_key),
-            }
+            PoseEncodings::Tensors(Box::new([
+                encode(&self.relative_query),
+                encode(&self.relative_key),
+            ]))
         } else {
             let pose_query = pose.encode_host(&self.relative_query);
             PoseEncodings::Host(Arc::new(Slots {

@@ -74,7 +74,7 @@ pub struct Neighbors {
 pub(crate) enum PoseEncodings {
     /// `[queries, k, d_pose]` each: `Pos(i; j)`, the neighbour seen from the query, and
     /// `Pos(j; i)`, the query seen from the neighbour.
-    Tensors { query: Tensor<3>, key: Tensor<3> },
+    Tensors(Box<[Tensor<3>; 2]>),
     /// The lists and both encodings on the host.
     Host(Arc<Slots>),
 }
@@ -84,14 +84,17 @@ impl Neighbors {
     pub(crate) fn host(&self) -> Option<&Arc<Slots>> {
         match &self.poses {
             PoseEncodings::Host(slots) => Some(slots),
-            PoseEncodings::Tensors { .. } => None,
+            PoseEncodings::Tensors(_) => None,
         }
     }
 
     /// Both pose encodings as tensors on `device`.
     fn pose_tensors(&self, device: &Device) -> (Tensor<3>, Tensor<3>) {
         match &self.poses {
-            PoseEncodings::Tensors { query, key } => (query.clone(), key.clone()),
+            PoseEncodings::Tensors(poses) => {
+                let [query, key] = poses.as_ref().clone();
+                (query, key)
+            }
             PoseEncodings::Host(slots) => {
                 let [n, k] = self.index.dims();
                 let tensor = |values: &[f32]| {
@@ -109,7 +112,7 @@ impl Neighbors {
     #[cfg(test)]
     pub(crate) fn tensors_only(mut self) -> Self {
         let (query, key) = self.pose_tensors(&self.index.device());
-        self.poses = PoseEncodings::Tensors { query, key };
+        self.poses = PoseEncodings::Tensors(Box::new([query, key]));
         self
     }
 }
