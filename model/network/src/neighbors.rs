@@ -51,12 +51,13 @@ impl HostNeighbors {
 
     /// Appends one row holding exactly `keys` (at most `k` of them), padded.
     pub(crate) fn push_listed(&mut self, query: &Pose, keys: &[(usize, Pose)]) {
+        let from_query = query.frame();
         for slot in 0..self.k {
             match keys.get(slot) {
                 Some(&(row, pose)) => {
                     self.index.push(row);
                     self.mask.push(true);
-                    self.relative_query.extend(query.relative(&pose));
+                    self.relative_query.extend(from_query.relative(&pose));
                     self.relative_key.extend(pose.relative(query));
                 }
                 None => {

@@ -24,9 +24,7 @@ impl Pose {
 
     /// A point of the scene frame in this pose's frame.
     pub fn to_local(&self, x: f64, y: f64) -> [f64; 2] {
-        let (s, c) = self.heading.sin_cos();
-        let (dx, dy) = (x - self.x, y - self.y);
-        [c * dx + s * dy, -s * dx + c * dy]
+        self.frame().to_local(x, y)
     }
 
     /// A vector (a velocity, say) of the scene frame in this pose's frame.
@@ -53,12 +51,7 @@ impl Pose {
     /// The pose `other` as seen from this one: `(R(-θ_i)(p_j - p_i), wrap(θ_j - θ_i))`, the
     /// input of the relative pose encoding.
     pub fn relative(&self, other: &Pose) -> [f32; 3] {
-        let [x, y] = self.to_local(other.x, other.y);
-        [
-            x as f32,
-            y as f32,
-            wrap_angle((other.heading - self.heading) as f32),
-        ]
+        self.frame().relative(other)
     }
 
     /// Squared distance between the two positions.
@@ -79,6 +72,23 @@ impl Frame {
     /// The pose whose frame this is.
     pub fn origin(&self) -> &Pose {
         &self.origin
+    }
+
+    /// A point of the scene frame in this frame.
+    pub fn to_local(&self, x: f64, y: f64) -> [f64; 2] {
+        let (s, c) = (self.sin, self.cos);
+        let (dx, dy) = (x - self.origin.x, y - self.origin.y);
+        [c * dx + s * dy, -s * dx + c * dy]
+    }
+
+    /// [`Pose::relative`] from this frame's pose.
+    pub fn relative(&self, other: &Pose) -> [f32; 3] {
+        let [x, y] = self.to_local(other.x, other.y);
+        [
+            x as f32,
+            y as f32,
+            wrap_angle((other.heading - self.origin.heading) as f32),
+        ]
     }
 
     /// A point of this frame in the scene frame.

@@ -15,11 +15,13 @@ pub fn nearest(query: &Pose, candidates: &[Pose], k: usize) -> Vec<usize> {
         .map(|(i, c)| (query.distance_squared(c), i))
         .collect();
     let order = |a: &(f64, usize), b: &(f64, usize)| -> Ordering {
-        let (pa, pb) = (&candidates[a.1], &candidates[b.1]);
-        a.0.total_cmp(&b.0)
-            .then(pa.x.total_cmp(&pb.x))
-            .then(pa.y.total_cmp(&pb.y))
-            .then(pa.heading.total_cmp(&pb.heading))
+        // Lazily: nearly every comparison is settled by the distance alone.
+        a.0.total_cmp(&b.0).then_with(|| {
+            let (pa, pb) = (&candidates[a.1], &candidates[b.1]);
+            pa.x.total_cmp(&pb.x)
+                .then(pa.y.total_cmp(&pb.y))
+                .then(pa.heading.total_cmp(&pb.heading))
+        })
     };
     if k == 0 {
         return Vec::new();
