@@ -10,10 +10,11 @@ pub(crate) fn add(out: &mut [f32], x: &[f32], y: &[f32]) {
     }
 }
 
-/// Rows of `a` times `b`, a `[inner, n]` row-major matrix, into the first rows of `out`
-/// (`[rows, n]`). Register-blocked: an axpy per input element loads and stores its output row
-/// every time and was bound by that, not by arithmetic (the pose products of the fused
-/// attention ran at a fraction of the speed this does).
+/// `a` (`[rows, inner]` row-major) times `b` (`[inner, n]`), into the first `rows * n` values
+/// of `out`; `inner = b.len() / n` and `rows = a.len() / inner`, so `b` must hold at least one
+/// row of `n` (an empty `b` or `n = 0` writes nothing). Register-blocked: an axpy per input
+/// element loads and stores its output row every time and was bound by that, not by
+/// arithmetic (the pose products of the fused attention ran at a fraction of this speed).
 #[inline(always)]
 pub(crate) fn matmul(out: &mut [f32], a: &[f32], b: &[f32], n: usize) {
     if n == 0 || b.is_empty() {
@@ -38,13 +39,9 @@ pub(crate) fn matmul(out: &mut [f32], a: &[f32], b: &[f32], n: usize) {
         }
         for c in (0..whole_columns).step_by(BLOCK_COLUMNS) {
             let mut acc = [[0f32; BLOCK_COLUMNS]; BLOCK_ROWS];
-            for (b_row, a_column) in b.chunks_exact(n).zip(packed.chunks_exact(BLOCK_ROWS)) {
-                let (Some(column), Some(a_column)) = (
-                    b_row[c..].first_chunk::<BLOCK_COLUMNS>(),
-                    a_column.first_chunk::<BLOCK_ROWS>(),
-                ) else {
-                    continue;
-                };
+            let (a_columns, _) = packed.as_chunks::<BLOCK_ROWS>();
+            for (b_row, a_column) in b.chunks_exact(n).zip(a_columns) {
+                let column = &b_row.as_chunks::<BLOCK_COLUMNS>().0[c / BLOCK_COLUMNS];
                 for (acc, &x) in acc.iter_mut().zip(a_column) {
                     for (o, &y) in acc.iter_mut().zip(column) {
                         *o = x.mul_add(y, *o);
@@ -71,7 +68,8 @@ pub(crate) fn matmul(out: &mut [f32], a: &[f32], b: &[f32], n: usize) {
 }
 
 /// Rows and columns of one register block of [`matmul`]: 6 x 16 accumulators are twelve AVX2
-/// registers, leaving room for the loaded row of `b` and the broadcast element of `a`.
+/// registers, leaving room for the loaded row of `b` and the broadcast element of `a` (tuned
+/// on this AVX2 machine; with AVX-512 they are six registers, and a wider block would pay).
 const BLOCK_ROWS: usize = 6;
 const BLOCK_COLUMNS: usize = 16;
 
@@ -184,7 +182,7 @@ pub(crate) fn sin_cos(a: f64) -> (f64, f64) {
 }
 
 /// Largest `|a|` [`sin_cos`] reduces itself (2^19 quarter turns).
-pub(crate) const SIN_COS_RANGE: f64 = 823_549.0;
+const SIN_COS_RANGE: f64 = 823_549.0;
 
 #[cfg(test)]
 mod tests {

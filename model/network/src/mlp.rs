@@ -86,6 +86,11 @@ impl Mlp {
         h.reshape(out)
     }
 
+    /// Output width.
+    pub(crate) fn outputs(&self) -> usize {
+        self.output.weight.dims()[1]
+    }
+
     /// The layers over `[rows, d_input]`.
     fn layers(&self, mut h: Tensor<2>) -> Tensor<2> {
         for (linear, norm) in self.hidden.iter().zip(&self.norms) {

@@ -77,8 +77,9 @@ impl HostNeighbors {
 }
 
 impl HostNeighbors {
-    /// The lists as tensors on `device`, with both pose encodings of every slot; off an
-    /// autodiff device also on the host, for the fused attention.
+    /// The lists as tensors on `device`, with both pose encodings of every slot: as tensors
+    /// on an autodiff device, on the host (with a host copy of the lists) for the fused
+    /// attention off one.
     pub(crate) fn to_device(&self, pose: &PoseEncoding, device: &Device) -> Neighbors {
         let (rows, k) = (self.rows(), self.k);
         let index: Vec<i64> = self.index.iter().map(|&i| i as i64).collect();
@@ -98,7 +99,7 @@ impl HostNeighbors {
                 k,
                 index: self.index.clone(),
                 mask: self.mask.clone(),
-                d_pose: pose_query.len() / (rows * k).max(1),
+                d_pose: pose.width(),
                 pose_query,
                 pose_key: pose.encode_host(&self.relative_key),
             }))

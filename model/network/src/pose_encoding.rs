@@ -59,10 +59,9 @@ impl PoseEncoding {
     /// - `relative`: `rows x 3` relative poses `(dx, dy, dθ)`, row-major -> `[rows, d_output]`
     pub fn encode(&self, relative: &[f32], device: &Device) -> Tensor<2> {
         let rows = relative.len() / 3;
-        let features = fourier(&self.poses(relative), self.bands, self.length_scale);
-        let width = features.len() / rows.max(1);
+        let fourier = fourier(&self.poses(relative), self.bands, self.length_scale);
         self.mlp.forward(Tensor::from_data(
-            TensorData::new(features, [rows, width]),
+            TensorData::new(fourier, [rows, features(self.bands)]),
             device,
         ))
     }
@@ -92,6 +91,11 @@ impl PoseEncoding {
                 },
             );
         out
+    }
+
+    /// Width of an encoding.
+    pub(crate) fn width(&self) -> usize {
+        self.mlp.outputs()
     }
 
     /// The poses as encoded: all zero when the encoding is switched off.

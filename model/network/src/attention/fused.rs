@@ -3,9 +3,9 @@
 //!
 //! The tensor formulation materialises `[queries, k, d_model]` tables (the three pose
 //! projections, the gathered keys and values, their sums and products) and spends most of its
-//! time allocating and copying them. Here each pair lives in registers and small scratch rows,
-//! and the pose terms are split so that the only per-pair product left is one `d_pose x heads
-//! d_pose` matrix:
+//! time allocating and copying them. Here a task of queries keeps its pairs in scratch rows, and
+//! the pose terms are split so that the only per-pair product left is one `d_pose x heads
+//! d_pose` matrix, computed for all of the task's pairs as one blocked matrix product:
 //!
 //! `(q + W_q p_q)·(k + W_k p_k) = q·k + p_q·(W_qᵀ k) + (W_kᵀ q + W_qᵀ W_k p_q)·p_k` per head,
 //! where `W_qᵀ k` is computed once per key row and `W_kᵀ q` once per query; and
@@ -115,7 +115,7 @@ pub(crate) fn attend(inputs: &Inputs, weights: &PoseWeights) -> Vec<f32> {
             // Once per piece of work rayon hands a thread, not per task: the per-pair rows
             // are large enough that allocating them per task had the kernel zeroing fresh
             // pages for a tenth of a decode step.
-            || Scratch::new(shape),
+            || Scratch::new(shape, angles.is_some()),
             |scratch, (task, rows)| {
                 arch.dispatch(Task {
                     first: task * QUERIES_PER_TASK,
@@ -154,24 +154,24 @@ impl pulp::WithSimd for Task<'_> {
         let Shape { d, heads, p, k, .. } = self.shape;
         let slots = self.inputs.slots;
         let pairs = self.rows.len() / d * k;
-        let first = self.first * k * p..(self.first * k + pairs) * p;
+        let task_poses = self.first * k * p..(self.first * k + pairs) * p;
         match (self.split, self.angles) {
             (Some(split), _) => matmul(
                 &mut scratch.pair_query,
-                &slots.pose_query[first],
+                &slots.pose_query[task_poses],
                 &split.pose_pose,
                 heads * p,
             ),
             (None, Some(_)) => {
                 matmul(
                     &mut scratch.pair_query,
-                    &slots.pose_query[first.clone()],
+                    &slots.pose_query[task_poses.clone()],
                     &self.weights.query,
                     d,
                 );
                 matmul(
                     &mut scratch.pair_key,
-                    &slots.pose_key[first],
+                    &slots.pose_key[task_poses],
                     &self.weights.key,
                     d,
                 );
@@ -368,7 +368,7 @@ impl Angles {
     }
 }
 
-/// Per-task scratch rows, reused query after query.
+/// Scratch rows of one worker, reused task after task and query after query.
 struct Scratch {
     /// `[k, heads]` logits, then weights.
     logits: Vec<f32>,
@@ -388,7 +388,7 @@ struct Scratch {
 
 impl Scratch {
     #[inline(always)]
-    fn new(shape: Shape) -> Self {
+    fn new(shape: Shape, rotary: bool) -> Self {
         let hp = shape.heads * shape.p;
         let pairs = QUERIES_PER_TASK * shape.k;
         Self {
@@ -398,7 +398,7 @@ impl Scratch {
             query: vec![0.0; shape.d],
             key: vec![0.0; shape.d],
             pair_query: vec![0.0; pairs * hp.max(shape.d)],
-            pair_key: vec![0.0; pairs * shape.d],
+            pair_key: vec![0.0; if rotary { pairs * shape.d } else { 0 }],
         }
     }
 }

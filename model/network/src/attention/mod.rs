@@ -68,8 +68,8 @@ pub struct Neighbors {
 }
 
 /// Where a list's pose encodings are: tensors on an autodiff device (training), on the host
-/// off one, for the fused pass (the tensor path, taken there only by tests and by rotary
-/// lists without host positions, makes tensors of them when it needs them).
+/// off one, for the fused pass (the tensor path, taken there only by tests, makes tensors of
+/// them when it needs them).
 #[derive(Clone, Debug)]
 pub(crate) enum PoseEncodings {
     /// `[queries, k, d_pose]` each: `Pos(i; j)`, the neighbour seen from the query, and
