@@ -94,14 +94,15 @@ impl HostNeighbors {
                 encode(&self.relative_key),
             ]))
         } else {
-            let pose_query = pose.encode_host(&self.relative_query);
+            let [pose_query, pose_key] =
+                pose.encode_host([&self.relative_query, &self.relative_key]);
             PoseEncodings::Host(Arc::new(Slots {
                 k,
                 index: self.index.clone(),
                 mask: self.mask.clone(),
                 d_pose: pose.width(),
                 pose_query,
-                pose_key: pose.encode_host(&self.relative_key),
+                pose_key,
             }))
         };
         Neighbors {

@@ -66,12 +66,18 @@ impl PoseEncoding {
         ))
     }
 
-    /// [`Self::encode`] on the host, for inference (BatchNorm on its running statistics):
-    /// `rows x d_output` row-major. The Fourier features and both layers of a block of poses
-    /// are computed together while they are in cache, with no tensor made or read back.
-    pub(crate) fn encode_host(&self, relative: &[f32]) -> Vec<f32> {
-        let relative = self.poses(relative);
+    /// [`Self::encode`] of each of `lists` on the host, for inference (BatchNorm on its
+    /// running statistics): `rows x d_output` row-major each. The Fourier features and both
+    /// layers of a block of poses are computed together while they are in cache, with no tensor
+    /// made or read back; the MLP is read off its tensors and folded once for all the lists.
+    pub(crate) fn encode_host<const N: usize>(&self, lists: [&[f32]; N]) -> [Vec<f32>; N] {
         let mlp = self.mlp.host();
+        lists.map(|relative| self.encode_with(&mlp, relative))
+    }
+
+    /// One list of poses through `mlp`, this encoding's MLP on the host.
+    fn encode_with(&self, mlp: &HostMlp, relative: &[f32]) -> Vec<f32> {
+        let relative = self.poses(relative);
         let width = mlp.outputs();
         let mut out = vec![0f32; relative.len() / 3 * width];
         let arch = pulp::Arch::new();
@@ -82,7 +88,7 @@ impl PoseEncoding {
                 |(features, hidden), (out, poses)| {
                     arch.dispatch(EncodeTask {
                         encoding: self,
-                        mlp: &mlp,
+                        mlp,
                         poses,
                         out,
                         features,
@@ -220,7 +226,7 @@ mod tests {
                 .with_relative(relative_on)
                 .init(&device);
             let expected = values(encoding.encode(&relative, &device));
-            let host = encoding.encode_host(&relative);
+            let [host] = encoding.encode_host([&relative]);
             assert_eq!(host.len(), rows * 32);
             let gap = max_difference(&expected, &host);
             assert!(gap < 1e-4, "relative {relative_on}: differs by {gap}");
