@@ -263,11 +263,34 @@ async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
         (Some(6), Some(6))
     );
 
-    let (ok, _, err) = blocking(
-        &endpoint,
-        &with_file("load", "--scenarios", &file, &["--rate=-1"]),
-    )
-    .await;
-    assert!(!ok && err.contains("--rate must be a positive"), "{err}");
+    // Two simulators ticking at 4 Hz for 2 s send a tick each per period, no more.
+    let flags = [
+        "--concurrency",
+        "2",
+        "--tick-hz",
+        "4",
+        "--horizon-tokens",
+        "2",
+        "--duration",
+        "2",
+        "--json",
+    ];
+    let (ok, out, err) =
+        blocking(&endpoint, &with_file("load", "--scenarios", &file, &flags)).await;
+    assert!(ok, "{err}");
+    let report: Value = serde_json::from_str(&out).unwrap();
+    let sent = report["sent"].as_u64().unwrap();
+    assert!((2..=2 * 4 * 2).contains(&sent), "{report}");
+    assert_eq!(report["ok"].as_u64(), Some(sent), "{report}");
+    assert_eq!(report["tick_hz"].as_f64(), Some(4.0));
+
+    for (flag, message) in [
+        ("--rate=-1", "--rate must be a positive"),
+        ("--tick-hz=0", "--tick-hz must be a rate above 0"),
+    ] {
+        let (ok, _, err) =
+            blocking(&endpoint, &with_file("load", "--scenarios", &file, &[flag])).await;
+        assert!(!ok && err.contains(message), "{err}");
+    }
     server.shutdown().await.unwrap();
 }

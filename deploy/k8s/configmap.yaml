@@ -9,6 +9,7 @@ data:
   AMP_MAX_ACTIVE_SEQUENCES: "4096"
   AMP_MAX_PREFILL_SCENES: "8"
   AMP_MAP_CACHE_MIB: "256"
+  AMP_MAP_TOKEN_CACHE: "16384"
   AMP_RETRY_AFTER_S: "1"
   # Below the pod's terminationGracePeriodSeconds, so drained streams finish before SIGKILL.
   AMP_DRAIN_TIMEOUT_S: "30"

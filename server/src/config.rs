@@ -104,6 +104,11 @@ pub struct ServerConfig {
     /// Memory for each tenant's uploaded maps (pre-encoded, least recently used evicted), MiB.
     #[arg(long, env = "AMP_MAP_CACHE_MIB", default_value_t = 256)]
     pub map_cache_mib: usize,
+    /// Map token encodings kept across requests, least recently used evicted (about 1.6 KiB
+    /// each with the `small` model): a simulator that resends its roads every tick, or callers
+    /// of one uploaded map, have each token encoded once. 0 keeps none.
+    #[arg(long, env = "AMP_MAP_TOKEN_CACHE", default_value_t = 16384)]
+    pub map_token_cache: usize,
     /// Largest request body or gRPC message, bytes.
     #[arg(long, env = "AMP_MAX_REQUEST_BYTES", default_value_t = 32 * 1024 * 1024)]
     pub max_request_bytes: usize,

@@ -88,6 +88,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             queue_capacity: config.queue_capacity,
             max_active_sequences: config.max_active_sequences,
             max_prefill_scenes: config.max_prefill_scenes,
+            map_token_cache: config.map_token_cache,
             retry_after_s: config.retry_after_s,
             compute_priority: config.compute_priority(),
         },

@@ -6,7 +6,8 @@
 //! `request_seconds` (by `outcome`) (histograms); `requests_total` (prediction calls, by
 //! `protocol` and `outcome`: ok, invalid, queue_full, deadline, cancelled, unknown_map,
 //! internal, unavailable; each call counted exactly once), `map_cache_total` (by `result`: hit,
-//! miss), `unauthenticated_total` (calls refused for want of a valid token) (counters).
+//! miss), `map_tokens_total` (map tokens prefilled, by `result`: cached, encoded: the engine's map
+//! token cache), `unauthenticated_total` (calls refused for want of a valid token) (counters).
 
 use std::{
     io::IsTerminal,
@@ -168,6 +169,12 @@ pub(crate) fn request(protocol: Protocol, outcome: &'static str) {
 
 pub(crate) fn unauthenticated() {
     counter!("amp_unauthenticated_total").increment(1);
+}
+
+/// Counts map tokens prefilled: found in the engine's map token cache, or encoded.
+pub(crate) fn map_tokens(cached: u64, encoded: u64) {
+    counter!("amp_map_tokens_total", "result" => "cached").increment(cached);
+    counter!("amp_map_tokens_total", "result" => "encoded").increment(encoded);
 }
 
 pub(crate) fn map_cache(hit: bool) {

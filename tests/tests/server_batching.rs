@@ -62,6 +62,20 @@ async fn concurrent_clients_are_batched_get_their_own_answers_and_overload_is_re
         "mean decode batch {:.1} scenes: not batched",
         scenes / calls
     );
+    // Each of these maps was encoded when its request came alone: now its tokens are found
+    // in the engine's map token cache (and the answers above are the same).
+    let map_tokens =
+        |text: &str, result: &str| metric(text, "amp_map_tokens_total", result).unwrap_or(0.0);
+    assert!(map_tokens(&before, "encoded") > 0.0);
+    assert!(
+        map_tokens(&after, "cached") - map_tokens(&before, "cached") >= 16.0,
+        "the repeated maps were encoded again"
+    );
+    assert_eq!(
+        map_tokens(&after, "encoded"),
+        map_tokens(&before, "encoded"),
+        "a map token seen before was encoded again"
+    );
 
     // A client that hangs up mid-stream leaves the batch.
     let mut stream = client

@@ -227,7 +227,7 @@ fn encode(
     device: &Device,
 ) -> (ContextBatch, Vec<f32>) {
     let batch = ContextBatch::new(scenes, config);
-    let features = values(encoder.forward(&batch, pose, device).features);
+    let features = values(encoder.forward(&batch, pose, None, device).features);
     (batch, features)
 }
 

@@ -18,6 +18,8 @@ pub(crate) struct ContextBatch {
     pub map_points: Vec<f32>,
     /// Which map points are real.
     pub map_index: PointIndex,
+    /// How many points of each map token are real (its first ones).
+    pub map_used: Vec<usize>,
     /// Agent token states, `agent_tokens x steps_per_token x AGENT_FEATURES`.
     pub agent_points: Vec<f32>,
     /// Which agent states are real.
@@ -44,7 +46,7 @@ impl ContextBatch {
     pub(crate) fn new(scenes: &[&SceneTokens], config: &AmpConfig) -> Self {
         let map_rows: usize = scenes.iter().map(|s| s.map.len()).sum();
         let mut map_points = Vec::new();
-        let mut map_mask = Vec::new();
+        let mut map_used = Vec::with_capacity(map_rows);
         let mut agent_points = Vec::new();
         let mut agent_mask = Vec::new();
         let mut poses = Vec::new();
@@ -55,7 +57,7 @@ impl ContextBatch {
         for scene in scenes {
             for token in &scene.map {
                 map_points.extend_from_slice(&token.features);
-                map_mask.extend((0..config.map_points).map(|p| p < token.points));
+                map_used.push(token.points);
                 poses.push(token.pose);
             }
             for token in &scene.context_agents {
@@ -96,7 +98,8 @@ impl ContextBatch {
             0
         );
         Self {
-            map_index: PointIndex::from_mask(&map_mask, config.map_points),
+            map_index: PointIndex::from_counts(&map_used, config.map_points),
+            map_used,
             agent_index: PointIndex::from_mask(&agent_mask, config.steps_per_token),
             map_points,
             agent_points,

@@ -12,6 +12,7 @@ use super::{
     attention::{Neighbors, RelativeAttention, RelativeAttentionConfig},
     context_batch::ContextBatch,
     dropout::Dropout,
+    map_cache::{MapTokenCache, MapTokenKey},
     mlp::{Mlp, MlpConfig},
     pointnet::{PointIndex, PointNet, PointNetConfig},
     pose_encoding::PoseEncoding,
@@ -103,27 +104,22 @@ impl ContextEncoder {
         self.agent_tokens.forward(points, index)
     }
 
-    /// Encodes the context of a batch of scenes.
+    /// Encodes the context of a batch of scenes; map tokens through `map_cache` when given
+    /// (inference only: the cache holds encodings made with the weights as they are now).
     pub(crate) fn forward(
         &self,
         batch: &ContextBatch,
         pose: &PoseEncoding,
+        map_cache: Option<&MapTokenCache>,
         device: &Device,
     ) -> EncodedContext {
-        let points = |values: &[f32], width: usize| {
-            let rows = values.len() / width;
-            Tensor::<2>::from_data(TensorData::new(values.to_vec(), [rows, width]), device)
-        };
         let mut parts = Vec::new();
         if batch.map_index.tokens > 0 {
-            parts.push(
-                self.map_tokens
-                    .forward(points(&batch.map_points, MAP_FEATURES), &batch.map_index),
-            );
+            parts.push(self.encode_map(batch, map_cache, device));
         }
         if batch.agent_index.tokens > 0 {
             parts.push(self.agent_tokens.forward(
-                points(&batch.agent_points, AGENT_FEATURES),
+                points(&batch.agent_points, AGENT_FEATURES, device),
                 &batch.agent_index,
             ));
         }
@@ -157,4 +153,45 @@ impl ContextEncoder {
             dense_future: Some(future),
         }
     }
+
+    /// The map tokens' encodings, `[map tokens, hidden]`: from `cache` where it has them, the
+    /// others through the PointNet.
+    fn encode_map(
+        &self,
+        batch: &ContextBatch,
+        cache: Option<&MapTokenCache>,
+        device: &Device,
+    ) -> Tensor<2> {
+        let Some(cache) = cache else {
+            return self.map_tokens.forward(
+                points(&batch.map_points, MAP_FEATURES, device),
+                &batch.map_index,
+            );
+        };
+        let slots = batch.map_index.points;
+        let grid = slots * MAP_FEATURES;
+        let keys: Vec<MapTokenKey<'_>> = batch
+            .map_points
+            .chunks_exact(grid)
+            .zip(&batch.map_used)
+            .map(|(features, &points)| MapTokenKey { features, points })
+            .collect();
+        cache.encode(&keys, self.hidden, device, |missing| {
+            let values: Vec<f32> = missing
+                .iter()
+                .flat_map(|&t| keys[t].features.iter().copied())
+                .collect();
+            let used: Vec<usize> = missing.iter().map(|&t| keys[t].points).collect();
+            self.map_tokens.forward(
+                points(&values, MAP_FEATURES, device),
+                &PointIndex::from_counts(&used, slots),
+            )
+        })
+    }
+}
+
+/// A `[rows, width]` tensor of row-major `values`.
+fn points(values: &[f32], width: usize, device: &Device) -> Tensor<2> {
+    let rows = values.len() / width;
+    Tensor::<2>::from_data(TensorData::new(values.to_vec(), [rows, width]), device)
 }

@@ -22,6 +22,7 @@ pub mod engine;
 pub mod flops;
 pub mod interpolation;
 mod kernels;
+pub mod map_cache;
 mod mlp;
 mod model;
 mod neighbors;

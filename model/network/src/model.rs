@@ -10,6 +10,7 @@ use super::{
     detokenizer::{Anchors, Detokenizer},
     encoder::ContextEncoder,
     int_tensor,
+    map_cache::MapTokenCache,
     pointnet::PointIndex,
     pose_encoding::{PoseEncoding, PoseEncodingConfig},
     queries::{QueryLists, SceneContext},
@@ -109,9 +110,15 @@ impl AmpNetwork {
         &self.detokenizer
     }
 
-    /// Encodes the context of several scenes in one batch and hands back each scene's part.
-    pub fn encode_context(&self, scenes: &[&SceneTokens], device: &Device) -> Vec<SceneContext> {
-        self.encode_context_with_dense(scenes, device).0
+    /// Encodes the context of several scenes in one batch and hands back each scene's part;
+    /// map tokens through `map_cache` when given (inference only).
+    pub fn encode_context(
+        &self,
+        scenes: &[&SceneTokens],
+        map_cache: Option<&MapTokenCache>,
+        device: &Device,
+    ) -> Vec<SceneContext> {
+        self.encode_context_with_dense(scenes, map_cache, device).0
     }
 
     /// [`Self::encode_context`], plus the dense future head's output: `[context agent tokens,
@@ -120,10 +127,11 @@ impl AmpNetwork {
     pub fn encode_context_with_dense(
         &self,
         scenes: &[&SceneTokens],
+        map_cache: Option<&MapTokenCache>,
         device: &Device,
     ) -> (Vec<SceneContext>, Option<Tensor<2>>) {
         let batch = ContextBatch::new(scenes, &self.config);
-        let encoded = self.context.forward(&batch, &self.pose, device);
+        let encoded = self.context.forward(&batch, &self.pose, map_cache, device);
         let contexts = batch
             .scenes
             .iter()

@@ -58,6 +58,18 @@ impl PointIndex {
     }
 }
 
+impl PointIndex {
+    /// The index of `used.len()` tokens of `points` slots whose first `used[t]` points are
+    /// real (map tokens: a polyline chunk's points come first, padding after).
+    pub(crate) fn from_counts(used: &[usize], points: usize) -> Self {
+        let mask: Vec<bool> = used
+            .iter()
+            .flat_map(|&n| (0..points).map(move |p| p < n))
+            .collect();
+        Self::from_mask(&mask, points)
+    }
+}
+
 impl PointNetConfig {
     /// Builds the PointNet on `device`.
     pub(crate) fn init(&self, device: &Device) -> PointNet {

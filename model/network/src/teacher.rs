@@ -63,7 +63,7 @@ impl AmpNetwork {
     ) -> TeacherForced {
         let config = self.config().clone();
         let token_list: Vec<&SceneTokens> = scenes.iter().map(|s| s.tokens).collect();
-        let (contexts, dense_future) = self.encode_context_with_dense(&token_list, device);
+        let (contexts, dense_future) = self.encode_context_with_dense(&token_list, None, device);
         let (table, offsets) =
             context_table(&contexts.iter().collect::<Vec<_>>(), device, config.hidden);
         let mut lists = QueryLists::new(&config);

@@ -103,7 +103,15 @@ fn predict(
     device: &Device,
     tokens: &[&SceneTokens],
 ) -> Vec<(SceneState, Vec<AgentTrajectories>)> {
-    let engine = Engine::new(net, device.clone());
+    decode_to_end(&Engine::new(net, device.clone()), tokens)
+}
+
+/// [`predict`] on `engine`.
+fn decode_to_end(
+    engine: &Engine<'_>,
+    tokens: &[&SceneTokens],
+) -> Vec<(SceneState, Vec<AgentTrajectories>)> {
+    let net = engine.network();
     let horizon = net.config().future_tokens;
     let admitted: Vec<DecodeRequest<'_>> = tokens
         .iter()
@@ -711,5 +719,57 @@ fn a_learned_confidence_ranks_the_rollouts_and_first_token_weights_change_nothin
                 "a kept trajectory is the rollout of its mode"
             );
         }
+    }
+}
+
+#[test]
+fn cached_map_tokens_predict_exactly_as_encoded_ones() {
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 21);
+    let scenes = real_scenes(3);
+    let tokens: Vec<SceneTokens> = scenes.iter().map(|s| tokens_of(s, &config)).collect();
+    let [a, b, c] = [&tokens[0], &tokens[1], &tokens[2]];
+    let plain = |t: &[&SceneTokens]| -> Vec<Vec<f32>> {
+        predict(&net, &device, t)
+            .iter()
+            .map(|(_, p)| flatten(p))
+            .collect()
+    };
+    let expected = plain(&[a, b, c]);
+    let map_tokens = |t: &SceneTokens| t.map.len() as u64;
+    assert!(map_tokens(a) > 0 && map_tokens(c) > 0);
+
+    let cached = Engine::new(&net, device.clone()).with_map_cache(4096);
+    let first = decode_to_end(&cached, &[a, b]);
+    let stats = cached.map_cache_stats().expect("a cache");
+    assert_eq!(stats.hits + stats.misses, map_tokens(a) + map_tokens(b));
+    // Now a is all found and c new, in one batch (two scenes' identical chunks would also be
+    // found: hence at least).
+    let mixed = decode_to_end(&cached, &[c, a]);
+    let after = cached.map_cache_stats().expect("a cache");
+    assert!(
+        after.hits - stats.hits >= map_tokens(a),
+        "every token of a is found"
+    );
+    assert_eq!(
+        after.hits + after.misses,
+        2 * map_tokens(a) + map_tokens(b) + map_tokens(c)
+    );
+    for (got, want) in [
+        (&first[0], &expected[0]),
+        (&first[1], &expected[1]),
+        (&mixed[0], &expected[2]),
+        (&mixed[1], &expected[0]),
+    ] {
+        assert_eq!(&flatten(&got.1), want);
+    }
+
+    // A cache smaller than one scene's map evicts as it goes and still changes nothing.
+    let small = Engine::new(&net, device.clone()).with_map_cache(8);
+    for _ in 0..2 {
+        let again = decode_to_end(&small, &[a, c]);
+        assert_eq!(flatten(&again[0].1), expected[0]);
+        assert_eq!(flatten(&again[1].1), expected[2]);
+        assert!(small.map_cache_stats().expect("a cache").tokens <= 8);
     }
 }

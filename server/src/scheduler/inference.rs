@@ -32,7 +32,7 @@ pub(super) fn run(
     lifecycle: &Lifecycle,
 ) {
     let _stopped = Stopped(queue);
-    let engine = Engine::new(network, device);
+    let engine = Engine::new(network, device).with_map_cache(config.map_token_cache);
     let selection = Selection::of(network.config());
     let budget = Budget {
         max_active_sequences: config.max_active_sequences,
@@ -116,6 +116,7 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
     }
     let _entered = span.enter();
     let started = Instant::now();
+    let cache_before = engine.map_cache_stats();
     let requests: Vec<DecodeRequest<'_>> = jobs
         .iter()
         .map(|j| {
@@ -132,6 +133,9 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
             pace.prefilled(started.elapsed());
             let prefill_ms = started.elapsed().as_secs_f64() * 1000.0;
             observability::step_duration("prefill", started, jobs.len());
+            if let (Some(before), Some(after)) = (cache_before, engine.map_cache_stats()) {
+                observability::map_tokens(after.hits - before.hits, after.misses - before.misses);
+            }
             let now = Instant::now();
             for (job, (state, first)) in jobs.into_iter().zip(states) {
                 job.send(JobEvent::Step(first));

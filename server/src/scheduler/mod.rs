@@ -38,6 +38,8 @@ pub struct SchedulerConfig {
     pub max_active_sequences: usize,
     /// Scenes prefilled per iteration at most.
     pub max_prefill_scenes: usize,
+    /// Map token encodings the engine keeps across requests.
+    pub map_token_cache: usize,
     /// What a refused client is told to wait, seconds.
     pub retry_after_s: u64,
     /// Priority of the inference thread.

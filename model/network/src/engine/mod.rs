@@ -40,18 +40,46 @@ pub struct EngineError(String);
 
 use burn::prelude::*;
 
-use crate::model::AmpNetwork;
+use crate::{
+    map_cache::{MapCacheStats, MapTokenCache},
+    model::AmpNetwork,
+};
 
 /// Drives an [`AmpNetwork`] one future token at a time.
 #[derive(Debug)]
 pub struct Engine<'a> {
     network: &'a AmpNetwork,
     device: Device,
+    map_cache: Option<MapTokenCache>,
 }
 
 impl<'a> Engine<'a> {
-    /// An engine running `network` on `device`.
+    /// An engine running `network` on `device`, encoding every map token it is given.
     pub fn new(network: &'a AmpNetwork, device: Device) -> Self {
-        Self { network, device }
+        Self {
+            network,
+            device,
+            map_cache: None,
+        }
+    }
+
+    /// The same engine keeping the encodings of up to `tokens` map tokens across prefills
+    /// (none: no cache). The cache lives as long as the engine, so it never outlives the
+    /// weights its encodings were made with.
+    pub fn with_map_cache(self, tokens: usize) -> Self {
+        Self {
+            map_cache: (tokens > 0).then(|| MapTokenCache::new(tokens)),
+            ..self
+        }
+    }
+
+    /// The network it runs.
+    pub fn network(&self) -> &'a AmpNetwork {
+        self.network
+    }
+
+    /// What the map token cache has done, if there is one.
+    pub fn map_cache_stats(&self) -> Option<MapCacheStats> {
+        self.map_cache.as_ref().map(MapTokenCache::stats)
     }
 }

@@ -113,7 +113,7 @@ impl Engine<'_> {
         let config = network.config();
         let device = &self.device;
         let tokens: Vec<&SceneTokens> = scenes.iter().map(|s| s.tokens).collect();
-        let contexts = network.encode_context(&tokens, device);
+        let contexts = network.encode_context(&tokens, self.map_cache.as_ref(), device);
         let (table, offsets) =
             context_table(&contexts.iter().collect::<Vec<_>>(), device, config.hidden);
         let mut lists = QueryLists::with_temporal_slots(config, config.history_tokens);

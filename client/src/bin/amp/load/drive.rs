@@ -1,6 +1,7 @@
 //! Driving the load: open-loop Poisson arrivals (requests start on a clock whatever the
 //! server does, so queueing shows up as latency) or closed-loop callers (each waits for its
-//! answer before the next, so the server sets the pace), with a progress line while it runs.
+//! answer before the next, so the server sets the pace; ticking callers also wait for their
+//! next period, as simulators do), with a progress line while it runs.
 
 use std::{
     io::IsTerminal,
@@ -141,16 +142,33 @@ impl Load {
         self.finish(started)
     }
 
-    /// Closed loop: `callers` tasks, each sending its next request when the last is answered.
-    pub(crate) async fn closed(&self, callers: usize, stop: Stop) -> (Vec<Outcome>, Duration) {
+    /// Closed loop: `callers` tasks, each sending its next request when the last is answered
+    /// and, with a `period`, not before its previous one was sent a period ago (the first
+    /// ticks spread evenly over one period).
+    pub(crate) async fn closed(
+        &self,
+        callers: usize,
+        period: Option<Duration>,
+        stop: Stop,
+    ) -> (Vec<Outcome>, Duration) {
         let started = Instant::now();
         let progress = self.progress(started);
         let mut tasks = JoinSet::new();
-        for _ in 0..callers.max(1) {
+        let callers = callers.max(1);
+        for caller in 0..callers {
             let load = self.clone();
             tasks.spawn(async move {
-                while let Some(n) = load.claim(stop, started) {
+                let mut next = started;
+                if let Some(period) = period {
+                    next += period.mul_f64(caller as f64 / callers as f64);
+                }
+                loop {
+                    tokio::time::sleep_until(next.into()).await;
+                    let Some(n) = load.claim(stop, started) else {
+                        break;
+                    };
                     load.one(n).await;
+                    next = period.map_or_else(Instant::now, |p| (next + p).max(Instant::now()));
                 }
             });
         }

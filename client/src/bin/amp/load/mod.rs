@@ -32,6 +32,12 @@ pub(crate) struct LoadArgs {
     /// Closed loop: this many callers, each waiting for its answer (the default: 1).
     #[arg(long)]
     concurrency: Option<usize>,
+    /// Simulators: each of the --concurrency callers sends at most this many requests per
+    /// second, as a simulator ticking at this rate does: after an answer it waits out the rest
+    /// of its period (a late answer starts the next tick at once). The callers' first ticks
+    /// are spread evenly over one period, as independent simulators' are.
+    #[arg(long, conflicts_with_all = ["rate", "sweep"])]
+    tick_hz: Option<f64>,
     /// How long to send, seconds (the default: 10, unless --requests is given).
     #[arg(long, conflicts_with = "requests")]
     duration: Option<f64>,
@@ -133,6 +139,12 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs, retries: u32) -> anyho
     if args.concurrency == Some(0) {
         bail!("--concurrency must be at least 1");
     }
+    let period = match args.tick_hz {
+        Some(hz) if !(hz.is_finite() && hz > 0.0 && hz <= 1e3) => {
+            bail!("--tick-hz must be a rate above 0 and at most 1000 per second, got {hz}")
+        }
+        hz => hz.map(|hz| Duration::from_secs_f64(1.0 / hz)),
+    };
     let scenarios = read_scenarios(&args.scenarios)
         .with_context(|| format!("reading scenes from {}", args.scenarios.display()))?;
     // Only the scenarios that are sent are converted.
@@ -169,8 +181,9 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs, retries: u32) -> anyho
         }
         None => {
             let callers = args.concurrency.unwrap_or(1);
-            let (outcomes, elapsed) = load.closed(callers, stop).await;
-            Report::new(&Shape::closed(callers, latency_target), &outcomes, elapsed)
+            let (outcomes, elapsed) = load.closed(callers, period, stop).await;
+            let shape = Shape::closed(callers, latency_target).ticking(args.tick_hz);
+            Report::new(&shape, &outcomes, elapsed)
         }
     };
     if args.json {

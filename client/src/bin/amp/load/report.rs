@@ -65,6 +65,8 @@ pub(crate) struct Report {
     pub(crate) mode: String,
     pub(crate) rate: Option<f64>,
     pub(crate) concurrency: Option<usize>,
+    /// Closed loop: the rate each caller ticks at at most (`--tick-hz`).
+    pub(crate) tick_hz: Option<f64>,
     /// From the first request to the last answer.
     pub(crate) elapsed_s: f64,
     pub(crate) sent: usize,
@@ -96,6 +98,7 @@ pub(crate) struct Shape {
     pub(crate) mode: &'static str,
     pub(crate) rate: Option<f64>,
     pub(crate) concurrency: Option<usize>,
+    pub(crate) tick_hz: Option<f64>,
     pub(crate) latency_target: Duration,
 }
 
@@ -106,6 +109,7 @@ impl Shape {
             mode: "open",
             rate: Some(rate),
             concurrency: None,
+            tick_hz: None,
             latency_target,
         }
     }
@@ -116,7 +120,16 @@ impl Shape {
             mode: "closed",
             rate: None,
             concurrency: Some(callers),
+            tick_hz: None,
             latency_target,
+        }
+    }
+
+    /// The same callers, each ticking at `hz` at most.
+    pub(crate) fn ticking(self, hz: Option<f64>) -> Self {
+        Self {
+            tick_hz: hz,
+            ..self
         }
     }
 }
@@ -162,6 +175,7 @@ impl Report {
             mode: shape.mode.to_owned(),
             rate: shape.rate,
             concurrency: shape.concurrency,
+            tick_hz: shape.tick_hz,
             elapsed_s: elapsed.as_secs_f64(),
             sent: outcomes.len(),
             accepted: outcomes.len() - refused.len(),
@@ -182,9 +196,10 @@ impl Report {
 
     /// The report for people.
     pub(crate) fn text(&self) -> String {
-        let load = match (self.rate, self.concurrency) {
-            (Some(rate), _) => format!("open loop at {rate:.2} req/s"),
-            (_, Some(n)) => format!("closed loop, {n} callers"),
+        let load = match (self.rate, self.concurrency, self.tick_hz) {
+            (Some(rate), ..) => format!("open loop at {rate:.2} req/s"),
+            (_, Some(n), Some(hz)) => format!("closed loop, {n} callers ticking at {hz} Hz"),
+            (_, Some(n), None) => format!("closed loop, {n} callers"),
             _ => self.mode.clone(),
         };
         let row = |name: &str, p: &Percentiles| {

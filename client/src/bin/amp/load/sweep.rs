@@ -25,7 +25,7 @@ pub(crate) async fn run(
         bail!("--sweep fractions must be positive, got {bad}");
     }
     let closed = Shape::closed(callers, latency_target);
-    let (outcomes, elapsed) = load.closed(callers, stop).await;
+    let (outcomes, elapsed) = load.closed(callers, None, stop).await;
     let saturation = Report::new(&closed, &outcomes, elapsed);
     eprintln!(
         "saturation: {:.2} req/s with {callers} callers",

@@ -51,6 +51,12 @@ pub(crate) struct Args {
     /// Scenes in flight together for the decode-step and throughput figures.
     #[arg(long, value_delimiter = ',', default_value = "1,8,32")]
     batches: Vec<usize>,
+    /// Map token encodings the engine keeps across prefills, as the server does
+    /// (`--map-cache-tokens`); every repetition resends the same scenes, as a simulator resends
+    /// its roads each tick, so after the first all are found [default: 0, none kept: every
+    /// prefill encodes its map].
+    #[arg(long, default_value_t = 0)]
+    map_cache_tokens: usize,
     /// Timed repetitions per figure.
     #[arg(long, default_value_t = 5)]
     runs: usize,
@@ -125,6 +131,9 @@ struct Report {
     batches: Vec<BatchTiming>,
     gflop_per_scene: f64,
     gflop_per_scene_prefill: f64,
+    /// Map tokens found in and encoded for the map token cache over the whole run.
+    map_cache_hits: u64,
+    map_cache_misses: u64,
 }
 
 fn device(name: &str, float: Precision) -> anyhow::Result<Device> {
@@ -178,7 +187,7 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
     let device = device(shape.device, args.float)?;
     device.seed(7);
     let network = AmpNetwork::new(config, &Anchors::spread(config), &device);
-    let engine = Engine::new(&network, device.clone());
+    let engine = Engine::new(&network, device.clone()).with_map_cache(args.map_cache_tokens);
     let size = SceneSize {
         focal: shape.focal,
         others: 64,
@@ -262,6 +271,8 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
         batches,
         gflop_per_scene: flops.total() / 1e9,
         gflop_per_scene_prefill: flops.prefill / 1e9,
+        map_cache_hits: engine.map_cache_stats().map_or(0, |s| s.hits),
+        map_cache_misses: engine.map_cache_stats().map_or(0, |s| s.misses),
     })
 }
 
@@ -340,4 +351,10 @@ fn print_text(r: &Report) {
         "  {:.2} GFLOP per scene ({:.2} prefill)",
         r.gflop_per_scene, r.gflop_per_scene_prefill
     );
+    if r.map_cache_hits + r.map_cache_misses > 0 {
+        println!(
+            "  map token cache: {} found, {} encoded",
+            r.map_cache_hits, r.map_cache_misses
+        );
+    }
 }
