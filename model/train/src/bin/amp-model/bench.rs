@@ -53,8 +53,8 @@ pub(crate) struct Args {
     batches: Vec<usize>,
     /// Map token encodings the engine keeps across prefills, as the server does
     /// (`--map-cache-tokens`); every repetition resends the same scenes, as a simulator resends
-    /// its roads each tick, so after the first all are found [default: 0, none kept: every
-    /// prefill encodes its map].
+    /// its roads each tick, so after the first all are found (GFLOP/s still count the
+    /// encoding it saves) [default: 0, none kept: every prefill encodes its map].
     #[arg(long, default_value_t = 0)]
     map_cache_tokens: usize,
     /// Timed repetitions per figure.
