@@ -230,61 +230,40 @@ impl Inner {
 mod tests {
     use super::*;
 
-    fn device() -> Device {
-        Device::flex()
-    }
-
     fn token(seed: f32) -> Vec<f32> {
         (0..6).map(|i| seed + i as f32).collect()
     }
 
-    /// An "encoder" that doubles each token's first feature and counts what it was asked.
-    fn encode_with<'a>(
-        tokens: &'a [Vec<f32>],
-        asked: &'a mut Vec<usize>,
-    ) -> impl FnOnce(&[usize]) -> Tensor<2> + 'a {
-        move |missing| {
+    /// Encodes `tokens` (of `points` real points each) through `cache` with an "encoder" that
+    /// maps a token to its first feature doubled and negated; returns the encodings and which
+    /// tokens the encoder was asked for.
+    fn encode(cache: &MapTokenCache, tokens: &[Vec<f32>], points: usize) -> (Vec<f32>, Vec<usize>) {
+        let device = Device::flex();
+        let keys: Vec<MapTokenKey<'_>> = tokens
+            .iter()
+            .map(|features| MapTokenKey { features, points })
+            .collect();
+        let mut asked = Vec::new();
+        let out = cache.encode(&keys, 2, &device, |missing| {
             asked.extend_from_slice(missing);
             let values: Vec<f32> = missing
                 .iter()
                 .flat_map(|&t| [2.0 * tokens[t][0], -tokens[t][0]])
                 .collect();
-            Tensor::from_data(TensorData::new(values, [missing.len(), 2]), &device())
-        }
-    }
-
-    fn keys(tokens: &[Vec<f32>]) -> Vec<MapTokenKey<'_>> {
-        tokens
-            .iter()
-            .map(|f| MapTokenKey {
-                features: f,
-                points: 3,
-            })
-            .collect()
-    }
-
-    fn values(t: Tensor<2>) -> Vec<f32> {
-        t.try_into_vec_as::<f32>().expect("flex reads back")
+            Tensor::from_data(TensorData::new(values, [missing.len(), 2]), &device)
+        });
+        let values = out.try_into_vec_as::<f32>().expect("flex reads back");
+        (values, asked)
     }
 
     #[test]
     fn encodes_only_what_it_has_not_seen_and_keeps_the_order() {
         let cache = MapTokenCache::new(16);
-        let first = vec![token(1.0), token(2.0)];
-        let mut asked = Vec::new();
-        let out = cache.encode(&keys(&first), 2, &device(), encode_with(&first, &mut asked));
-        assert_eq!(values(out), [2.0, -1.0, 4.0, -2.0]);
+        let (out, asked) = encode(&cache, &[token(1.0), token(2.0)], 3);
+        assert_eq!(out, [2.0, -1.0, 4.0, -2.0]);
         assert_eq!(asked, [0, 1]);
-
-        let second = vec![token(3.0), token(2.0), token(1.0)];
-        let mut asked = Vec::new();
-        let out = cache.encode(
-            &keys(&second),
-            2,
-            &device(),
-            encode_with(&second, &mut asked),
-        );
-        assert_eq!(values(out), [6.0, -3.0, 4.0, -2.0, 2.0, -1.0]);
+        let (out, asked) = encode(&cache, &[token(3.0), token(2.0), token(1.0)], 3);
+        assert_eq!(out, [6.0, -3.0, 4.0, -2.0, 2.0, -1.0]);
         assert_eq!(asked, [0], "only the new token is encoded");
         let stats = cache.stats();
         assert_eq!((stats.hits, stats.misses, stats.tokens), (2, 3, 3));
@@ -293,93 +272,42 @@ mod tests {
     #[test]
     fn a_token_differing_in_one_bit_or_its_point_count_is_not_a_hit() {
         let cache = MapTokenCache::new(16);
-        let one = vec![token(1.0)];
-        cache.encode(
-            &keys(&one),
-            2,
-            &device(),
-            encode_with(&one, &mut Vec::new()),
-        );
+        encode(&cache, &[token(1.0)], 3);
         let mut nudged = token(1.0);
         nudged[5] = f32::from_bits(nudged[5].to_bits() + 1);
-        let zero = vec![-0.0; 6];
-        let plus_zero = vec![0.0; 6];
-        for other in [nudged, zero] {
-            let tokens = vec![other];
-            let mut asked = Vec::new();
-            cache.encode(
-                &keys(&tokens),
-                2,
-                &device(),
-                encode_with(&tokens, &mut asked),
-            );
-            assert_eq!(asked, [0]);
+        for other in [nudged, vec![-0.0; 6], vec![0.0; 6]] {
+            assert_eq!(encode(&cache, &[other], 3).1, [0], "+0 is not -0 either");
         }
-        let tokens = vec![plus_zero];
-        let mut asked = Vec::new();
-        cache.encode(
-            &keys(&tokens),
-            2,
-            &device(),
-            encode_with(&tokens, &mut asked),
-        );
-        assert_eq!(asked, [0], "+0 is not the -0 seen before");
-        let mut asked = Vec::new();
-        let fewer = [MapTokenKey {
-            features: &one[0],
-            points: 2,
-        }];
-        cache.encode(&fewer, 2, &device(), encode_with(&one, &mut asked));
-        assert_eq!(asked, [0]);
+        assert_eq!(encode(&cache, &[token(1.0)], 2).1, [0]);
+        assert!(encode(&cache, &[token(1.0)], 3).1.is_empty());
     }
 
     #[test]
     fn holds_at_most_its_capacity_and_evicts_the_least_recently_used() {
         let cache = MapTokenCache::new(8);
-        let old = vec![token(100.0)];
-        cache.encode(
-            &keys(&old),
-            2,
-            &device(),
-            encode_with(&old, &mut Vec::new()),
-        );
+        encode(&cache, &[token(100.0)], 3);
         for round in 0..10 {
             let tokens: Vec<Vec<f32>> = (0..3).map(|i| token((round * 3 + i) as f32)).collect();
-            cache.encode(
-                &keys(&tokens),
-                2,
-                &device(),
-                encode_with(&tokens, &mut Vec::new()),
-            );
+            encode(&cache, &tokens, 3);
             assert!(cache.stats().tokens <= 8);
         }
-        let recent = vec![token(27.0), token(28.0), token(29.0)];
-        let mut asked = Vec::new();
-        cache.encode(
-            &keys(&recent),
-            2,
-            &device(),
-            encode_with(&recent, &mut asked),
+        let recent = [token(27.0), token(28.0), token(29.0)];
+        assert!(
+            encode(&cache, &recent, 3).1.is_empty(),
+            "the last lookup's tokens are kept"
         );
-        assert!(asked.is_empty(), "the last lookup's tokens are kept");
-        let mut asked = Vec::new();
-        cache.encode(&keys(&old), 2, &device(), encode_with(&old, &mut asked));
-        assert_eq!(asked, [0], "the oldest token was evicted");
+        assert_eq!(
+            encode(&cache, &[token(100.0)], 3).1,
+            [0],
+            "the oldest was evicted"
+        );
     }
 
     #[test]
     fn a_cache_of_no_tokens_encodes_everything_every_time() {
         let cache = MapTokenCache::new(0);
-        let tokens = vec![token(1.0)];
         for _ in 0..2 {
-            let mut asked = Vec::new();
-            cache.encode(
-                &keys(&tokens),
-                2,
-                &device(),
-                encode_with(&tokens, &mut asked),
-            );
-            assert_eq!(asked, [0]);
+            assert_eq!(encode(&cache, &[token(1.0)], 3).1, [0]);
         }
         assert_eq!(cache.stats().tokens, 0);
     }
