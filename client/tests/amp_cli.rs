@@ -286,7 +286,9 @@ async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
 
     for (flag, message) in [
         ("--rate=-1", "--rate must be a positive"),
-        ("--tick-hz=0", "--tick-hz must be a rate above 0"),
+        ("--tick-hz=0", "--tick-hz must be from 0.001 to 1000"),
+        ("--tick-hz=1e-300", "--tick-hz must be from 0.001 to 1000"),
+        ("--tick-hz=NaN", "--tick-hz must be from 0.001 to 1000"),
     ] {
         let (ok, _, err) =
             blocking(&endpoint, &with_file("load", "--scenarios", &file, &[flag])).await;

@@ -104,8 +104,8 @@ pub struct ServerConfig {
     /// Memory for each tenant's uploaded maps (pre-encoded, least recently used evicted), MiB.
     #[arg(long, env = "AMP_MAP_CACHE_MIB", default_value_t = 256)]
     pub map_cache_mib: usize,
-    /// Map token encodings kept across requests, least recently used evicted (about 1.6 KiB
-    /// each with the `small` model): a simulator that resends its roads every tick, or callers
+    /// Map token encodings kept across requests, least recently used evicted (about 2.5 KiB
+    /// each with the `small` model, 40 MiB for the default): a simulator that resends its roads every tick, or callers
     /// of one uploaded map, have each token encoded once. 0 keeps none.
     #[arg(long, env = "AMP_MAP_TOKEN_CACHE", default_value_t = 16384)]
     pub map_token_cache: usize,

@@ -18,9 +18,9 @@ use burn::prelude::*;
 
 use crate::int_tensor;
 
-/// Least-recently-used map token encodings, up to a fixed number of tokens. Shared by the
-/// threads that prefill (a lock around lookups and inserts, never around the PointNet).
-#[derive(Debug)]
+/// Least-recently-used map token encodings, up to a fixed number of tokens. The engine's
+/// prefill groups run on several threads at once: a lock around lookups and inserts, never
+/// around the PointNet.
 pub struct MapTokenCache {
     capacity: usize,
     inner: Mutex<Inner>,
@@ -31,13 +31,23 @@ pub struct MapTokenCache {
 pub struct MapCacheStats {
     /// Tokens found.
     pub hits: u64,
-    /// Tokens encoded (and then kept).
+    /// Tokens not found, so encoded.
     pub misses: u64,
     /// Tokens held now.
     pub tokens: usize,
 }
 
-#[derive(Debug, Default)]
+/// Its size and counts, not its thousands of entries.
+impl std::fmt::Debug for MapTokenCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MapTokenCache")
+            .field("capacity", &self.capacity)
+            .field("stats", &self.stats())
+            .finish()
+    }
+}
+
+#[derive(Default)]
 struct Inner {
     entries: HashMap<u64, Entry>,
     clock: u64,
@@ -45,7 +55,6 @@ struct Inner {
     misses: u64,
 }
 
-#[derive(Debug)]
 struct Entry {
     points: usize,
     features: Box<[u32]>,
@@ -84,7 +93,8 @@ impl MapTokenKey<'_> {
 }
 
 impl MapTokenCache {
-    /// A cache of at most `capacity` tokens (at `small`'s sizes about 1.6 KiB each).
+    /// A cache of at most `capacity` tokens (about 2.5 KiB each with `small`: the 20 x 24
+    /// point grid it is keyed by and the 128-wide encoding).
     pub fn new(capacity: usize) -> Self {
         Self {
             capacity,

@@ -56,9 +56,7 @@ impl PointIndex {
                 .collect(),
         }
     }
-}
 
-impl PointIndex {
     /// The index of `used.len()` tokens of `points` slots whose first `used[t]` points are
     /// real (map tokens: a polyline chunk's points come first, padding after).
     pub(crate) fn from_counts(used: &[usize], points: usize) -> Self {

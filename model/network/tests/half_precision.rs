@@ -19,10 +19,15 @@ use burn::{module::ModuleVisitor, prelude::*, tensor::DType};
 
 /// Every returned trajectory of every focal agent of a real scene, decoded on `device`.
 fn predict(net: &AmpNetwork, device: &Device) -> Vec<Vec<Trajectory>> {
+    predict_on(&Engine::new(net, device.clone()))
+}
+
+/// [`predict`] through `engine`.
+fn predict_on(engine: &Engine<'_>) -> Vec<Vec<Trajectory>> {
+    let net = engine.network();
     let scenarios = read_scenarios(&data("womd/real6/scenarios.tfrecord")).unwrap();
     let scene = scenario_to_scene(&scenarios[1], &PolylineChunking::default()).unwrap();
     let tokens = tokens_of(&scene, net.config());
-    let engine = Engine::new(net, device.clone());
     let request = DecodeRequest::new(&tokens, net.config().future_tokens).with_decode_modes(16);
     let (mut state, _) = engine.prefill(&[request]).unwrap().remove(0);
     while !state.is_finished() {
@@ -81,4 +86,11 @@ fn f16_on_flex_predicts_what_f32_predicts() {
     }
     eprintln!("worst end-point difference {worst} m");
     assert!(worst < 0.25, "f16 and f32 end points differ by {worst} m");
+
+    // Map tokens cached in f16 (found as f32 host values, made f16 again) change nothing.
+    let cached = Engine::new(&on_half, half.clone()).with_map_cache(4096);
+    assert_eq!(predict_on(&cached), got);
+    assert_eq!(predict_on(&cached), got);
+    let stats = cached.map_cache_stats().unwrap();
+    assert!(stats.hits > 0 && stats.hits == stats.misses, "{stats:?}");
 }

@@ -128,14 +128,15 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
             }
         })
         .collect();
-    match engine.prefill(&requests) {
+    let prefilled = engine.prefill(&requests);
+    if let (Some(before), Some(after)) = (cache_before, engine.map_cache_stats()) {
+        observability::map_tokens(after.hits - before.hits, after.misses - before.misses);
+    }
+    match prefilled {
         Ok(states) => {
             pace.prefilled(started.elapsed());
             let prefill_ms = started.elapsed().as_secs_f64() * 1000.0;
             observability::step_duration("prefill", started, jobs.len());
-            if let (Some(before), Some(after)) = (cache_before, engine.map_cache_stats()) {
-                observability::map_tokens(after.hits - before.hits, after.misses - before.misses);
-            }
             let now = Instant::now();
             for (job, (state, first)) in jobs.into_iter().zip(states) {
                 job.send(JobEvent::Step(first));

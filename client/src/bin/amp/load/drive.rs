@@ -29,9 +29,10 @@ pub(crate) enum Stop {
 }
 
 impl Stop {
-    fn reached(self, started: Instant, sent: usize) -> bool {
+    /// Whether a request sent at `at`, after `sent` others, would be past the stop.
+    fn reached(self, started: Instant, at: Instant, sent: usize) -> bool {
         match self {
-            Self::After(duration) => started.elapsed() >= duration,
+            Self::After(duration) => at.duration_since(started) >= duration,
             Self::Requests(count) => sent >= count,
         }
     }
@@ -86,7 +87,7 @@ impl Load {
     /// Claims the next request number, or `None` once `stop` is reached.
     fn claim(&self, stop: Stop, started: Instant) -> Option<usize> {
         let n = self.sent.fetch_add(1, Ordering::SeqCst);
-        if stop.reached(started, n) {
+        if stop.reached(started, Instant::now(), n) {
             self.sent.fetch_sub(1, Ordering::SeqCst);
             return None;
         }
@@ -163,12 +164,21 @@ impl Load {
                     next += period.mul_f64(caller as f64 / callers as f64);
                 }
                 loop {
-                    tokio::time::sleep_until(next.into()).await;
+                    if let Some(period) = period {
+                        // A tick that would fall past the stop is not waited for: the run
+                        // ends with its last answer, not a period later.
+                        if stop.reached(started, next, load.sent.load(Ordering::SeqCst)) {
+                            break;
+                        }
+                        tokio::time::sleep_until(next.into()).await;
+                        next += period;
+                    }
                     let Some(n) = load.claim(stop, started) else {
                         break;
                     };
                     load.one(n).await;
-                    next = period.map_or_else(Instant::now, |p| (next + p).max(Instant::now()));
+                    // A late answer starts the next tick at once (unpaced: always).
+                    next = next.max(Instant::now());
                 }
             });
         }

@@ -140,8 +140,8 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs, retries: u32) -> anyho
         bail!("--concurrency must be at least 1");
     }
     let period = match args.tick_hz {
-        Some(hz) if !(hz.is_finite() && hz > 0.0 && hz <= 1e3) => {
-            bail!("--tick-hz must be a rate above 0 and at most 1000 per second, got {hz}")
+        Some(hz) if !(1e-3..=1e3).contains(&hz) => {
+            bail!("--tick-hz must be from 0.001 to 1000 ticks per second, got {hz}")
         }
         hz => hz.map(|hz| Duration::from_secs_f64(1.0 / hz)),
     };

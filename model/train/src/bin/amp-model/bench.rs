@@ -51,12 +51,12 @@ pub(crate) struct Args {
     /// Scenes in flight together for the decode-step and throughput figures.
     #[arg(long, value_delimiter = ',', default_value = "1,8,32")]
     batches: Vec<usize>,
-    /// Map token encodings the engine keeps across prefills, as the server does
-    /// (`--map-cache-tokens`); every repetition resends the same scenes, as a simulator resends
+    /// Map token encodings the engine keeps across prefills, as the server does (its
+    /// `--map-token-cache`); every repetition resends the same scenes, as a simulator resends
     /// its roads each tick, so after the first all are found (GFLOP/s still count the
     /// encoding it saves) [default: 0, none kept: every prefill encodes its map].
     #[arg(long, default_value_t = 0)]
-    map_cache_tokens: usize,
+    map_token_cache: usize,
     /// Timed repetitions per figure.
     #[arg(long, default_value_t = 5)]
     runs: usize,
@@ -187,7 +187,7 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
     let device = device(shape.device, args.float)?;
     device.seed(7);
     let network = AmpNetwork::new(config, &Anchors::spread(config), &device);
-    let engine = Engine::new(&network, device.clone()).with_map_cache(args.map_cache_tokens);
+    let engine = Engine::new(&network, device.clone()).with_map_cache(args.map_token_cache);
     let size = SceneSize {
         focal: shape.focal,
         others: 64,
@@ -256,6 +256,7 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
             peak_rss_mib: peak_rss_mib(),
         });
     }
+    let cache = engine.map_cache_stats().unwrap_or_default();
     Ok(Report {
         config: config.name.clone(),
         device: shape.device.to_owned(),
@@ -271,8 +272,8 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
         batches,
         gflop_per_scene: flops.total() / 1e9,
         gflop_per_scene_prefill: flops.prefill / 1e9,
-        map_cache_hits: engine.map_cache_stats().map_or(0, |s| s.hits),
-        map_cache_misses: engine.map_cache_stats().map_or(0, |s| s.misses),
+        map_cache_hits: cache.hits,
+        map_cache_misses: cache.misses,
     })
 }
 
