@@ -764,6 +764,10 @@ fn cached_map_tokens_predict_exactly_as_encoded_ones() {
         assert_eq!(&flatten(&got.1), want);
     }
 
+    // None on an autodiff device, where BatchNorm normalises by the batch.
+    let training = Engine::new(&net, device.clone().autodiff()).with_map_cache(4096);
+    assert!(training.map_cache_stats().is_none());
+
     // A cache smaller than one scene's map evicts as it goes and still changes nothing.
     let small = Engine::new(&net, device.clone()).with_map_cache(8);
     for _ in 0..2 {

@@ -65,10 +65,12 @@ impl<'a> Engine<'a> {
 
     /// The same engine keeping the encodings of up to `tokens` map tokens across prefills
     /// (none: no cache). The cache lives as long as the engine, so it never outlives the
-    /// weights its encodings were made with.
+    /// weights its encodings were made with. On an autodiff device there is none: BatchNorm
+    /// normalises by the batch there, so a token's encoding depends on its batch mates.
     pub fn with_map_cache(self, tokens: usize) -> Self {
+        let cache = tokens > 0 && !self.device.is_autodiff();
         Self {
-            map_cache: (tokens > 0).then(|| MapTokenCache::new(tokens)),
+            map_cache: cache.then(|| MapTokenCache::new(tokens)),
             ..self
         }
     }
