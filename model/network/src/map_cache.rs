@@ -11,7 +11,7 @@
 
 use std::{
     collections::HashMap,
-    sync::{Arc, Mutex, PoisonError},
+    sync::{Mutex, PoisonError},
 };
 
 use burn::prelude::*;
@@ -58,7 +58,7 @@ struct Inner {
 struct Entry {
     points: usize,
     features: Box<[u32]>,
-    encoding: Arc<[f32]>,
+    encoding: Box<[f32]>,
     used: u64,
 }
 
@@ -123,13 +123,8 @@ impl MapTokenCache {
         encode: impl FnOnce(&[usize]) -> Tensor<2>,
     ) -> Tensor<2> {
         let hashes: Vec<u64> = tokens.iter().map(MapTokenKey::hash).collect();
-        let found = self.lookup(tokens, &hashes);
-        let missing: Vec<usize> = (0..tokens.len()).filter(|&t| found[t].is_none()).collect();
-        let cached: Vec<f32> = found
-            .iter()
-            .flatten()
-            .flat_map(|e| e.iter().copied())
-            .collect();
+        let (found, cached) = self.lookup(tokens, &hashes, width);
+        let missing: Vec<usize> = (0..tokens.len()).filter(|&t| !found[t]).collect();
         let hits = tokens.len() - missing.len();
         let mut parts = Vec::with_capacity(2);
         if hits > 0 {
@@ -155,8 +150,8 @@ impl MapTokenCache {
         let (mut hit, mut miss) = (0, hits);
         let order: Vec<usize> = found
             .iter()
-            .map(|f| {
-                let row = if f.is_some() { &mut hit } else { &mut miss };
+            .map(|&f| {
+                let row = if f { &mut hit } else { &mut miss };
                 *row += 1;
                 *row - 1
             })
@@ -164,23 +159,35 @@ impl MapTokenCache {
         Tensor::cat(parts, 0).select(0, int_tensor(&order, device))
     }
 
-    fn lookup(&self, tokens: &[MapTokenKey<'_>], hashes: &[u64]) -> Vec<Option<Arc<[f32]>>> {
+    /// Which of `tokens` are held, and the encodings of those that are, in order (copied
+    /// under the lock: a row is `width` floats).
+    fn lookup(
+        &self,
+        tokens: &[MapTokenKey<'_>],
+        hashes: &[u64],
+        width: usize,
+    ) -> (Vec<bool>, Vec<f32>) {
         let mut inner = self.lock();
         inner.clock += 1;
         let clock = inner.clock;
-        let found: Vec<Option<Arc<[f32]>>> = tokens
+        let mut cached = Vec::with_capacity(tokens.len() * width);
+        let found: Vec<bool> = tokens
             .iter()
             .zip(hashes)
             .map(|(token, hash)| {
-                let entry = inner.entries.get_mut(hash).filter(|e| token.matches(e))?;
-                entry.used = clock;
-                Some(entry.encoding.clone())
+                let entry = inner.entries.get_mut(hash).filter(|e| token.matches(e));
+                entry
+                    .map(|entry| {
+                        entry.used = clock;
+                        cached.extend_from_slice(&entry.encoding);
+                    })
+                    .is_some()
             })
             .collect();
-        let hits = found.iter().flatten().count() as u64;
+        let hits = found.iter().filter(|&&f| f).count() as u64;
         inner.hits += hits;
         inner.misses += tokens.len() as u64 - hits;
-        found
+        (found, cached)
     }
 
     fn insert(
