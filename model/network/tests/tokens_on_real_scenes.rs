@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
 use amp_scene::{
-    Map, PolylineChunking, Scene, SceneMap,
+    AgentState, HISTORY_STEPS, Map, PolylineChunking, Scene, SceneMap,
     config::AmpConfig,
     tokens::{AgentToken, MapToken, Pose, SceneTokens},
 };
@@ -179,5 +179,84 @@ fn selection_keeps_the_nearest_within_budget() {
                 .iter()
                 .all(|t: &MapToken| (2..=config.map_points).contains(&t.points))
         );
+    }
+}
+
+/// Every agent of `scene` walking straight at 1.3 m/s into where it is now, so that states
+/// interpolated between two of its states are exactly the ones it had.
+fn walking(scene: &Scene) -> Scene {
+    let mut walking = scene.clone();
+    for agent in &mut walking.agents {
+        let now = *agent.current();
+        let (vx, vy) = (1.2_f32, -0.5_f32);
+        agent.history = std::array::from_fn(|t| {
+            let back = (HISTORY_STEPS - 1 - t) as f64 * 0.1;
+            AgentState {
+                x: now.x - f64::from(vx) * back,
+                y: now.y - f64::from(vy) * back,
+                heading: vy.atan2(vx),
+                vx,
+                vy,
+                valid: true,
+            }
+        });
+    }
+    walking
+}
+
+fn without_states(scene: &Scene, steps: std::ops::Range<usize>) -> Scene {
+    let mut holed = scene.clone();
+    for agent in &mut holed.agents {
+        for state in &mut agent.history[steps.clone()] {
+            *state = AgentState::default();
+        }
+    }
+    holed
+}
+
+#[test]
+fn states_missing_between_observed_ones_are_bridged_and_earlier_ones_stay_missing() {
+    let config = AmpConfig::small();
+    for scene in real_scenes() {
+        let walking = walking(&scene);
+        let map = inline_map(&scene);
+        let seen = SceneTokens::new(&walking, map, &config);
+        let holed = SceneTokens::new(&without_states(&walking, 2..9), map, &config);
+        let same = |a: &AgentToken, b: &AgentToken| {
+            a.agent == b.agent
+                && a.step == b.step
+                && a.mask == b.mask
+                && close(&a.pose.relative(&b.pose), &[0.0; 3], 1e-6)
+                && close(&a.features, &b.features, 1e-4)
+        };
+        assert!(!seen.context_agents.is_empty(), "{}", scene.id);
+        assert_eq!(holed.context_agents.len(), seen.context_agents.len());
+        assert!(
+            holed
+                .context_agents
+                .iter()
+                .zip(&seen.context_agents)
+                .all(|(a, b)| same(a, b)),
+            "{}: a bridged context agent reads as one seen throughout",
+            scene.id
+        );
+        for (holed, seen) in holed.focal_history.iter().zip(&seen.focal_history) {
+            for (a, b) in holed.iter().zip(seen) {
+                assert!(
+                    same(a.as_ref().unwrap(), b.as_ref().unwrap()),
+                    "{}",
+                    scene.id
+                );
+            }
+        }
+        let late = SceneTokens::new(&without_states(&walking, 0..6), map, &config);
+        for history in &late.focal_history {
+            assert!(
+                history[0].is_none(),
+                "{}: nothing was seen in the first interval",
+                scene.id
+            );
+            assert!(history[1].as_ref().unwrap().mask.iter().all(|&m| m));
+        }
     }
 }

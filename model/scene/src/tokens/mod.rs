@@ -1,12 +1,13 @@
 //! From a validated scene to the token tables the network consumes, in plain Rust.
 //!
 //! Everything here is per-scene preparation with no learned weights: choosing the map tokens
-//! and context agents nearest the focal agents, expressing every token's points in its own
-//! frame, and the nearest-neighbour tables the attentions gather through. The network
-//! only ever sees these features and the relative poses between tokens, never a scene-frame
-//! coordinate.
+//! and context agents nearest the focal agents, bridging the states a track misses between two
+//! observed ones, expressing every token's points in its own frame, and the nearest-neighbour
+//! tables the attentions gather through. The network only ever sees these features and the
+//! relative poses between tokens, never a scene-frame coordinate.
 
 mod features;
+mod gaps;
 mod geometry;
 mod nearest;
 mod scene_tokens;

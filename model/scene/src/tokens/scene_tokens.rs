@@ -9,6 +9,7 @@ use std::cmp::Ordering;
 
 use super::{
     features::{AGENT_FEATURES, agent_token, future_states, map_token},
+    gaps::bridge_gaps,
     geometry::Pose,
 };
 use crate::{
@@ -261,14 +262,15 @@ fn context_agents(scene: &Scene, focal: &[Pose], config: &AmpConfig) -> Vec<Agen
     ranked.into_iter().flat_map(|(_, tokens)| tokens).collect()
 }
 
-/// The observed tokens of an agent: the last `history_tokens x steps_per_token` states cut
-/// into intervals, oldest first.
+/// The observed tokens of an agent: the last `history_tokens x steps_per_token` states, their
+/// gaps bridged, cut into intervals, oldest first.
 fn observed_tokens(agent: &Agent, index: usize, config: &AmpConfig) -> Vec<Option<AgentToken>> {
     let first = HISTORY_STEPS - config.history_tokens * config.steps_per_token;
+    let history = bridge_gaps(&agent.history);
     (0..config.history_tokens)
         .map(|step| {
             let start = first + step * config.steps_per_token;
-            let states = &agent.history[start..start + config.steps_per_token];
+            let states = &history[start..start + config.steps_per_token];
             debug_assert!(start + config.steps_per_token - 1 <= CURRENT_STEP);
             let (pose, features, mask) =
                 agent_token(states, agent.kind, agent.length, agent.width)?;
