@@ -258,5 +258,10 @@ fn states_missing_between_observed_ones_are_bridged_and_earlier_ones_stay_missin
             );
             assert!(history[1].as_ref().unwrap().mask.iter().all(|&m| m));
         }
+        assert!(
+            !late.context_agents.is_empty() && late.context_agents.iter().all(|t| t.step == 1),
+            "{}: a context agent kept a token of the interval nobody was seen in",
+            scene.id
+        );
     }
 }

@@ -1,14 +1,14 @@
 //! Bridging the states a track misses between two observed ones.
 //!
 //! A perception stack loses agents for a few frames (occlusion, a missed detection): of the
-//! 197 tracks valid now in the six real WOMD scenes of `../shared/data/womd/real6`, 9 have an
-//! invalid state between two valid ones, and of the 18,295 in the SUMO validation split none
-//! do. A network trained on simulated tracks has never read such a hole and reads it badly
-//! (the real6 pedestrian with four missing states ended 8.4 m from the truth at 8 s, 6.7 m with
-//! them bridged), so the observed history is bridged before it is tokenized: each missing
-//! state between two valid ones is interpolated linearly in time between them, the heading
-//! along the shorter arc. States before the first valid one stay missing: nothing was seen
-//! before it, and simulated agents that enter during the history look like that too.
+//! 206 tracks seen in the history of the six real WOMD scenes of `../shared/data/womd/real6`,
+//! 9 have an invalid state between two valid ones; of the 18,328 of the SUMO validation split,
+//! none. A network trained on simulated tracks has never read such a hole and reads it badly
+//! (the README's real-scene section measures one), so the observed history is bridged before it
+//! is tokenized: each missing state between two valid ones is interpolated linearly in time
+//! between them, the heading along the shorter arc. States before the first valid one or after
+//! the last stay missing: nothing bounds them on that side (an agent entering or leaving the
+//! scene, which simulated tracks have too).
 
 use crate::{AgentState, HISTORY_STEPS, wrap_angle};
 
