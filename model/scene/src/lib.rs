@@ -9,12 +9,12 @@
 //!   returned trajectories.
 //! - [`synthetic`]: WOMD-like scenes of exact sizes, for benchmarks, warm-up and load tests.
 //!
-//! The scene types at the root
-//! //! These types are built only through validation ([`Scene::from_proto`],
-//! `amp_womd::scenario_to_scene`), so code downstream can rely on their invariants:
-//! exactly [`HISTORY_STEPS`] states per agent, finite numbers within the configured bounds, unique
-//! agent ids, 1 to [`MAX_FOCAL_AGENTS`] focal agents that are valid at the current step and of a
-//! predictable type, and polylines of at least two points.
+//! The scene types at the root are built only through validation ([`Scene::from_proto`],
+//! `amp_womd::scenario_to_scene`), so code downstream can rely on their invariants: exactly
+//! [`HISTORY_STEPS`] states per agent, finite numbers, focal agents that are valid at the current
+//! step and of a predictable type, and polylines of at least two points; a request's scene also
+//! keeps within the configured bounds, with unique agent ids and 1 to [`MAX_FOCAL_AGENTS`] focal
+//! agents (a WOMD file is taken as the official tools wrote it).
 
 pub mod config;
 mod error;

@@ -51,7 +51,9 @@ pub fn tracks_to_predict(scenario: &pb::Scenario) -> impl Iterator<Item = &pb::T
     })
 }
 
-/// The scene of a scenario at its current time index.
+/// The scene of a scenario at its current time index. A NaN or an infinity in a valid state
+/// or in a map point of the scene is an error naming it: a file is not validated against the
+/// API's bounds, but nothing non-finite may reach the network.
 pub fn scenario_to_scene(
     scenario: &pb::Scenario,
     chunking: &PolylineChunking,
@@ -82,7 +84,13 @@ pub fn scenario_to_scene(
                     track.states.len()
                 ))
             })?;
-        if let Some(agent) = track_to_agent(track, window) {
+        let first = current + 1 - HISTORY_STEPS;
+        if let Some(agent) = track_to_agent(track, window).map_err(|(step, field)| {
+            fail(format!(
+                "tracks[{index}].states[{}].{field} is not a finite number",
+                first + step
+            ))
+        })? {
             agent_of_track.insert(index, agents.len());
             agents.push(agent);
         }
@@ -105,17 +113,49 @@ pub fn scenario_to_scene(
         focal.push(agent);
     }
 
+    let map = map_from_features(&scenario.map_features, chunking);
+    if let Some(polyline) = map
+        .polylines
+        .iter()
+        .find(|p| p.points.iter().flatten().any(|v| !v.is_finite()))
+    {
+        return Err(fail(format!(
+            "map feature {} has a point that is not a finite number",
+            polyline.id
+        )));
+    }
     Ok(Scene {
         id: scenario.scenario_id().to_owned(),
         agents,
-        map: SceneMap::Inline(map_from_features(&scenario.map_features, chunking)),
+        map: SceneMap::Inline(map),
         focal,
     })
 }
 
-/// The agent of a track, or `None` if it was never observed in the history window.
-fn track_to_agent(track: &pb::Track, window: &[pb::ObjectState]) -> Option<Agent> {
-    let latest = window.iter().rev().find(|s| s.valid())?;
+/// The agent of a track, or `None` if it was never observed in the history window; `Err` names
+/// the window's step and the field of a valid state that is not finite (NaN would reach every
+/// token of the scene through attention).
+fn track_to_agent(
+    track: &pb::Track,
+    window: &[pb::ObjectState],
+) -> Result<Option<Agent>, (usize, &'static str)> {
+    for (step, state) in window.iter().enumerate().filter(|(_, s)| s.valid()) {
+        let fields = [
+            ("center_x", state.center_x()),
+            ("center_y", state.center_y()),
+            ("heading", f64::from(state.heading())),
+            ("velocity_x", f64::from(state.velocity_x())),
+            ("velocity_y", f64::from(state.velocity_y())),
+            ("length", f64::from(state.length())),
+            ("width", f64::from(state.width())),
+        ];
+        if let Some((field, _)) = fields.iter().find(|(_, v)| !v.is_finite()) {
+            return Err((step, field));
+        }
+    }
+    let Some(latest) = window.iter().rev().find(|s| s.valid()) else {
+        return Ok(None);
+    };
     let kind = match track.object_type() {
         pb::track::ObjectType::TypeVehicle => AgentType::Vehicle,
         pb::track::ObjectType::TypePedestrian => AgentType::Pedestrian,
@@ -135,13 +175,13 @@ fn track_to_agent(track: &pb::Track, window: &[pb::ObjectState]) -> Option<Agent
             };
         }
     }
-    Some(Agent {
+    Ok(Some(Agent {
         id: track.id(),
         kind,
         length: latest.length(),
         width: latest.width(),
         history,
-    })
+    }))
 }
 
 /// WOMD map features as a scene map: lanes, lines and edges chunked into polylines, polygons

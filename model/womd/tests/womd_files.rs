@@ -217,6 +217,68 @@ fn every_real_scenario_becomes_a_valid_scene() {
     }
 }
 
+/// A NaN or an infinity in a valid state, or a non-finite map point that would reach the model,
+/// is refused, naming where it is; one in a state that is not valid is ignored like the rest of
+/// that state. (An infinitely far point of a lane is cut off at the gap, like any far point.)
+#[test]
+fn non_finite_numbers_in_a_scenario_are_named() {
+    use amp_womd::pb::map_feature::FeatureData;
+    let scenario = &read_scenarios(&data("womd/real6/scenarios.tfrecord")).unwrap()[0];
+    let chunking = PolylineChunking::default();
+    let track = scenario.tracks_to_predict[0].track_index() as usize;
+    let refused = |edit: &dyn Fn(&mut amp_womd::pb::Scenario)| {
+        let mut edited = scenario.clone();
+        edit(&mut edited);
+        scenario_to_scene(&edited, &chunking)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    };
+    let error = refused(&|s| s.tracks[track].states[7].center_x = Some(f64::NAN)).unwrap_err();
+    assert!(
+        error.contains(&format!(
+            "tracks[{track}].states[7].center_x is not a finite number"
+        )),
+        "{error}"
+    );
+    let error =
+        refused(&|s| s.tracks[track].states[10].velocity_y = Some(f32::INFINITY)).unwrap_err();
+    assert!(
+        error.contains(&format!("tracks[{track}].states[10].velocity_y")),
+        "{error}"
+    );
+    let error = refused(&|s| s.tracks[track].states[3].length = Some(f32::NAN)).unwrap_err();
+    assert!(
+        error.contains(&format!("tracks[{track}].states[3].length")),
+        "{error}"
+    );
+    refused(&|s| {
+        let state = &mut s.tracks[track].states[7];
+        state.valid = Some(false);
+        state.center_x = Some(f64::NAN);
+    })
+    .unwrap();
+    let lane = scenario
+        .map_features
+        .iter()
+        .position(
+            |f| matches!(&f.feature_data, Some(FeatureData::Lane(l)) if l.polyline.len() >= 2),
+        )
+        .unwrap();
+    let error = refused(&|s| {
+        if let Some(FeatureData::Lane(l)) = &mut s.map_features[lane].feature_data {
+            l.polyline[1].y = Some(f64::NAN);
+        }
+    })
+    .unwrap_err();
+    let id = scenario.map_features[lane].id();
+    assert!(
+        error.contains(&format!(
+            "map feature {id} has a point that is not a finite number"
+        )),
+        "{error}"
+    );
+}
+
 fn has_geometry(feature: &amp_womd::pb::MapFeature) -> bool {
     use amp_womd::pb::map_feature::FeatureData;
     match &feature.feature_data {
