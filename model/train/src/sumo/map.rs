@@ -4,6 +4,13 @@
 //! road, a double yellow line where a road has a reverse direction, road edges at the kerb and
 //! where there is no reverse direction, crosswalks as polygons. Everything is resampled every
 //! 0.5 m, WOMD's spacing, so a map token covers the same length of road as on real data.
+//!
+//! Known gap: a reverse direction is recognised only as an edge between the same two junctions
+//! the other way round, and netgenerate's `--turn-lanes` splits the two directions of most
+//! two-way roads at different nodes, so most road centres get a kerb instead of the double
+//! yellow line (in `amp-model sumo-city --seed 2026`, 6 of 152 driving edges match, while 77
+//! have an opposite lane alongside). Mending it changes every generated scene, so it waits for
+//! a model retrained on the mended data.
 
 use super::net::{EdgeKind, LaneUse, Network, offset_polyline, resample};
 use amp_womd::pb;
