@@ -9,7 +9,7 @@ use amp_test_kit::server as kit;
 
 use std::{path::PathBuf, process::Command};
 
-use amp_train::sumo::{SumoOptions, scenes::Cutting, write_city};
+use amp_train::sumo::{SumoOptions, map::CentreLines, scenes::Cutting, write_city};
 use serde_json::Value;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -21,6 +21,7 @@ async fn the_simulator_example_predicts_and_scores_a_sumo_city_online() {
         duration: 60.0,
         demand_per_minute: (90.0, 45.0),
         varied: false,
+        centre_lines: CentreLines::default(),
         cutting: Cutting::default(),
         bin_dir: None,
     };

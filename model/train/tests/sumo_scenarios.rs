@@ -6,7 +6,8 @@
 
 use amp_scene::{MAX_FOCAL_AGENTS, PolylineChunking};
 use amp_train::sumo::{
-    SumoOptions, layout, network_seed, pairs, scenes::Cutting, simulate_network,
+    SumoOptions, layout, map::CentreLines, network_seed, pairs, scenes::Cutting, simulate_network,
+    write_city,
 };
 use amp_womd::{
     metrics::{MetricsConfig, trajectory_label},
@@ -20,6 +21,7 @@ fn options(split: &str) -> SumoOptions {
         duration: 70.0,
         demand_per_minute: (90.0, 45.0),
         varied: false,
+        centre_lines: CentreLines::default(),
         cutting: Cutting {
             stride_steps: 100,
             ..Cutting::default()
@@ -146,5 +148,52 @@ fn varied_grid_and_spider_cities_simulate_into_scenes() {
             let scene = scenario_to_scene(scenario, &PolylineChunking::default()).unwrap();
             assert!(!scene.focal.is_empty());
         }
+    }
+}
+
+/// netgenerate's turn lanes split most two-way roads' directions at different nodes: found by
+/// their junctions, few road centres become double yellow lines (the rest are written as
+/// kerbs); found alongside, most do, and nothing else about the map changes.
+#[test]
+fn centre_lines_found_alongside_cover_the_two_way_roads_junctions_miss() {
+    let types = |centre_lines: CentreLines| {
+        let dir = tempfile::tempdir().unwrap();
+        let options = SumoOptions {
+            centre_lines,
+            ..options("city")
+        };
+        write_city(&options, 0, dir.path()).unwrap();
+        let map: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("map.json")).unwrap())
+                .unwrap();
+        let mut counts = std::collections::BTreeMap::<String, usize>::new();
+        for polyline in map["polylines"].as_array().unwrap() {
+            *counts
+                .entry(polyline["type"].as_str().unwrap().to_owned())
+                .or_default() += 1;
+        }
+        counts
+    };
+    let (by_junctions, alongside) = (
+        types(CentreLines::ByJunctions),
+        types(CentreLines::Alongside),
+    );
+    let yellow = |c: &std::collections::BTreeMap<String, usize>| {
+        c.get("POLYLINE_TYPE_ROAD_LINE_SOLID_DOUBLE_YELLOW")
+            .copied()
+            .unwrap_or(0)
+    };
+    let kerbs =
+        |c: &std::collections::BTreeMap<String, usize>| c["POLYLINE_TYPE_ROAD_EDGE_BOUNDARY"];
+    assert!(
+        yellow(&alongside) > 3 * yellow(&by_junctions) + 10,
+        "{by_junctions:?} {alongside:?}"
+    );
+    assert!(kerbs(&alongside) < kerbs(&by_junctions));
+    for kind in [
+        "POLYLINE_TYPE_LANE_SURFACE_STREET",
+        "POLYLINE_TYPE_CROSSWALK",
+    ] {
+        assert_eq!(alongside[kind], by_junctions[kind], "{kind}");
     }
 }

@@ -5,18 +5,35 @@
 //! where there is no reverse direction, crosswalks as polygons. Everything is resampled every
 //! 0.5 m, WOMD's spacing, so a map token covers the same length of road as on real data.
 //!
-//! Known gap: a reverse direction is recognised only as an edge between the same two junctions
-//! the other way round, and netgenerate's `--turn-lanes` splits the two directions of most
-//! two-way roads at different nodes, so most road centres get a kerb instead of the double
-//! yellow line (in `amp-model sumo-city --seed 2026`, 6 of 152 driving edges match, while 77
-//! have an opposite lane alongside). Mending it changes every generated scene, so it waits for
-//! a model retrained on the mended data.
-
+//! Where a road has a reverse direction is found one of two ways ([`CentreLines`]). By
+//! junctions, the rule the shipped model's data was made with, a reverse direction is an edge
+//! between the same two junctions the other way round; netgenerate's `--turn-lanes` splits the
+//! two directions of most two-way roads at different nodes, so most road centres get a kerb
+//! instead of the double yellow line (in `amp-model sumo-city --seed 2026`, 6 of 152 driving
+//! edges match, while 77 have an opposite lane alongside). Alongside, a reverse direction is a
+//! driving lane of another road whose left boundary runs along this one's the other way.
 use super::net::{EdgeKind, LaneUse, Network, offset_polyline, resample};
 use amp_womd::pb;
 
 /// WOMD samples map polylines every half metre.
 const SPACING: f64 = 0.5;
+
+/// How a road's reverse direction is recognised, which decides whether its left boundary is a
+/// centre line or a kerb.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CentreLines {
+    /// An edge between the same two junctions the other way round (misses most two-way roads:
+    /// turn lanes split their directions at different nodes).
+    #[default]
+    ByJunctions,
+    /// Another road's leftmost driving lane whose left boundary runs within
+    /// [`ALONGSIDE_METRES`] of this one's, the other way.
+    Alongside,
+}
+
+/// How far apart two left boundaries may be to make one road's two directions: SUMO lays the
+/// two directions' lanes side by side, so their boundaries coincide up to rounding.
+pub const ALONGSIDE_METRES: f64 = 0.5;
 
 /// What a map element is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -45,7 +62,7 @@ pub struct MapElement {
 }
 
 /// Every map element of a network.
-pub fn map_elements(network: &Network) -> Vec<MapElement> {
+pub fn map_elements(network: &Network, centre_lines: CentreLines) -> Vec<MapElement> {
     let mut out = Vec::new();
     let pairs: std::collections::HashSet<(&str, &str)> = network
         .edges
@@ -53,6 +70,24 @@ pub fn map_elements(network: &Network) -> Vec<MapElement> {
         .filter(|e| e.kind == EdgeKind::Normal)
         .map(|e| (e.from.as_str(), e.to.as_str()))
         .collect();
+    let left_boundaries: Vec<(&str, Vec<[f64; 2]>)> = network
+        .edges
+        .iter()
+        .filter(|e| e.kind == EdgeKind::Normal)
+        .filter_map(|e| {
+            let left = e.driving_lanes().last()?;
+            Some((
+                e.id.as_str(),
+                offset_polyline(&left.shape, left.width / 2.0),
+            ))
+        })
+        .collect();
+    let has_reverse = |edge: &super::net::Edge, outer: &[[f64; 2]]| match centre_lines {
+        CentreLines::ByJunctions => pairs.contains(&(edge.to.as_str(), edge.from.as_str())),
+        CentreLines::Alongside => left_boundaries
+            .iter()
+            .any(|(id, other)| *id != edge.id && runs_against(outer, other)),
+    };
     let mut push = |kind, points: Vec<[f64; 2]>| {
         if points.len() >= 2 {
             out.push(MapElement { kind, points });
@@ -89,7 +124,7 @@ pub fn map_elements(network: &Network) -> Vec<MapElement> {
                     let kerb = offset_polyline(&right.shape, -right.width / 2.0);
                     push(ElementKind::RoadEdge, resample(&kerb, SPACING));
                     let outer = offset_polyline(&left.shape, left.width / 2.0);
-                    let kind = if pairs.contains(&(edge.to.as_str(), edge.from.as_str())) {
+                    let kind = if has_reverse(edge, &outer) {
                         ElementKind::CentreLine
                     } else {
                         ElementKind::RoadEdge
@@ -100,6 +135,45 @@ pub fn map_elements(network: &Network) -> Vec<MapElement> {
         }
     }
     out
+}
+
+/// Whether the middle of polyline `a` lies within [`ALONGSIDE_METRES`] of a segment of `b` that
+/// points the other way (more than 150 degrees from `a`'s direction there).
+fn runs_against(a: &[[f64; 2]], b: &[[f64; 2]]) -> bool {
+    let Some((middle, direction)) = middle_and_direction(a) else {
+        return false;
+    };
+    b.windows(2).any(|w| {
+        let (dx, dy) = (w[1][0] - w[0][0], w[1][1] - w[0][1]);
+        let length = dx.hypot(dy);
+        if length == 0.0 {
+            return false;
+        }
+        let cos = (dx * direction[0] + dy * direction[1]) / length;
+        let t = (((middle[0] - w[0][0]) * dx + (middle[1] - w[0][1]) * dy) / (length * length))
+            .clamp(0.0, 1.0);
+        let distance = (middle[0] - w[0][0] - t * dx).hypot(middle[1] - w[0][1] - t * dy);
+        cos < -(150f64.to_radians().cos().abs()) && distance <= ALONGSIDE_METRES
+    })
+}
+
+/// The point halfway along a polyline and the unit direction of the segment it lies on.
+fn middle_and_direction(points: &[[f64; 2]]) -> Option<([f64; 2], [f64; 2])> {
+    let half = super::net::polyline_length(points) / 2.0;
+    let mut walked = 0.0;
+    for w in points.windows(2) {
+        let (dx, dy) = (w[1][0] - w[0][0], w[1][1] - w[0][1]);
+        let length = dx.hypot(dy);
+        if length > 0.0 && walked + length >= half {
+            let t = (half - walked) / length;
+            return Some((
+                [w[0][0] + t * dx, w[0][1] + t * dy],
+                [dx / length, dy / length],
+            ));
+        }
+        walked += length;
+    }
+    None
 }
 
 /// The elements within `radius` of `centre` as WOMD map features: polylines cut to their runs
@@ -176,5 +250,90 @@ fn feature(kind: ElementKind, points: &[[f64; 2]]) -> pb::MapFeature {
     pb::MapFeature {
         id: None,
         feature_data: Some(data),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sumo::net::{Edge, Lane, LaneUse};
+
+    fn edge(id: &str, from: &str, to: &str, centre: &[[f64; 2]]) -> Edge {
+        Edge {
+            id: id.to_owned(),
+            from: from.to_owned(),
+            to: to.to_owned(),
+            kind: EdgeKind::Normal,
+            lanes: vec![Lane {
+                shape: centre.to_vec(),
+                width: 3.2,
+                usage: LaneUse::Vehicles,
+            }],
+        }
+    }
+
+    fn count(elements: &[MapElement], kind: ElementKind) -> usize {
+        elements.iter().filter(|e| e.kind == kind).count()
+    }
+
+    /// A two-way road whose directions are split at different nodes (as `--turn-lanes` splits
+    /// them), a one-way road and a divided road with 10 m between its directions.
+    fn network() -> Network {
+        Network {
+            edges: vec![
+                edge("e1", "a", "m1", &[[0.0, -1.6], [60.0, -1.6]]),
+                edge("e2", "m1", "b", &[[60.0, -1.6], [100.0, -1.6]]),
+                edge("w1", "b", "m2", &[[100.0, 1.6], [40.0, 1.6]]),
+                edge("w2", "m2", "a", &[[40.0, 1.6], [0.0, 1.6]]),
+                edge("one-way", "c", "d", &[[0.0, 50.0], [100.0, 50.0]]),
+                edge("north", "e", "f", &[[0.0, 95.0], [100.0, 95.0]]),
+                edge("south", "f", "e", &[[100.0, 105.0], [0.0, 105.0]]),
+            ],
+        }
+    }
+
+    #[test]
+    fn split_two_way_roads_get_centre_lines_only_when_found_alongside() {
+        // By junctions the split road gets kerbs in its middle, and the divided road, whose
+        // two edges join the same junctions, centre lines 10 m apart.
+        let by_junctions = map_elements(&network(), CentreLines::ByJunctions);
+        let centres = |elements: &[MapElement]| -> Vec<f64> {
+            elements
+                .iter()
+                .filter(|e| e.kind == ElementKind::CentreLine)
+                .map(|e| e.points[0][1])
+                .collect()
+        };
+        let found = centres(&by_junctions);
+        assert!(
+            found.len() == 2 && (found[0] - 96.6).abs() < 1e-9 && (found[1] - 103.4).abs() < 1e-9,
+            "{found:?}"
+        );
+        assert_eq!(count(&by_junctions, ElementKind::RoadEdge), 12);
+        let alongside = map_elements(&network(), CentreLines::Alongside);
+        assert_eq!(centres(&alongside).len(), 4);
+        assert!(centres(&alongside).iter().all(|y| y.abs() < 1e-9));
+        assert_eq!(count(&alongside, ElementKind::RoadEdge), 10);
+        assert_eq!(
+            count(&alongside, ElementKind::Lane),
+            count(&by_junctions, ElementKind::Lane)
+        );
+    }
+
+    #[test]
+    fn an_unsplit_two_way_road_gets_its_centre_line_under_both_rules() {
+        let mut network = network();
+        network
+            .edges
+            .push(edge("back", "d", "c", &[[100.0, 53.2], [0.0, 53.2]]));
+        for rule in [CentreLines::ByJunctions, CentreLines::Alongside] {
+            let elements = map_elements(&network, rule);
+            let centres = elements
+                .iter()
+                .filter(|e| e.kind == ElementKind::CentreLine)
+                .filter(|e| e.points.iter().all(|p| (p[1] - 51.6).abs() < 1e-9))
+                .count();
+            assert_eq!(centres, 2, "{rule:?}");
+        }
     }
 }

@@ -72,6 +72,8 @@ pub struct SumoOptions {
     /// level ([`layout::plan`]) instead of being a random layout at 50 km/h under
     /// `demand_per_minute`.
     pub varied: bool,
+    /// How a road's reverse direction is found (centre line or kerb on its left).
+    pub centre_lines: map::CentreLines,
     /// Scene cutting.
     pub cutting: Cutting,
     /// Where the SUMO binaries are (`None`: `$SUMO_HOME/bin`, else the `PATH`).
@@ -165,7 +167,11 @@ fn seed_arg(network_seed: u64) -> String {
 /// the network seed.
 pub fn write_city(options: &SumoOptions, index: usize, dir: &Path) -> Result<u64, SumoError> {
     let city = build_city(options, index, dir)?;
-    let features = map::crop(&map::map_elements(&city.network), [0.0, 0.0], f64::INFINITY);
+    let features = map::crop(
+        &map::map_elements(&city.network, options.centre_lines),
+        [0.0, 0.0],
+        f64::INFINITY,
+    );
     let map = map_from_features(&features, &PolylineChunking::default()).to_proto();
     let path = dir.join("map.json");
     let json = serde_json::to_string(&map).map_err(|e| SumoError::Io {
@@ -226,7 +232,7 @@ pub fn simulate_network(options: &SumoOptions, index: usize) -> Result<NetworkSc
         STEP_SECONDS,
         &mut timelines,
     )?;
-    let elements = map::map_elements(&network);
+    let elements = map::map_elements(&network, options.centre_lines);
     let steps = (options.duration / STEP_SECONDS).round() as usize;
     let prefix = format!("sumo-{}-{index:03}", options.split);
     let scenarios = scenes::cut_scenes(

@@ -10,7 +10,8 @@ use std::{
 };
 
 use amp_train::sumo::{
-    NetworkScenes, SumoOptions, pairs, scenes::Cutting, simulate_network, write_city,
+    NetworkScenes, SumoOptions, map::CentreLines, pairs, scenes::Cutting, simulate_network,
+    write_city,
 };
 use amp_womd::{
     metrics::{MetricsConfig, trajectory_label},
@@ -67,9 +68,23 @@ struct Traffic {
     /// 50 km/h with the traffic given.
     #[arg(long)]
     varied: bool,
+    /// How a road's reverse direction is found, which makes its left boundary a double yellow
+    /// centre line or a kerb: `by-junctions` (an edge between the same junctions the other way
+    /// round; the shipped model's data, which misses most two-way roads because turn lanes
+    /// split their directions at different nodes) or `alongside` (a lane of another road
+    /// running the other way along it).
+    #[arg(long, value_enum, default_value_t = CentreLinesArg::ByJunctions)]
+    centre_lines: CentreLinesArg,
     /// Directory of the SUMO binaries (default: `$SUMO_HOME/bin`, else the `PATH`).
     #[arg(long, env = "AMP_SUMO_BIN")]
     sumo_bin: Option<PathBuf>,
+}
+
+/// `--centre-lines` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum CentreLinesArg {
+    ByJunctions,
+    Alongside,
 }
 
 impl Traffic {
@@ -80,6 +95,10 @@ impl Traffic {
             duration: self.duration,
             demand_per_minute: (self.vehicles_per_minute, self.persons_per_minute),
             varied: self.varied,
+            centre_lines: match self.centre_lines {
+                CentreLinesArg::ByJunctions => CentreLines::ByJunctions,
+                CentreLinesArg::Alongside => CentreLines::Alongside,
+            },
             cutting,
             bin_dir: self.sumo_bin.clone(),
         }
@@ -149,6 +168,10 @@ struct Manifest {
     vehicles_per_minute: f64,
     persons_per_minute: f64,
     varied: bool,
+    /// Written only for `--centre-lines alongside`, so that manifests of the default rule stay
+    /// as they were.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    centre_lines: Option<&'static str>,
     networks: Vec<NetworkEntry>,
     splits: BTreeMap<String, SplitSummary>,
     /// Per scenario: the label of each track to predict, by track id.
@@ -172,6 +195,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         vehicles_per_minute: args.traffic.vehicles_per_minute,
         persons_per_minute: args.traffic.persons_per_minute,
         varied: args.traffic.varied,
+        centre_lines: (args.traffic.centre_lines == CentreLinesArg::Alongside)
+            .then_some("alongside"),
         networks: Vec::new(),
         splits: BTreeMap::new(),
         labels: BTreeMap::new(),
