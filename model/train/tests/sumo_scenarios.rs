@@ -190,10 +190,22 @@ fn centre_lines_found_alongside_cover_the_two_way_roads_junctions_miss() {
         "{by_junctions:?} {alongside:?}"
     );
     assert!(kerbs(&alongside) < kerbs(&by_junctions));
+    // Each road's left boundary is one or the other; nothing else moves.
+    assert_eq!(
+        yellow(&alongside) + kerbs(&alongside),
+        yellow(&by_junctions) + kerbs(&by_junctions)
+    );
+    let others = |c: &std::collections::BTreeMap<String, usize>| {
+        let mut c = c.clone();
+        c.remove("POLYLINE_TYPE_ROAD_LINE_SOLID_DOUBLE_YELLOW");
+        c.remove("POLYLINE_TYPE_ROAD_EDGE_BOUNDARY");
+        c
+    };
+    assert_eq!(others(&alongside), others(&by_junctions));
     for kind in [
         "POLYLINE_TYPE_LANE_SURFACE_STREET",
         "POLYLINE_TYPE_CROSSWALK",
     ] {
-        assert_eq!(alongside[kind], by_junctions[kind], "{kind}");
+        assert!(others(&alongside).contains_key(kind), "{kind}");
     }
 }

@@ -11,7 +11,9 @@
 //! two directions of most two-way roads at different nodes, so most road centres get a kerb
 //! instead of the double yellow line (in `amp-model sumo-city --seed 2026`, 6 of 152 driving
 //! edges match, while 77 have an opposite lane alongside). Alongside, a reverse direction is a
-//! driving lane of another road whose left boundary runs along this one's the other way.
+//! driving lane of another road whose left boundary passes within [`ALONGSIDE_METRES`] of the
+//! middle of this one's, pointing the other way.
+
 use super::net::{EdgeKind, LaneUse, Network, offset_polyline, resample};
 use amp_womd::pb;
 
@@ -26,8 +28,8 @@ pub enum CentreLines {
     /// turn lanes split their directions at different nodes).
     #[default]
     ByJunctions,
-    /// Another road's leftmost driving lane whose left boundary runs within
-    /// [`ALONGSIDE_METRES`] of this one's, the other way.
+    /// Another road's leftmost driving lane whose left boundary passes within
+    /// [`ALONGSIDE_METRES`] of the middle of this one's, pointing the other way.
     Alongside,
 }
 
@@ -84,9 +86,11 @@ pub fn map_elements(network: &Network, centre_lines: CentreLines) -> Vec<MapElem
         .collect();
     let has_reverse = |edge: &super::net::Edge, outer: &[[f64; 2]]| match centre_lines {
         CentreLines::ByJunctions => pairs.contains(&(edge.to.as_str(), edge.from.as_str())),
-        CentreLines::Alongside => left_boundaries
-            .iter()
-            .any(|(id, other)| *id != edge.id && runs_against(outer, other)),
+        CentreLines::Alongside => middle_and_direction(outer).is_some_and(|middle| {
+            left_boundaries
+                .iter()
+                .any(|(id, other)| *id != edge.id && runs_against(middle, other))
+        }),
     };
     let mut push = |kind, points: Vec<[f64; 2]>| {
         if points.len() >= 2 {
@@ -137,12 +141,10 @@ pub fn map_elements(network: &Network, centre_lines: CentreLines) -> Vec<MapElem
     out
 }
 
-/// Whether the middle of polyline `a` lies within [`ALONGSIDE_METRES`] of a segment of `b` that
-/// points the other way (more than 150 degrees from `a`'s direction there).
-fn runs_against(a: &[[f64; 2]], b: &[[f64; 2]]) -> bool {
-    let Some((middle, direction)) = middle_and_direction(a) else {
-        return false;
-    };
+/// Whether a point of a polyline, with the polyline's direction there (from
+/// [`middle_and_direction`]), lies within [`ALONGSIDE_METRES`] of a segment of `b` that points
+/// the other way (more than 150 degrees from that direction).
+fn runs_against((middle, direction): ([f64; 2], [f64; 2]), b: &[[f64; 2]]) -> bool {
     b.windows(2).any(|w| {
         let (dx, dy) = (w[1][0] - w[0][0], w[1][1] - w[0][1]);
         let length = dx.hypot(dy);
@@ -153,7 +155,7 @@ fn runs_against(a: &[[f64; 2]], b: &[[f64; 2]]) -> bool {
         let t = (((middle[0] - w[0][0]) * dx + (middle[1] - w[0][1]) * dy) / (length * length))
             .clamp(0.0, 1.0);
         let distance = (middle[0] - w[0][0] - t * dx).hypot(middle[1] - w[0][1] - t * dy);
-        cos < -(150f64.to_radians().cos().abs()) && distance <= ALONGSIDE_METRES
+        cos < 150f64.to_radians().cos() && distance <= ALONGSIDE_METRES
     })
 }
 
@@ -277,7 +279,8 @@ mod tests {
     }
 
     /// A two-way road whose directions are split at different nodes (as `--turn-lanes` splits
-    /// them), a one-way road and a divided road with 10 m between its directions.
+    /// them), a one-way road and a divided road with 10 m between its lane centres (6.8 m
+    /// between its left boundaries).
     fn network() -> Network {
         Network {
             edges: vec![
@@ -295,7 +298,7 @@ mod tests {
     #[test]
     fn split_two_way_roads_get_centre_lines_only_when_found_alongside() {
         // By junctions the split road gets kerbs in its middle, and the divided road, whose
-        // two edges join the same junctions, centre lines 10 m apart.
+        // two edges join the same junctions, centre lines 6.8 m apart.
         let by_junctions = map_elements(&network(), CentreLines::ByJunctions);
         let centres = |elements: &[MapElement]| -> Vec<f64> {
             elements
@@ -335,5 +338,33 @@ mod tests {
                 .count();
             assert_eq!(centres, 2, "{rule:?}");
         }
+    }
+
+    #[test]
+    fn alongside_needs_the_other_way_and_at_most_half_a_metre() {
+        // An eastbound road's left boundary is y = 0; a westbound one's is its centre less 1.6.
+        for (gap, centres) in [(0.4, 2), (1.0, 0)] {
+            let network = Network {
+                edges: vec![
+                    edge("east", "a", "b", &[[0.0, -1.6], [100.0, -1.6]]),
+                    edge("west", "c", "d", &[[100.0, 1.6 + gap], [0.0, 1.6 + gap]]),
+                ],
+            };
+            let elements = map_elements(&network, CentreLines::Alongside);
+            assert_eq!(
+                count(&elements, ElementKind::CentreLine),
+                centres,
+                "{gap} m"
+            );
+        }
+        let same_way = Network {
+            edges: vec![
+                edge("east", "a", "b", &[[0.0, -1.6], [100.0, -1.6]]),
+                edge("east-again", "c", "d", &[[0.0, -1.6], [100.0, -1.6]]),
+            ],
+        };
+        let elements = map_elements(&same_way, CentreLines::Alongside);
+        assert_eq!(count(&elements, ElementKind::CentreLine), 0);
+        assert_eq!(count(&elements, ElementKind::RoadEdge), 4);
     }
 }
