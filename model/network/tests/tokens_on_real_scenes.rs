@@ -249,6 +249,8 @@ fn states_missing_between_observed_ones_are_bridged_and_earlier_ones_stay_missin
                 );
             }
         }
+        // States missing before the first observed one are not made up: no extrapolation
+        // backwards (the bridge itself is checked above).
         let late = SceneTokens::new(&without_states(&walking, 0..6), map, &config);
         for history in &late.focal_history {
             assert!(

@@ -74,17 +74,14 @@ pub fn scenario_to_scene(
 
     let mut agents = Vec::new();
     let mut agent_of_track = HashMap::new();
+    let first = current + 1 - HISTORY_STEPS;
     for (index, track) in scenario.tracks.iter().enumerate() {
-        let window = track
-            .states
-            .get(current + 1 - HISTORY_STEPS..=current)
-            .ok_or_else(|| {
-                fail(format!(
-                    "tracks[{index}] has {} states, current_time_index is {current}",
-                    track.states.len()
-                ))
-            })?;
-        let first = current + 1 - HISTORY_STEPS;
+        let window = track.states.get(first..=current).ok_or_else(|| {
+            fail(format!(
+                "tracks[{index}] has {} states, current_time_index is {current}",
+                track.states.len()
+            ))
+        })?;
         if let Some(agent) = track_to_agent(track, window).map_err(|(step, field)| {
             fail(format!(
                 "tracks[{index}].states[{}].{field} is not a finite number",
@@ -139,7 +136,20 @@ fn track_to_agent(
     track: &pb::Track,
     window: &[pb::ObjectState],
 ) -> Result<Option<Agent>, (usize, &'static str)> {
-    for (step, state) in window.iter().enumerate().filter(|(_, s)| s.valid()) {
+    let Some(latest) = window.iter().rev().find(|s| s.valid()) else {
+        return Ok(None);
+    };
+    let kind = match track.object_type() {
+        pb::track::ObjectType::TypeVehicle => AgentType::Vehicle,
+        pb::track::ObjectType::TypePedestrian => AgentType::Pedestrian,
+        pb::track::ObjectType::TypeCyclist => AgentType::Cyclist,
+        pb::track::ObjectType::TypeOther | pb::track::ObjectType::TypeUnset => AgentType::Other,
+    };
+    let mut history = [AgentState::default(); HISTORY_STEPS];
+    for (step, (state, out)) in window.iter().zip(&mut history).enumerate() {
+        if !state.valid() {
+            continue;
+        }
         let fields = [
             ("center_x", state.center_x()),
             ("center_y", state.center_y()),
@@ -152,28 +162,14 @@ fn track_to_agent(
         if let Some((field, _)) = fields.iter().find(|(_, v)| !v.is_finite()) {
             return Err((step, field));
         }
-    }
-    let Some(latest) = window.iter().rev().find(|s| s.valid()) else {
-        return Ok(None);
-    };
-    let kind = match track.object_type() {
-        pb::track::ObjectType::TypeVehicle => AgentType::Vehicle,
-        pb::track::ObjectType::TypePedestrian => AgentType::Pedestrian,
-        pb::track::ObjectType::TypeCyclist => AgentType::Cyclist,
-        pb::track::ObjectType::TypeOther | pb::track::ObjectType::TypeUnset => AgentType::Other,
-    };
-    let mut history = [AgentState::default(); HISTORY_STEPS];
-    for (state, out) in window.iter().zip(history.iter_mut()) {
-        if state.valid() {
-            *out = AgentState {
-                x: state.center_x(),
-                y: state.center_y(),
-                heading: wrap_angle(state.heading()),
-                vx: state.velocity_x(),
-                vy: state.velocity_y(),
-                valid: true,
-            };
-        }
+        *out = AgentState {
+            x: state.center_x(),
+            y: state.center_y(),
+            heading: wrap_angle(state.heading()),
+            vx: state.velocity_x(),
+            vy: state.velocity_y(),
+            valid: true,
+        };
     }
     Ok(Some(Agent {
         id: track.id(),

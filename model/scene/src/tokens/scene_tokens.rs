@@ -262,8 +262,9 @@ fn context_agents(scene: &Scene, focal: &[Pose], config: &AmpConfig) -> Vec<Agen
     ranked.into_iter().flat_map(|(_, tokens)| tokens).collect()
 }
 
-/// The observed tokens of an agent: the last `history_tokens x steps_per_token` states, their
-/// gaps bridged, cut into intervals, oldest first.
+/// The observed tokens of an agent: the last `history_tokens x steps_per_token` states, cut
+/// into intervals, oldest first. Gaps are bridged over the whole history first, so an observed
+/// state older than the tokens can bound a bridged one inside them.
 fn observed_tokens(agent: &Agent, index: usize, config: &AmpConfig) -> Vec<Option<AgentToken>> {
     let first = HISTORY_STEPS - config.history_tokens * config.steps_per_token;
     let history = bridge_gaps(&agent.history);

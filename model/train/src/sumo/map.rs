@@ -21,8 +21,9 @@ use amp_womd::pb;
 const SPACING: f64 = 0.5;
 
 /// How a road's reverse direction is recognised, which decides whether its left boundary is a
-/// centre line or a kerb.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// centre line or a kerb (`amp-model sumo --centre-lines`, named so in its manifest).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum CentreLines {
     /// An edge between the same two junctions the other way round (misses most two-way roads:
     /// turn lanes split their directions at different nodes).
@@ -30,6 +31,7 @@ pub enum CentreLines {
     ByJunctions,
     /// Another road's leftmost driving lane whose left boundary passes within
     /// [`ALONGSIDE_METRES`] of the middle of this one's, pointing the other way.
+    /// A divided road whose two directions lie further apart gets kerbs, as its median has.
     Alongside,
 }
 
@@ -72,24 +74,24 @@ pub fn map_elements(network: &Network, centre_lines: CentreLines) -> Vec<MapElem
         .filter(|e| e.kind == EdgeKind::Normal)
         .map(|e| (e.from.as_str(), e.to.as_str()))
         .collect();
-    let left_boundaries: Vec<(&str, Vec<[f64; 2]>)> = network
+    // Each normal edge's left boundary, indexed like the edges: a centre line or a kerb.
+    let left_boundaries: Vec<Option<Vec<[f64; 2]>>> = network
         .edges
         .iter()
-        .filter(|e| e.kind == EdgeKind::Normal)
-        .filter_map(|e| {
+        .map(|e| {
             let left = e.driving_lanes().last()?;
-            Some((
-                e.id.as_str(),
-                offset_polyline(&left.shape, left.width / 2.0),
-            ))
+            (e.kind == EdgeKind::Normal).then(|| offset_polyline(&left.shape, left.width / 2.0))
         })
         .collect();
-    let has_reverse = |edge: &super::net::Edge, outer: &[[f64; 2]]| match centre_lines {
+    let has_reverse = |i: usize, edge: &super::net::Edge, outer: &[[f64; 2]]| match centre_lines {
         CentreLines::ByJunctions => pairs.contains(&(edge.to.as_str(), edge.from.as_str())),
         CentreLines::Alongside => middle_and_direction(outer).is_some_and(|middle| {
-            left_boundaries
-                .iter()
-                .any(|(id, other)| *id != edge.id && runs_against(middle, other))
+            left_boundaries.iter().enumerate().any(|(j, other)| {
+                j != i
+                    && other
+                        .as_deref()
+                        .is_some_and(|other| runs_against(middle, other))
+            })
         }),
     };
     let mut push = |kind, points: Vec<[f64; 2]>| {
@@ -97,7 +99,7 @@ pub fn map_elements(network: &Network, centre_lines: CentreLines) -> Vec<MapElem
             out.push(MapElement { kind, points });
         }
     };
-    for edge in &network.edges {
+    for (i, edge) in network.edges.iter().enumerate() {
         match edge.kind {
             EdgeKind::Crossing => {
                 for lane in &edge.lanes {
@@ -124,16 +126,15 @@ pub fn map_elements(network: &Network, centre_lines: CentreLines) -> Vec<MapElem
                     let line = offset_polyline(&lane.shape, lane.width / 2.0);
                     push(ElementKind::LaneLine, resample(&line, SPACING));
                 }
-                if let (Some(right), Some(left)) = (lanes.first(), lanes.last()) {
+                if let (Some(right), Some(outer)) = (lanes.first(), &left_boundaries[i]) {
                     let kerb = offset_polyline(&right.shape, -right.width / 2.0);
                     push(ElementKind::RoadEdge, resample(&kerb, SPACING));
-                    let outer = offset_polyline(&left.shape, left.width / 2.0);
-                    let kind = if has_reverse(edge, &outer) {
+                    let kind = if has_reverse(i, edge, outer) {
                         ElementKind::CentreLine
                     } else {
                         ElementKind::RoadEdge
                     };
-                    push(kind, resample(&outer, SPACING));
+                    push(kind, resample(outer, SPACING));
                 }
             }
         }
@@ -366,5 +367,17 @@ mod tests {
         let elements = map_elements(&same_way, CentreLines::Alongside);
         assert_eq!(count(&elements, ElementKind::CentreLine), 0);
         assert_eq!(count(&elements, ElementKind::RoadEdge), 4);
+    }
+
+    #[test]
+    fn the_rules_are_named_as_the_command_line_and_the_manifest_write_them() {
+        use clap::ValueEnum;
+        for (rule, name) in [
+            (CentreLines::ByJunctions, "by-junctions"),
+            (CentreLines::Alongside, "alongside"),
+        ] {
+            assert_eq!(rule.to_possible_value().unwrap().get_name(), name);
+            assert_eq!(serde_json::to_value(rule).unwrap(), name);
+        }
     }
 }

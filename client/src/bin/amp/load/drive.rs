@@ -59,7 +59,8 @@ pub(crate) struct Load {
     faults: Faults,
     requests: Arc<Vec<(EncodedRequest, usize)>>,
     outcomes: Arc<Mutex<Vec<Outcome>>>,
-    sent: Arc<AtomicUsize>,
+    /// Requests claimed: sent, or waiting for their send time.
+    claimed: Arc<AtomicUsize>,
 }
 
 impl Load {
@@ -80,15 +81,17 @@ impl Load {
             faults,
             requests: Arc::new(requests),
             outcomes: Arc::default(),
-            sent: Arc::default(),
+            claimed: Arc::default(),
         }
     }
 
-    /// Claims the next request number, or `None` once `stop` is reached.
-    fn claim(&self, stop: Stop, started: Instant) -> Option<usize> {
-        let n = self.sent.fetch_add(1, Ordering::SeqCst);
-        if stop.reached(started, Instant::now(), n) {
-            self.sent.fetch_sub(1, Ordering::SeqCst);
+    /// Claims the next request number for a request to be sent `at`, or `None` once `stop` is
+    /// reached by then. Claiming before waiting for `at` ends a run with its last answer, not a
+    /// gap or a period after it.
+    fn claim(&self, stop: Stop, started: Instant, at: Instant) -> Option<usize> {
+        let n = self.claimed.fetch_add(1, Ordering::SeqCst);
+        if stop.reached(started, at, n) {
+            self.claimed.fetch_sub(1, Ordering::SeqCst);
             return None;
         }
         Some(n)
@@ -129,11 +132,8 @@ impl Load {
         let mut uniform = Uniform::new(seed);
         let mut tasks = JoinSet::new();
         let mut at = Duration::ZERO;
-        loop {
+        while let Some(n) = self.claim(stop, started, started + at) {
             tokio::time::sleep_until((started + at).into()).await;
-            let Some(n) = self.claim(stop, started) else {
-                break;
-            };
             let load = self.clone();
             tasks.spawn(async move { load.one(n).await });
             at += Duration::from_secs_f64(-(1.0 - uniform.next_f64()).ln() / rate);
@@ -163,19 +163,11 @@ impl Load {
                 if let Some(period) = period {
                     next += period.mul_f64(caller as f64 / callers as f64);
                 }
-                loop {
+                while let Some(n) = load.claim(stop, started, next) {
                     if let Some(period) = period {
-                        // A tick that would fall past the stop is not waited for: the run
-                        // ends with its last answer, not a period later.
-                        if stop.reached(started, next, load.sent.load(Ordering::SeqCst)) {
-                            break;
-                        }
                         tokio::time::sleep_until(next.into()).await;
                         next += period;
                     }
-                    let Some(n) = load.claim(stop, started) else {
-                        break;
-                    };
                     load.one(n).await;
                     // A late answer starts the next tick at once (unpaced: always).
                     next = next.max(Instant::now());
@@ -195,15 +187,15 @@ impl Load {
                 .lock()
                 .unwrap_or_else(std::sync::PoisonError::into_inner),
         );
-        self.sent.store(0, Ordering::SeqCst);
+        self.claimed.store(0, Ordering::SeqCst);
         if std::io::stderr().is_terminal() {
             eprintln!();
         }
         (outcomes, elapsed)
     }
 
-    /// A line on stderr once a second: elapsed, sent, answered, in flight (rewritten in place
-    /// on a terminal, one line every 5 s otherwise).
+    /// A line on stderr once a second: elapsed, requests claimed (sent or due), answered, and
+    /// the difference (rewritten in place on a terminal, one line every 5 s otherwise).
     fn progress(&self, started: Instant) -> tokio::task::JoinHandle<()> {
         let load = self.clone();
         let terminal = std::io::stderr().is_terminal();
@@ -213,12 +205,12 @@ impl Load {
             loop {
                 tick.tick().await;
                 count += 1;
-                let sent = load.sent.load(Ordering::SeqCst);
+                let claimed = load.claimed.load(Ordering::SeqCst);
                 let done = load.done();
                 let line = format!(
-                    "{:6.1} s  sent {sent:5}  answered {done:5}  in flight {:3}",
+                    "{:6.1} s  claimed {claimed:5}  answered {done:5}  unanswered {:3}",
                     started.elapsed().as_secs_f64(),
-                    sent.saturating_sub(done)
+                    claimed.saturating_sub(done)
                 );
                 if terminal {
                     eprint!("\r{line}");

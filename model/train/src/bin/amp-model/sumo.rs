@@ -73,18 +73,11 @@ struct Traffic {
     /// round; the shipped model's data, which misses most two-way roads because turn lanes
     /// split their directions at different nodes) or `alongside` (a lane of another road
     /// running the other way along it).
-    #[arg(long, value_enum, default_value_t = CentreLinesArg::ByJunctions)]
-    centre_lines: CentreLinesArg,
+    #[arg(long, value_enum, default_value_t = CentreLines::ByJunctions)]
+    centre_lines: CentreLines,
     /// Directory of the SUMO binaries (default: `$SUMO_HOME/bin`, else the `PATH`).
     #[arg(long, env = "AMP_SUMO_BIN")]
     sumo_bin: Option<PathBuf>,
-}
-
-/// `--centre-lines` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum CentreLinesArg {
-    ByJunctions,
-    Alongside,
 }
 
 impl Traffic {
@@ -95,10 +88,7 @@ impl Traffic {
             duration: self.duration,
             demand_per_minute: (self.vehicles_per_minute, self.persons_per_minute),
             varied: self.varied,
-            centre_lines: match self.centre_lines {
-                CentreLinesArg::ByJunctions => CentreLines::ByJunctions,
-                CentreLinesArg::Alongside => CentreLines::Alongside,
-            },
+            centre_lines: self.centre_lines,
             cutting,
             bin_dir: self.sumo_bin.clone(),
         }
@@ -171,7 +161,7 @@ struct Manifest {
     /// Written only for `--centre-lines alongside`, so that manifests of the default rule stay
     /// as they were.
     #[serde(skip_serializing_if = "Option::is_none")]
-    centre_lines: Option<&'static str>,
+    centre_lines: Option<CentreLines>,
     networks: Vec<NetworkEntry>,
     splits: BTreeMap<String, SplitSummary>,
     /// Per scenario: the label of each track to predict, by track id.
@@ -195,8 +185,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         vehicles_per_minute: args.traffic.vehicles_per_minute,
         persons_per_minute: args.traffic.persons_per_minute,
         varied: args.traffic.varied,
-        centre_lines: (args.traffic.centre_lines == CentreLinesArg::Alongside)
-            .then_some("alongside"),
+        centre_lines: (args.traffic.centre_lines != CentreLines::ByJunctions)
+            .then_some(args.traffic.centre_lines),
         networks: Vec::new(),
         splits: BTreeMap::new(),
         labels: BTreeMap::new(),
