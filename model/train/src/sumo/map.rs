@@ -83,16 +83,19 @@ pub fn map_elements(network: &Network, centre_lines: CentreLines) -> Vec<MapElem
             (e.kind == EdgeKind::Normal).then(|| offset_polyline(&left.shape, left.width / 2.0))
         })
         .collect();
-    let has_reverse = |i: usize, edge: &super::net::Edge, outer: &[[f64; 2]]| match centre_lines {
-        CentreLines::ByJunctions => pairs.contains(&(edge.to.as_str(), edge.from.as_str())),
-        CentreLines::Alongside => middle_and_direction(outer).is_some_and(|middle| {
-            left_boundaries.iter().enumerate().any(|(j, other)| {
-                j != i
-                    && other
-                        .as_deref()
-                        .is_some_and(|other| runs_against(middle, other))
-            })
-        }),
+    let has_reverse = |i: usize| {
+        let edge = &network.edges[i];
+        match centre_lines {
+            CentreLines::ByJunctions => pairs.contains(&(edge.to.as_str(), edge.from.as_str())),
+            CentreLines::Alongside => left_boundaries[i]
+                .as_deref()
+                .and_then(middle_and_direction)
+                .is_some_and(|middle| {
+                    left_boundaries.iter().enumerate().any(|(j, other)| {
+                        j != i && other.as_deref().is_some_and(|o| runs_against(middle, o))
+                    })
+                }),
+        }
     };
     let mut push = |kind, points: Vec<[f64; 2]>| {
         if points.len() >= 2 {
@@ -129,7 +132,7 @@ pub fn map_elements(network: &Network, centre_lines: CentreLines) -> Vec<MapElem
                 if let (Some(right), Some(outer)) = (lanes.first(), &left_boundaries[i]) {
                     let kerb = offset_polyline(&right.shape, -right.width / 2.0);
                     push(ElementKind::RoadEdge, resample(&kerb, SPACING));
-                    let kind = if has_reverse(i, edge, outer) {
+                    let kind = if has_reverse(i) {
                         ElementKind::CentreLine
                     } else {
                         ElementKind::RoadEdge
