@@ -23,7 +23,7 @@ fn decode(net: &amp_network::AmpNetwork, device: &Device, horizon: usize) -> Vec
     let scene = scenario_to_scene(&scenarios[1], &PolylineChunking::default()).unwrap();
     let tokens = tokens_of(&scene, net.config());
     let engine = Engine::new(net, device.clone());
-    let request = DecodeRequest::new(&tokens, horizon)
+    let request = DecodeRequest::new(net.config(), &tokens, horizon)
         .with_decode_modes(8)
         .with_joint_rollout([0, 1], 4);
     let (mut state, _) = engine.prefill(&[request]).unwrap().remove(0);

@@ -8,7 +8,7 @@
 //! - spatial self-attention among the focal agents at the same step, observed steps only (at
 //!   future steps each agent has many modes, and which mode meets which is undefined), except
 //!   in a joint rollout, whose joint modes define it: there the pair's two tokens of one joint
-//!   mode attend to each other at every step (`engine::DecodeRequest::with_joint_rollout`).
+//!   mode attend to each other at every step (`engine::DecodePlan::with_joint_rollout`).
 
 use burn::{
     nn::{LayerNorm, LayerNormConfig},
@@ -25,7 +25,7 @@ use amp_scene::config::AmpConfig;
 /// Who the queries of one decoder layer call attend to. The lists are the same for every layer
 /// of one forward; the key tables differ per layer.
 #[derive(Clone, Debug)]
-pub struct DecoderNeighbors {
+pub(crate) struct DecoderNeighbors {
     /// Into the context table: nearest map tokens.
     pub map: Neighbors,
     /// Into the context table: nearest non-focal agent tokens.

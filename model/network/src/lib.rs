@@ -10,6 +10,7 @@
 //! - [`flops`]: analytic operation counts of a prediction, for the benchmark.
 
 mod attention;
+mod batch;
 #[cfg(test)]
 mod block_tests;
 mod context_batch;
@@ -26,7 +27,6 @@ pub mod map_cache;
 mod mlp;
 mod model;
 mod neighbors;
-mod observed;
 mod pointnet;
 mod pose_encoding;
 mod queries;

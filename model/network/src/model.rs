@@ -112,7 +112,7 @@ impl AmpNetwork {
 
     /// Encodes the context of several scenes in one batch and hands back each scene's part;
     /// map tokens through `map_cache` when given (inference only).
-    pub fn encode_context(
+    pub(crate) fn encode_context(
         &self,
         scenes: &[&SceneTokens],
         map_cache: Option<&MapTokenCache>,
@@ -124,7 +124,7 @@ impl AmpNetwork {
     /// [`Self::encode_context`], plus the dense future head's output: `[context agent tokens,
     /// future_steps * 2]`, scene-major in each scene's `context_agents` order (`None` when no
     /// scene has a context agent). Training regresses it; inference has no use for it.
-    pub fn encode_context_with_dense(
+    pub(crate) fn encode_context_with_dense(
         &self,
         scenes: &[&SceneTokens],
         map_cache: Option<&MapTokenCache>,
@@ -157,7 +157,7 @@ impl AmpNetwork {
 
     /// Encodes agent tokens (`tokens x steps_per_token x AGENT_FEATURES` states and their mask)
     /// with the PointNet all agents share.
-    pub fn agent_tokens(&self, states: &[f32], mask: &[bool], device: &Device) -> Tensor<2> {
+    pub(crate) fn agent_tokens(&self, states: &[f32], mask: &[bool], device: &Device) -> Tensor<2> {
         let rows = states.len() / AGENT_FEATURES;
         let points = Tensor::<2>::from_data(
             TensorData::new(states.to_vec(), [rows, AGENT_FEATURES]),
@@ -170,7 +170,7 @@ impl AmpNetwork {
     }
 
     /// The queries' neighbour lists as tensors.
-    pub fn neighbors(&self, lists: &QueryLists, device: &Device) -> DecoderNeighbors {
+    pub(crate) fn neighbors(&self, lists: &QueryLists, device: &Device) -> DecoderNeighbors {
         lists.to_device(
             &self.pose,
             self.temporal_embedding.val(),

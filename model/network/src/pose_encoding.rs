@@ -30,7 +30,7 @@ pub(crate) struct PoseEncodingConfig {
 
 /// Fourier features of a relative pose, then an MLP.
 #[derive(Module, Debug)]
-pub struct PoseEncoding {
+pub(crate) struct PoseEncoding {
     mlp: Mlp,
     bands: usize,
     length_scale: f64,
@@ -57,7 +57,7 @@ fn features(bands: usize) -> usize {
 impl PoseEncoding {
     /// # Shapes
     /// - `relative`: `rows x 3` relative poses `(dx, dy, dθ)`, row-major -> `[rows, d_output]`
-    pub fn encode(&self, relative: &[f32], device: &Device) -> Tensor<2> {
+    pub(crate) fn encode(&self, relative: &[f32], device: &Device) -> Tensor<2> {
         let rows = relative.len() / 3;
         let fourier = fourier(&self.poses(relative), self.bands, self.length_scale);
         self.mlp.forward(Tensor::from_data(

@@ -1,7 +1,6 @@
 //! The host-side half of a decoder forward: for every queried focal token, its neighbour lists
 //! in the context and in the temporal and spatial key tables, with the relative poses of every
-//! pair. Training (all tokens at once) and the inference engine (one new token per sequence)
-//! both describe their queries this way and share the decoder code from there on.
+//! pair. [`crate::batch::DecoderBatch`] fills them with the rows it has resolved.
 
 use burn::{prelude::*, tensor::Int};
 
@@ -16,7 +15,7 @@ use amp_scene::{
 
 /// One scene's encoded context, as the decoder reads it.
 #[derive(Clone, Debug)]
-pub struct SceneContext {
+pub(crate) struct SceneContext {
     /// `[map tokens + agent tokens, hidden]`, map tokens first.
     pub features: Tensor<2>,
     /// Pose of each row.
@@ -25,9 +24,9 @@ pub struct SceneContext {
     pub map_rows: usize,
 }
 
-/// A key a query's temporal or spatial attention can see.
+/// A key a query's temporal attention can see, at its row of the key table.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Key {
+pub(crate) struct TableKey {
     /// Row in the key table.
     pub row: usize,
     /// The key token's pose.
@@ -38,7 +37,7 @@ pub struct Key {
 
 /// Every query of one decoder forward.
 #[derive(Clone, Debug, Default)]
-pub struct QueryLists {
+pub(crate) struct QueryLists {
     map: HostNeighbors,
     agents: HostNeighbors,
     temporal: HostNeighbors,
@@ -50,15 +49,8 @@ pub struct QueryLists {
 }
 
 impl QueryLists {
-    /// Empty lists sized by `config`, with room for a whole sequence in the temporal lists.
-    pub fn new(config: &AmpConfig) -> Self {
-        Self::with_temporal_slots(config, config.history_tokens + config.future_tokens)
-    }
-
-    /// Empty lists whose temporal lists hold at most `slots` keys: a decode step needs only as
-    /// many as its longest sequence has tokens so far, and every slot beyond costs work in
-    /// every layer.
-    pub fn with_temporal_slots(config: &AmpConfig, slots: usize) -> Self {
+    /// Empty lists whose temporal lists hold at most `slots` keys.
+    pub(crate) fn with_temporal_slots(config: &AmpConfig, slots: usize) -> Self {
         Self {
             map: HostNeighbors::new(config.decoder_map_neighbors),
             agents: HostNeighbors::new(config.decoder_agent_neighbors),
@@ -70,15 +62,16 @@ impl QueryLists {
 
     /// Appends a query: a token at `pose` with index `token` of a scene whose context sits at
     /// `context_offset` in the batch's context table, attending temporally to `temporal` (its
-    /// own sequence up to itself) and, if observed, spatially to `spatial`.
-    pub fn push(
+    /// own sequence up to itself) and, where it has spatial attention, to the queries
+    /// `spatial` (rows of the query table, with their poses).
+    pub(crate) fn push(
         &mut self,
         pose: Pose,
         token: usize,
         context: &SceneContext,
         context_offset: usize,
-        temporal: &[Key],
-        spatial: Option<&[Key]>,
+        temporal: &[TableKey],
+        spatial: Option<&[(usize, Pose)]>,
     ) {
         let rows = |range: std::ops::Range<usize>| -> Vec<(usize, Pose)> {
             range
@@ -97,25 +90,19 @@ impl QueryLists {
         }
         if let Some(spatial) = spatial {
             self.spatial_rows.push(self.tokens.len());
-            let keys: Vec<(usize, Pose)> = spatial.iter().map(|k| (k.row, k.pose)).collect();
-            self.spatial.push_listed(&pose, &keys);
+            self.spatial.push_listed(&pose, spatial);
         }
         self.tokens.push(token);
     }
 
     /// Queries so far.
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.tokens.len()
-    }
-
-    /// Whether there is no query.
-    pub fn is_empty(&self) -> bool {
-        self.tokens.is_empty()
     }
 
     /// The lists as tensors; `temporal_embedding` is the `[tokens, hidden]` TPE table. The
     /// parts `ablation` switches off are left out.
-    pub fn to_device(
+    pub(crate) fn to_device(
         &self,
         pose: &PoseEncoding,
         temporal_embedding: Tensor<2>,
@@ -152,33 +139,4 @@ impl QueryLists {
             spatial,
         }
     }
-}
-
-/// Where each scene's rows start in a table of several scenes' context rows.
-pub(crate) fn context_offsets(scenes: &[&SceneContext]) -> Vec<usize> {
-    scenes
-        .iter()
-        .scan(0, |total, scene| {
-            let start = *total;
-            *total += scene.poses.len();
-            Some(start)
-        })
-        .collect()
-}
-
-/// Context rows of several scenes as one table, with each scene's row offset.
-pub(crate) fn context_table(
-    scenes: &[&SceneContext],
-    device: &Device,
-    hidden: usize,
-) -> (Tensor<2>, Vec<usize>) {
-    let offsets = context_offsets(scenes);
-    // One zero row at the end keeps the table non-empty: padding slots may point anywhere.
-    let mut parts: Vec<Tensor<2>> = scenes
-        .iter()
-        .filter(|s| !s.poses.is_empty())
-        .map(|s| s.features.clone())
-        .collect();
-    parts.push(Tensor::zeros([1, hidden], device));
-    (Tensor::cat(parts, 0), offsets)
 }

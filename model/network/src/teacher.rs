@@ -5,11 +5,10 @@
 use burn::prelude::*;
 
 use super::{
+    batch::{BatchScene, DecoderBatch, Token, future_token},
     detokenizer::{Anchors, Decoded},
     int_tensor,
     model::AmpNetwork,
-    observed::push_observed,
-    queries::{Key, QueryLists, context_table},
 };
 use amp_scene::tokens::{Pose, SceneTokens};
 
@@ -48,8 +47,8 @@ pub struct TeacherForced {
     pub decoded: Decoded,
     /// `[rows, hidden]` decoder output features.
     pub features: Tensor<2>,
-    /// The context encoder's dense future of every context agent token (see
-    /// [`AmpNetwork::encode_context_with_dense`]).
+    /// The context encoder's dense future of every context agent token, `[context agent
+    /// tokens, future_steps * 2]` (`None` when no scene has one): training regresses it.
     pub dense_future: Option<Tensor<2>>,
 }
 
@@ -61,58 +60,38 @@ impl AmpNetwork {
         modes: &[usize],
         device: &Device,
     ) -> TeacherForced {
-        let config = self.config().clone();
+        let config = self.config();
         let token_list: Vec<&SceneTokens> = scenes.iter().map(|s| s.tokens).collect();
         let (contexts, dense_future) = self.encode_context_with_dense(&token_list, None, device);
-        let (table, offsets) =
-            context_table(&contexts.iter().collect::<Vec<_>>(), device, config.hidden);
-        let mut lists = QueryLists::new(&config);
-        let mut states = Vec::new();
-        let mut mask = Vec::new();
+        let whole_sequence = config.history_tokens + config.future_tokens;
+        let mut batch = DecoderBatch::new(
+            config,
+            whole_sequence,
+            contexts.iter().map(BatchScene::fresh),
+        );
         let mut predicting = Vec::new();
         let mut predicting_rows = Vec::new();
         for (s, scene) in scenes.iter().enumerate() {
-            let first = lists.len();
-            let observed = push_observed(
-                &mut lists,
-                scene.tokens,
-                &contexts[s],
-                offsets[s],
-                first,
-                &config,
-            );
-            states.extend(observed.states.iter().copied());
-            mask.extend(observed.mask.iter().copied());
-            let steps = config.steps_per_token;
+            let observed = batch.observed(s, scene.tokens);
             for (a, focal) in scene.tokens.focal.iter().enumerate() {
                 let mut keys = observed.agent_keys(a);
-                predicting_rows.push(first + (a + 1) * config.history_tokens - 1);
+                predicting_rows.push(observed.last_query(a));
                 predicting.push(PredictingToken {
                     scene: s,
                     agent: a,
                     chunk: 0,
                     pose: focal.current,
                 });
-                let future = &scene.futures[a];
                 for u in 0..config.future_tokens - 1 {
-                    let previous = if u == 0 {
-                        focal.current
-                    } else {
-                        future[u * steps - 1]
-                    };
-                    let chunk = &future[u * steps..(u + 1) * steps];
-                    let (pose, token_states, token_mask) = focal.future_token(previous, chunk);
-                    let row = lists.len();
-                    let t = config.history_tokens + u;
-                    keys.push(Key {
-                        row,
+                    let (pose, states, mask) =
+                        future_token(focal, &scene.futures[a], u, config.steps_per_token);
+                    let token = Token {
                         pose,
-                        token: t,
-                    });
-                    lists.push(pose, t, &contexts[s], offsets[s], &keys, None);
-                    states.extend(token_states);
-                    mask.extend(token_mask);
-                    predicting_rows.push(row);
+                        index: config.history_tokens + u,
+                        states: &states,
+                        mask: &mask,
+                    };
+                    predicting_rows.push(batch.push_next(s, token, &mut keys, None));
                     predicting.push(PredictingToken {
                         scene: s,
                         agent: a,
@@ -122,19 +101,11 @@ impl AmpNetwork {
                 }
             }
         }
-        let x = self.agent_tokens(&states, &mask, device);
-        let neighbors = self.neighbors(&lists, device);
-        let context = self.context_key_values(table);
-        let tables: Vec<_> = context.iter().map(|c| c.tables()).collect();
-        let out = self.decode(x, &tables, &neighbors, None);
-        let rows = int_tensor(&predicting_rows, device);
-        let features = out.features.select(0, rows);
+        let (out, _) = batch.forward_fresh(self, device);
+        let features = out.features.select(0, int_tensor(&predicting_rows, device));
         let types: Vec<usize> = predicting
             .iter()
-            .map(|p| {
-                let kind = scenes[p.scene].tokens.focal[p.agent].kind;
-                Anchors::type_row(kind).unwrap_or(0)
-            })
+            .map(|p| Anchors::type_row(scenes[p.scene].tokens.focal[p.agent].kind).unwrap_or(0))
             .collect();
         let types = int_tensor(&types, device);
         TeacherForced {

@@ -5,7 +5,7 @@
 
 use amp_network::TrainingScene;
 use amp_scene::{
-    Scene, SceneMap,
+    Scene,
     config::{Ablation, AmpConfig},
     tokens::Pose,
 };
@@ -130,7 +130,7 @@ fn without_relative_poses_a_focal_agent_no_longer_sees_where_another_stands() {
     pair.agents = scene.focal_agents().take(2).cloned().collect();
     assert_eq!(pair.agents.len(), 2, "the scene needs two focal agents");
     pair.focal = vec![0, 1];
-    pair.map = SceneMap::Inline(Default::default());
+    pair.map = Default::default();
     let mut moved = pair.clone();
     for state in &mut moved.agents[1].history {
         state.x += 2.0;
@@ -165,7 +165,7 @@ fn without_tpe_only_scenes_with_context_change() {
     let mut bare = scene.clone();
     bare.agents = scene.focal_agents().cloned().collect();
     bare.focal = (0..bare.agents.len()).collect();
-    bare.map = SceneMap::Inline(Default::default());
+    bare.map = Default::default();
     let full = outputs(&AmpConfig::tiny(), &bare);
     let ablated = outputs(&ablated_config, &bare);
     assert!(largest(&full, &ablated, FEATURES, |_, _| true) < 1e-5);

@@ -28,7 +28,8 @@ fn predict_on(engine: &Engine<'_>) -> Vec<Vec<Trajectory>> {
     let scenarios = read_scenarios(&data("womd/real6/scenarios.tfrecord")).unwrap();
     let scene = scenario_to_scene(&scenarios[1], &PolylineChunking::default()).unwrap();
     let tokens = tokens_of(&scene, net.config());
-    let request = DecodeRequest::new(&tokens, net.config().future_tokens).with_decode_modes(16);
+    let request =
+        DecodeRequest::new(net.config(), &tokens, net.config().future_tokens).with_decode_modes(16);
     let (mut state, _) = engine.prefill(&[request]).unwrap().remove(0);
     while !state.is_finished() {
         engine.step(&mut [&mut state]).unwrap();

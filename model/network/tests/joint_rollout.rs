@@ -31,7 +31,8 @@ fn admit(
         .iter()
         .enumerate()
         .map(|(s, t)| {
-            let request = DecodeRequest::new(t, HORIZON).with_decode_modes(modes);
+            let request =
+                DecodeRequest::new(engine.network().config(), t, HORIZON).with_decode_modes(modes);
             match joint {
                 Some((scene, pair, decode)) if scene == s => {
                     request.with_joint_rollout(pair, decode)

@@ -5,7 +5,7 @@
 
 use amp_network::{AmpNetwork, TeacherForced, TrainingScene};
 use amp_scene::{
-    Scene, SceneMap,
+    Scene,
     config::AmpConfig,
     tokens::{Pose, SceneTokens},
 };
@@ -115,7 +115,7 @@ fn decode_to_end(
     let horizon = net.config().future_tokens;
     let admitted: Vec<DecodeRequest<'_>> = tokens
         .iter()
-        .map(|t| DecodeRequest::new(t, horizon))
+        .map(|t| DecodeRequest::new(net.config(), t, horizon))
         .collect();
     let mut states: Vec<SceneState> = engine
         .prefill(&admitted)
@@ -168,7 +168,7 @@ fn the_engine_reproduces_teacher_forcing_on_ground_truth() {
 
     let engine = Engine::new(&net, device.clone());
     let (mut state, _) = engine
-        .prefill(&[DecodeRequest::new(&tokens, config.future_tokens)])
+        .prefill(&[DecodeRequest::new(&config, &tokens, config.future_tokens)])
         .unwrap()
         .remove(0);
     for chunk in 1..config.future_tokens {
@@ -219,8 +219,8 @@ fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
     let engine = Engine::new(&net, device.clone());
     let mut ahead: Vec<SceneState> = engine
         .prefill(&[
-            DecodeRequest::new(&tokens[0], 16),
-            DecodeRequest::new(&tokens[6], 12),
+            DecodeRequest::new(&config, &tokens[0], 16),
+            DecodeRequest::new(&config, &tokens[6], 12),
         ])
         .unwrap()
         .into_iter()
@@ -231,12 +231,12 @@ fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
         engine.step(&mut refs).unwrap();
     }
     let joining: Vec<DecodeRequest<'_>> = vec![
-        DecodeRequest::new(&tokens[2], 5),
-        DecodeRequest::new(&tokens[1], 16),
-        DecodeRequest::new(&tokens[3], 9),
-        DecodeRequest::new(&tokens[4], 16),
-        DecodeRequest::new(&tokens[5], 2),
-        DecodeRequest::new(&tokens[7], 11),
+        DecodeRequest::new(&config, &tokens[2], 5),
+        DecodeRequest::new(&config, &tokens[1], 16),
+        DecodeRequest::new(&config, &tokens[3], 9),
+        DecodeRequest::new(&config, &tokens[4], 16),
+        DecodeRequest::new(&config, &tokens[5], 2),
+        DecodeRequest::new(&config, &tokens[7], 11),
     ];
     let mut states: Vec<SceneState> = engine
         .prefill(&joining)
@@ -268,7 +268,7 @@ fn observed_tokens_are_cached_once_per_agent_not_per_mode() {
     let tokens = tokens_of(scene, &config);
     let engine = Engine::new(&net, device.clone());
     let (mut state, first) = engine
-        .prefill(&[DecodeRequest::new(&tokens, 4)])
+        .prefill(&[DecodeRequest::new(&config, &tokens, 4)])
         .unwrap()
         .remove(0);
     let agents = tokens.focal.len();
@@ -341,9 +341,7 @@ fn predictions_do_not_depend_on_input_order() {
         .iter()
         .map(|id| shuffled.agents.iter().position(|a| a.id == *id).unwrap())
         .collect();
-    if let SceneMap::Inline(map) = &mut shuffled.map {
-        shuffle(&mut map.polylines, 8);
-    }
+    shuffle(&mut shuffled.map.polylines, 8);
     let base = predict(&net, &device, &[&tokens_of(scene, &config)])
         .remove(0)
         .1;
@@ -509,7 +507,7 @@ fn a_scene_with_no_map_and_no_other_agents_still_predicts() {
     let focal: Vec<_> = scene.focal_agents().cloned().collect();
     scene.agents = focal;
     scene.focal = (0..scene.agents.len()).collect();
-    scene.map = SceneMap::Inline(Default::default());
+    scene.map = Default::default();
     let tokens = tokens_of(&scene, &config);
     assert!(tokens.map.is_empty() && tokens.context_agents.is_empty());
     let predictions = predict(&net, &device, &[&tokens]).remove(0).1;
@@ -528,7 +526,7 @@ fn modes_keep_the_first_tokens_scores_to_the_end() {
     let tokens = tokens_of(&real_scenes(2)[1], &config);
     let engine = Engine::new(&net, device.clone());
     let (mut state, first) = engine
-        .prefill(&[DecodeRequest::new(&tokens, config.future_tokens)])
+        .prefill(&[DecodeRequest::new(&config, &tokens, config.future_tokens)])
         .unwrap()
         .remove(0);
     let scores = |step: &amp_network::engine::StepOutput| -> Vec<Vec<f32>> {
@@ -575,7 +573,7 @@ fn decode_alone(
     decode_modes: usize,
 ) -> (SceneState, Vec<amp_network::engine::StepOutput>) {
     let engine = Engine::new(net, device.clone());
-    let request = DecodeRequest::new(tokens, horizon).with_decode_modes(decode_modes);
+    let request = DecodeRequest::new(net.config(), tokens, horizon).with_decode_modes(decode_modes);
     let (mut state, first) = engine.prefill(&[request]).unwrap().remove(0);
     let mut steps = vec![first];
     while !state.is_finished() {

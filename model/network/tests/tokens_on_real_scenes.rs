@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
 use amp_scene::{
-    AgentState, HISTORY_STEPS, Map, PolylineChunking, Scene, SceneMap,
+    AgentState, HISTORY_STEPS, PolylineChunking, Scene,
     config::AmpConfig,
     tokens::{AgentToken, MapToken, Pose, SceneTokens},
 };
@@ -23,13 +23,6 @@ fn real_scenes() -> Vec<Scene> {
     .flat_map(|f| read_scenarios(&data(f)).unwrap())
     .map(|s| scenario_to_scene(&s, &PolylineChunking::default()).unwrap())
     .collect()
-}
-
-fn inline_map(scene: &Scene) -> &Map {
-    match &scene.map {
-        SceneMap::Inline(map) => map,
-        SceneMap::Stored(_) => panic!("inline map expected"),
-    }
 }
 
 fn close(a: &[f32], b: &[f32], tolerance: f32) -> bool {
@@ -56,10 +49,10 @@ fn token_features_and_relative_poses_are_se2_invariant() {
         Pose::new(0.0, 500.0, 3.1),
     ];
     for scene in real_scenes() {
-        let tokens = SceneTokens::new(&scene, inline_map(&scene), &config);
+        let tokens = SceneTokens::new(&scene, &scene.map, &config);
         for motion in motions {
             let moved_scene = transformed(&scene, motion);
-            let moved = SceneTokens::new(&moved_scene, inline_map(&moved_scene), &config);
+            let moved = SceneTokens::new(&moved_scene, &moved_scene.map, &config);
             assert_eq!(moved.map.len(), tokens.map.len(), "{}", scene.id);
             for (i, (a, b)) in tokens.map.iter().zip(&moved.map).enumerate() {
                 assert!(
@@ -110,7 +103,7 @@ fn agent_ids(scene: &Scene, tokens: &[AgentToken]) -> Vec<(i32, usize)> {
 fn tokens_do_not_depend_on_the_order_of_agents_and_polylines() {
     let config = AmpConfig::small();
     for (n, scene) in real_scenes().into_iter().enumerate() {
-        let tokens = SceneTokens::new(&scene, inline_map(&scene), &config);
+        let tokens = SceneTokens::new(&scene, &scene.map, &config);
         let mut shuffled = scene.clone();
         let focal_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
         shuffle(&mut shuffled.agents, n as u64 + 1);
@@ -118,10 +111,8 @@ fn tokens_do_not_depend_on_the_order_of_agents_and_polylines() {
             .iter()
             .map(|id| shuffled.agents.iter().position(|a| a.id == *id).unwrap())
             .collect();
-        if let SceneMap::Inline(map) = &mut shuffled.map {
-            shuffle(&mut map.polylines, n as u64 + 100);
-        }
-        let again = SceneTokens::new(&shuffled, inline_map(&shuffled), &config);
+        shuffle(&mut shuffled.map.polylines, n as u64 + 100);
+        let again = SceneTokens::new(&shuffled, &shuffled.map, &config);
         assert!(
             again.map == tokens.map,
             "{}: map tokens depend on polyline order",
@@ -153,8 +144,8 @@ fn selection_keeps_the_nearest_within_budget() {
         ..AmpConfig::small()
     };
     for scene in real_scenes() {
-        let kept = SceneTokens::new(&scene, inline_map(&scene), &config);
-        let every = SceneTokens::new(&scene, inline_map(&scene), &all);
+        let kept = SceneTokens::new(&scene, &scene.map, &config);
+        let every = SceneTokens::new(&scene, &scene.map, &all);
         assert_eq!(kept.map.len(), 50.min(every.map.len()));
         assert!(
             kept.map == every.map[..kept.map.len()],
@@ -219,7 +210,7 @@ fn states_missing_between_observed_ones_are_bridged_and_earlier_ones_stay_missin
     let config = AmpConfig::small();
     for scene in real_scenes() {
         let walking = walking(&scene);
-        let map = inline_map(&scene);
+        let map = &scene.map;
         let seen = SceneTokens::new(&walking, map, &config);
         let holed = SceneTokens::new(&without_states(&walking, 2..9), map, &config);
         let same = |a: &AgentToken, b: &AgentToken| {

@@ -89,7 +89,7 @@ fn predictions_cover_every_target_score_and_render() {
 #[test]
 fn pruned_one_shot_predictions_are_the_kept_modes_first_long_predictions() {
     use amp_network::engine::{DecodeRequest, Engine};
-    use amp_scene::{PolylineChunking, SceneMap, tokens::SceneTokens};
+    use amp_scene::{PolylineChunking, tokens::SceneTokens};
     let (_seeded, config, network, device, scenarios) = network_and_scenarios(3);
     let scenarios = &scenarios[..1];
     let decoding = Decoding {
@@ -105,12 +105,9 @@ fn pruned_one_shot_predictions_are_the_kept_modes_first_long_predictions() {
         ..PolylineChunking::default()
     };
     let scene = amp_womd::scenario_to_scene(&scenarios[0], &chunking).unwrap();
-    let SceneMap::Inline(map) = &scene.map else {
-        panic!("scenarios carry their map")
-    };
-    let tokens = SceneTokens::new(&scene, map, &config);
+    let tokens = SceneTokens::new(&scene, &scene.map, &config);
     let engine = Engine::new(&network, device.clone());
-    let request = DecodeRequest::new(&tokens, config.future_tokens).with_decode_modes(6);
+    let request = DecodeRequest::new(&config, &tokens, config.future_tokens).with_decode_modes(6);
     let (state, first) = engine.prefill(&[request]).unwrap().remove(0);
     for (a, object) in predictions[0].objects.iter().enumerate() {
         // Six candidates for six trajectories: NMS keeps them all, whatever the order.

@@ -58,7 +58,7 @@ pub(crate) struct RelativeAttention {
 
 /// Who each query attends to.
 #[derive(Clone, Debug)]
-pub struct Neighbors {
+pub(crate) struct Neighbors {
     /// `[queries, k]` rows of the key table; unused slots may hold any valid row.
     pub index: Tensor<2, Int>,
     /// `[queries, k]`: true for a real neighbour.
@@ -119,7 +119,7 @@ impl Neighbors {
 
 /// Rotary position embedding angles: the temporal position of each query and each neighbour.
 #[derive(Clone, Debug)]
-pub struct Rotary {
+pub(crate) struct Rotary {
     /// `[queries, k]`, token index of the query (repeated along k).
     pub query_position: Tensor<2>,
     /// `[queries, k]`, token index of each neighbour.

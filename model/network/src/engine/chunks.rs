@@ -3,8 +3,8 @@
 //! Sequences never attend to each other after the observed tokens, except the two of a joint
 //! rollout's pair, which are planned as one unit; so any cut between units is exact. Two
 //! things decide the cut: every core needs work (a single scene is split), and no chunk should
-//! be so large that its per-pair tensors leave the caches (eight scenes in one forward were
-//! 0.74x slower per scene than one alone).
+//! be so large that its per-pair tensors leave the caches (docs/performance.md, "Where the
+//! engine's time goes", has the measurement behind the bound).
 
 use std::ops::Range;
 
@@ -53,6 +53,18 @@ pub(super) fn plan(counts: &[usize], workers: usize) -> Vec<Vec<Piece>> {
     }
     plan.retain(|c| !c.is_empty());
     plan
+}
+
+/// Every piece of `plan` with its chunk and the rows its sequences take in that chunk's forward
+/// (a chunk decodes its pieces' sequences in order): how a step's predictions are read back.
+pub(super) fn placed(plan: &[Vec<Piece>]) -> impl Iterator<Item = (usize, &Piece, Range<usize>)> {
+    plan.iter().enumerate().flat_map(|(chunk, pieces)| {
+        pieces.iter().scan(0, move |row, piece| {
+            let rows = *row..*row + piece.sequences.len();
+            *row = rows.end;
+            Some((chunk, piece, rows))
+        })
+    })
 }
 
 /// [`plan`] for scenes made of runs of sequences, `runs[i]` the (sequences, unit) of scene

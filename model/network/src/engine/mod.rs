@@ -4,8 +4,8 @@
 //! - [`Engine::prefill`] encodes each admitted scene's context once (and projects it once for
 //!   every decoder layer's cross-attentions), runs its observed tokens through the decoder,
 //!   scores every goal mode on the first future token and decodes the best
-//!   [`DecodeRequest::decode_modes`] of them: from here on each focal agent carries one
-//!   sequence per kept mode.
+//!   [`DecodePlan::modes`] of them: from here on each focal agent carries one sequence per
+//!   kept mode.
 //! - [`Engine::step`] advances every active sequence of any number of scenes by one future
 //!   token in one batched forward. Each decoder layer's temporal keys and values of earlier
 //!   tokens are cached, projected once when the token was produced (the paper's KV-cache); an
@@ -13,21 +13,23 @@
 //!   lists are only as long as the longest sequence so far.
 //! - [`SceneState::finish`] picks a finished scene's returned trajectories by NMS, with the
 //!   probabilities of the first future token's mode scores renormalised over the kept modes.
-//! - [`DecodeRequest::with_joint_rollout`] also decodes joint modes of a pair whose tokens
+//! - [`DecodePlan::with_joint_rollout`] also decodes joint modes of a pair whose tokens
 //!   attend to each other at every step; [`SceneState::finish_joint`] picks its joint futures.
 //!
 //! Scenes of different sizes and at different steps share one forward through index tables;
 //! nothing is padded to a common size, and a scene's outputs do not depend on its batch mates.
 
+mod cache;
 mod chunks;
 mod fuse;
 mod joint;
 mod prefill;
+mod request;
 mod state;
 mod step;
 
 pub use joint::{JOINT_MODES_PER_RETURNED, JointTrajectory};
-pub use prefill::DecodeRequest;
+pub use request::{DecodePlan, DecodeRequest};
 pub use state::{
     AgentTrajectories, JointStep, ModeStep, SceneState, Selection, StepOutput, Trajectory,
 };

@@ -1,31 +1,15 @@
 //! What the engine keeps per scene between steps, and what each step hands back.
 
+use super::cache::{LayerCache, future_row};
 use crate::{
-    attention::Arena,
-    queries::{Key, SceneContext},
+    batch::{Key, Row},
+    queries::SceneContext,
 };
 use amp_scene::{
     config::AmpConfig,
     tokens::{FocalAgent, Pose},
     trajectory::{Candidate, Confidence, nms},
 };
-
-/// One decoder layer's cache for a scene, on the host: its context projected for the
-/// cross-attentions, and the temporal attention's projection of every token so far. Each token
-/// is projected once, when it is produced, into an arena reserved at admission for the whole
-/// decode; a step reads the arenas in place, however many chunks it splits the scene over.
-#[derive(Clone, Debug)]
-pub(super) struct LayerCache {
-    /// The scene's context table projected for the map cross-attention.
-    pub map: Arena,
-    /// The same for the non-focal agent cross-attention.
-    pub agents: Arena,
-    /// The observed tokens (`focal agents * history_tokens` rows, once per agent), then per
-    /// decoded future token one row per sequence.
-    pub temporal: Arena,
-    /// How many leading rows of `temporal` are observed tokens.
-    pub observed: usize,
-}
 
 /// One sequence: a focal agent under one goal mode.
 #[derive(Clone, Debug)]
@@ -48,9 +32,8 @@ pub(super) struct Sequence {
     /// where all modes are scored against the same observed history (whether or not they are
     /// decoded). Later tokens are not asked again: each sequence has by then seen its own
     /// predictions, and the classifier (trained on ground-truth inputs only) scores the mode it
-    /// is following as near-certain whatever its quality. On 87 validation vehicles, NMS by the
-    /// last token's scores kept 6 trajectories whose best ended 45.3 m from the truth at 8 s;
-    /// by the first token's, 7.4 m, from the same 64.
+    /// is following as near-certain whatever its quality, and NMS by those scores keeps bad
+    /// trajectories (docs/results.md, "The fuse exponent and other inference settings", has the figures).
     pub score: f32,
 }
 
@@ -70,7 +53,7 @@ impl Sequence {
 pub struct SceneState {
     pub(super) context: SceneContext,
     pub(super) focal: Vec<FocalAgent>,
-    /// Per agent, the keys (local observed rows) of its valid observed tokens.
+    /// Per agent, the keys of its valid observed tokens (rows of its cache).
     pub(super) observed: Vec<Vec<Key>>,
     pub(super) cache: Vec<LayerCache>,
     /// Agent-major, each agent's decoded modes in mode order; then, with a joint rollout, its
@@ -162,6 +145,37 @@ impl SceneState {
         self.cache
             .get(layer)
             .map_or(0, |c| c.temporal.rows() - c.observed)
+    }
+
+    /// Rows every layer's temporal cache holds: the observed tokens, then one row per
+    /// sequence for each future token decoded before the latest.
+    pub(super) fn cached_rows(&self) -> usize {
+        self.observed_cache_rows(0) + self.sequences.len() * (self.produced() - 1)
+    }
+
+    /// What sequence `sequence`'s next token attends to in the cache: its agent's valid
+    /// observed tokens, then its own future tokens so far (`history_tokens` observed tokens
+    /// come before the first). The token itself comes on top.
+    pub(super) fn cached_keys(&self, sequence: usize, history_tokens: usize) -> Vec<Key> {
+        let own = &self.sequences[sequence];
+        let (observed, sequences) = (self.observed_cache_rows(0), self.sequences.len());
+        let mut keys = self.observed[own.agent].clone();
+        keys.extend(own.token_poses.iter().enumerate().map(|(u, &pose)| Key {
+            row: Row::Cached(future_row(observed, sequences, u, sequence)),
+            pose,
+            token: history_tokens + u,
+        }));
+        keys
+    }
+
+    /// Replaces every sequence's latest chunk with the given one (`chunks[sequence]`,
+    /// `steps_per_token` poses each): teacher forcing through the incremental path.
+    pub(super) fn feed(&mut self, chunks: &[Vec<Pose>], steps_per_token: usize) {
+        let kept = (self.produced() - 1) * steps_per_token;
+        for (sequence, poses) in self.sequences.iter_mut().zip(chunks) {
+            sequence.states.truncate(kept);
+            sequence.states.extend_from_slice(poses);
+        }
     }
 
     /// The long-term prediction (scene frame) that agent `agent`'s mode `mode` made at chunk

@@ -8,7 +8,7 @@ use amp_network::{
     engine::{AgentTrajectories, DecodeRequest, Engine, SceneState, Selection},
 };
 use amp_scene::{
-    AgentType, Map, PolylineChunking, SceneMap,
+    AgentType, PolylineChunking,
     tokens::{Pose, SceneTokens},
     trajectory::{Candidate, nms},
 };
@@ -101,13 +101,7 @@ pub fn predict_scenarios(
         let mut scenes = Vec::with_capacity(group.len());
         for scenario in group {
             let scene = scenario_to_scene(scenario, &chunking)?;
-            // A scenario's map is always inline; a stored one would mean no map.
-            let empty = Map::default();
-            let map = match &scene.map {
-                SceneMap::Inline(map) => map,
-                SceneMap::Stored(_) => &empty,
-            };
-            let tokens = SceneTokens::new(&scene, map, config);
+            let tokens = SceneTokens::new(&scene, &scene.map, config);
             let ids: Vec<(i32, AgentType)> = scene
                 .focal
                 .iter()
@@ -118,7 +112,7 @@ pub fn predict_scenarios(
         let requests: Vec<DecodeRequest<'_>> = scenes
             .iter()
             .map(|s| {
-                let request = DecodeRequest::new(&s.1, config.future_tokens)
+                let request = DecodeRequest::new(config, &s.1, config.future_tokens)
                     .with_decode_modes(decoding.decode_modes);
                 match decoding.joint_rollout {
                     Some(decode) => request.with_joint_rollout([0, 1], decode),

@@ -14,7 +14,9 @@
 use burn::{prelude::*, tensor::activation::log_softmax};
 
 use super::sample::TrainingSample;
-use amp_network::{Anchors, PredictingToken, STATE_VALUES, TeacherForced, int_tensor};
+use amp_network::{
+    AmpNetwork, Anchors, PredictingToken, STATE_VALUES, TeacherForced, TrainingScene, int_tensor,
+};
 use amp_scene::{config::AmpConfig, tokens::Pose};
 
 /// The five terms of the objective and their sum, as numbers.
@@ -289,4 +291,24 @@ fn cross_entropy_sum(logits: Tensor<2>, classes: &[usize], device: &Device) -> T
     let n = classes.len();
     let index = int_tensor(classes, device).reshape([n, 1]);
     log_softmax(logits, 1).gather(1, index).sum().neg()
+}
+
+/// The teacher-forced forward of a batch and its objective.
+pub(super) fn forward_objective(
+    network: &AmpNetwork,
+    samples: &[&TrainingSample],
+    anchors: &Anchors,
+    device: &Device,
+) -> Objective {
+    let config = network.config();
+    let modes = positive_modes(samples, anchors, config);
+    let scenes: Vec<TrainingScene<'_>> = samples
+        .iter()
+        .map(|s| TrainingScene {
+            tokens: &s.tokens,
+            futures: &s.futures,
+        })
+        .collect();
+    let output = network.teacher_forced(&scenes, &modes, device);
+    objective(samples, &output, &modes, anchors, config, device)
 }

@@ -22,9 +22,8 @@ use burn::{module::Module, optim::GradientsParams, prelude::*};
 
 use super::{
     TrainingError,
-    loss::{LossCounts, LossParts},
+    loss::{LossCounts, LossParts, forward_objective},
     sample::TrainingSample,
-    trainer::forward_objective,
 };
 use amp_network::{AmpNetwork, Anchors, dropout};
 

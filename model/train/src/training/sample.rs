@@ -9,7 +9,7 @@
 use std::collections::HashMap;
 
 use amp_scene::{
-    MAX_FOCAL_AGENTS, PolylineChunking, SceneMap,
+    MAX_FOCAL_AGENTS, PolylineChunking,
     config::AmpConfig,
     tokens::{Pose, SceneTokens},
 };
@@ -101,10 +101,7 @@ pub fn training_sample(
         return Ok(None);
     }
     scene.focal = targets.iter().map(|(a, _)| *a).collect();
-    let SceneMap::Inline(map) = &scene.map else {
-        return Ok(None);
-    };
-    let tokens = SceneTokens::new(&scene, map, config);
+    let tokens = SceneTokens::new(&scene, &scene.map, config);
     let dense = tokens
         .context_agents
         .iter()

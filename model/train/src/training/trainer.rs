@@ -26,11 +26,11 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     TrainingError,
-    loss::{LossParts, Objective, objective, positive_modes},
+    loss::{LossParts, forward_objective},
     parallel::Replica,
     sample::TrainingSample,
 };
-use amp_network::{AmpNetwork, Anchors, TrainingScene, dropout, weights};
+use amp_network::{AmpNetwork, Anchors, dropout, weights};
 use amp_support::seeded::mix;
 
 /// How a run trains.
@@ -379,26 +379,6 @@ impl Trainer {
             TrainingError::Checkpoint(format!("{}: {e}", dir.join(STATE_FILE).display()))
         })
     }
-}
-
-/// The teacher-forced forward of a batch and its objective.
-pub(super) fn forward_objective(
-    network: &AmpNetwork,
-    samples: &[&TrainingSample],
-    anchors: &Anchors,
-    device: &Device,
-) -> Objective {
-    let config = network.config();
-    let modes = positive_modes(samples, anchors, config);
-    let scenes: Vec<TrainingScene<'_>> = samples
-        .iter()
-        .map(|s| TrainingScene {
-            tokens: &s.tokens,
-            futures: &s.futures,
-        })
-        .collect();
-    let output = network.teacher_forced(&scenes, &modes, device);
-    objective(samples, &output, &modes, anchors, config, device)
 }
 
 fn optimizer(options: &TrainOptions) -> ModuleOptimizer {

@@ -1,4 +1,4 @@
-//! `amp-model baseline --scenarios F --kind cv_x6|ctr6 [--joint] --out P`.
+//! `amp-model baseline --scenarios F --kind cv-x6|ctr6 [--joint] --out P`.
 
 use std::path::PathBuf;
 

@@ -15,7 +15,6 @@ use amp_network::{
     flops::{SceneShape, scene_flops},
 };
 use amp_scene::{
-    SceneMap,
     config::AmpConfig,
     synthetic::{SceneSize, womd_like_scene},
     tokens::SceneTokens,
@@ -197,10 +196,7 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
     let tokens: Vec<SceneTokens> = (0..most as u64)
         .map(|seed| {
             let scene = womd_like_scene(seed, size);
-            let SceneMap::Inline(map) = &scene.map else {
-                unreachable!("generated scenes carry their map")
-            };
-            SceneTokens::new(&scene, map, config)
+            SceneTokens::new(&scene, &scene.map, config)
         })
         .collect();
     let horizon = args
@@ -209,7 +205,7 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
         .clamp(1, config.future_tokens);
     let requests: Vec<DecodeRequest<'_>> = tokens
         .iter()
-        .map(|t| DecodeRequest::new(t, horizon).with_decode_modes(shape.decode_modes))
+        .map(|t| DecodeRequest::new(config, t, horizon).with_decode_modes(shape.decode_modes))
         .collect();
     let (w, r) = (args.warmup, args.runs);
     let scene_shape = SceneShape {
