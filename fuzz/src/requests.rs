@@ -2,12 +2,12 @@
 
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
-    SceneLimits, SceneMap,
+    SceneLimits,
     config::AmpConfig,
     parse_request,
     tokens::{Pose, SceneTokens},
 };
-use amp_server::api::formats::{Format, decode};
+use amp_server::{Format, decode};
 use axum::body::Bytes;
 use prost::Message;
 
@@ -29,16 +29,15 @@ pub(crate) fn predict_json(data: &[u8]) -> Outcome {
 /// request's tokens must be finite (a finding otherwise): one NaN would reach every token of
 /// the scene through attention.
 pub(crate) fn validate(request: &pb::PredictRequest) -> Outcome {
-    let (scene, _options) =
-        parse_request(request, &SceneLimits::default()).map_err(|e| e.to_string())?;
-    if let SceneMap::Inline(map) = &scene.map {
-        let tokens = SceneTokens::new(&scene, map, &AmpConfig::small());
-        assert!(
-            all_finite(&tokens),
-            "scene {:?} was accepted but tokenizes to a non-finite number",
-            scene.id
-        );
-    }
+    let scene = parse_request(request, &SceneLimits::default())
+        .map_err(|e| e.to_string())?
+        .scene;
+    let tokens = SceneTokens::new(&scene, &scene.map, &AmpConfig::small());
+    assert!(
+        all_finite(&tokens),
+        "scene {:?} was accepted but tokenizes to a non-finite number",
+        scene.id
+    );
     Ok(())
 }
 

@@ -39,7 +39,8 @@ fn curl_request() -> serde_json::Value {
 #[test]
 fn a_curl_style_request_parses_and_validates() {
     let request: pb::PredictRequest = serde_json::from_value(curl_request()).unwrap();
-    let (scene, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+    let amp_scene::ParsedRequest { scene, options, .. } =
+        parse_request(&request, &SceneLimits::default()).unwrap();
     assert_eq!(scene.id, "json-1");
     assert_eq!(scene.focal, vec![1, 0]);
     assert_eq!(scene.agents[0].history[10].x, 20.0);
@@ -140,7 +141,9 @@ fn a_real_scene_survives_json_and_protobuf_alike() {
     assert_eq!(via_json, request);
     assert_eq!(via_proto, request);
     assert_eq!(
-        parse_request(&via_json, &SceneLimits::default()).unwrap().0,
+        parse_request(&via_json, &SceneLimits::default())
+            .unwrap()
+            .scene,
         scene
     );
 }
@@ -153,7 +156,8 @@ fn the_readme_request_file_is_a_valid_request() {
     );
     let text = std::fs::read_to_string(path).unwrap();
     let request: pb::PredictRequest = serde_json::from_str(&text).unwrap();
-    let (scene, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+    let amp_scene::ParsedRequest { scene, options, .. } =
+        parse_request(&request, &SceneLimits::default()).unwrap();
     assert_eq!(scene.focal.len(), 2);
     assert_eq!((options.num_trajectories, options.horizon_tokens), (6, 16));
 }

@@ -10,7 +10,7 @@ use amp_proto::amp::v1 as pb;
 
 use super::{
     Agent, AgentState, AgentType, HISTORY_STEPS, MAX_FOCAL_AGENTS, Map, Polyline, PolylineType,
-    PredictOptions, Scene, SceneError, SceneLimits, SceneMap, wrap_angle,
+    PredictOptions, Scene, SceneError, SceneLimits, wrap_angle,
 };
 
 /// Longest map id, in bytes.
@@ -20,48 +20,78 @@ const MAX_MAP_ID_BYTES: usize = 128;
 pub fn parse_request(
     request: &pb::PredictRequest,
     limits: &SceneLimits,
-) -> Result<(Scene, PredictOptions), SceneError> {
+) -> Result<ParsedRequest, SceneError> {
     let scene = request
         .scene
         .as_ref()
         .ok_or_else(|| SceneError::new("scene", "is required"))?;
-    let scene = Scene::from_proto(scene, limits)?;
+    let (scene, map_id) = parse_scene(scene, limits)?;
     let focal_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
     let options = PredictOptions::from_proto(request.options.as_ref(), &focal_ids)?;
-    Ok((scene, options))
+    Ok(ParsedRequest {
+        scene,
+        map_id,
+        options,
+    })
+}
+
+/// A validated prediction request.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParsedRequest {
+    /// Its scene, with the map it sent (none: an empty one).
+    pub scene: Scene,
+    /// The stored map it names instead of sending one, for the server to resolve.
+    pub map_id: Option<String>,
+    /// Its options.
+    pub options: PredictOptions,
 }
 
 impl Scene {
-    /// Validates a scene; field paths start with `scene.`.
+    /// Validates a scene that carries its map (or none); field paths start with `scene.`. A
+    /// scene naming a stored map is refused: only a server holds stored maps, and
+    /// [`parse_request`] hands their ids to it.
     pub fn from_proto(scene: &pb::Scene, limits: &SceneLimits) -> Result<Self, SceneError> {
-        if scene.scene_id.len() > limits.max_scene_id_bytes {
-            return Err(SceneError::new(
-                "scene.scene_id",
-                format!(
-                    "at most {} bytes, got {}",
-                    limits.max_scene_id_bytes,
-                    scene.scene_id.len()
-                ),
-            ));
+        match parse_scene(scene, limits)? {
+            (scene, None) => Ok(scene),
+            (_, Some(_)) => Err(SceneError::new(
+                "scene.map_id",
+                "names a stored map, which only a server resolves: send the map inline",
+            )),
         }
-        let map = match &scene.map_source {
-            None => SceneMap::Inline(Map::default()),
-            Some(pb::scene::MapSource::Map(map)) => {
-                SceneMap::Inline(parse_map(map, "scene.map", limits)?)
-            }
-            Some(pb::scene::MapSource::MapId(id)) => {
-                SceneMap::Stored(parse_map_id(id, "scene.map_id")?)
-            }
-        };
-        let agents = parse_agents(&scene.agents, limits)?;
-        let focal = parse_focal(&scene.focal_agent_ids, &agents, limits)?;
-        Ok(Self {
-            id: scene.scene_id.clone(),
-            agents,
-            map,
-            focal,
-        })
     }
+}
+
+/// Validates a scene, and the stored map id it names instead of a map.
+fn parse_scene(
+    scene: &pb::Scene,
+    limits: &SceneLimits,
+) -> Result<(Scene, Option<String>), SceneError> {
+    if scene.scene_id.len() > limits.max_scene_id_bytes {
+        return Err(SceneError::new(
+            "scene.scene_id",
+            format!(
+                "at most {} bytes, got {}",
+                limits.max_scene_id_bytes,
+                scene.scene_id.len()
+            ),
+        ));
+    }
+    let (map, map_id) = match &scene.map_source {
+        None => (Map::default(), None),
+        Some(pb::scene::MapSource::Map(map)) => (parse_map(map, "scene.map", limits)?, None),
+        Some(pb::scene::MapSource::MapId(id)) => {
+            (Map::default(), Some(parse_map_id(id, "scene.map_id")?))
+        }
+    };
+    let agents = parse_agents(&scene.agents, limits)?;
+    let focal = parse_focal(&scene.focal_agent_ids, &agents, limits)?;
+    let scene = Scene {
+        id: scene.scene_id.clone(),
+        agents,
+        map,
+        focal,
+    };
+    Ok((scene, map_id))
 }
 
 /// Validates a map id: 1 to 128 characters of `[A-Za-z0-9._-]`.

@@ -29,7 +29,7 @@ pub mod tokens;
 pub mod trajectory;
 
 pub use error::SceneError;
-pub use from_proto::{parse_map, parse_map_id, parse_request};
+pub use from_proto::{ParsedRequest, parse_map, parse_map_id, parse_request};
 pub use kinds::{AgentType, PolylineType};
 pub use limits::SceneLimits;
 pub use options::{
@@ -101,15 +101,6 @@ pub struct Map {
     pub polylines: Vec<Polyline>,
 }
 
-/// Where a scene's map comes from.
-#[derive(Clone, Debug, PartialEq)]
-pub enum SceneMap {
-    /// Sent with the scene (possibly empty).
-    Inline(Map),
-    /// Uploaded earlier under this id; the server resolves it.
-    Stored(String),
-}
-
 /// A validated scene.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
@@ -117,8 +108,8 @@ pub struct Scene {
     pub id: String,
     /// Every agent, focal or not, in the caller's order.
     pub agents: Vec<Agent>,
-    /// The map.
-    pub map: SceneMap,
+    /// The map (empty when a request names a stored map instead: [`ParsedRequest::map_id`]).
+    pub map: Map,
     /// Indices into `agents` of the agents to predict, in the caller's order.
     pub focal: Vec<usize>,
 }

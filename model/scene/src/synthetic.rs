@@ -3,9 +3,7 @@
 //! pedestrians moving along it. Deterministic by seed; sizes are exact, so a benchmark knows
 //! what it measures.
 
-use crate::{
-    Agent, AgentState, AgentType, HISTORY_STEPS, Map, Polyline, PolylineType, Scene, SceneMap,
-};
+use crate::{Agent, AgentState, AgentType, HISTORY_STEPS, Map, Polyline, PolylineType, Scene};
 
 /// How big a generated scene is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -122,7 +120,7 @@ pub fn womd_like_scene(seed: u64, size: SceneSize) -> Scene {
     Scene {
         id: format!("synthetic-{seed}"),
         agents,
-        map: SceneMap::Inline(Map { polylines }),
+        map: Map { polylines },
         focal: (0..size.focal.min(crate::MAX_FOCAL_AGENTS)).collect(),
     }
 }
@@ -142,10 +140,7 @@ mod tests {
         let scene = womd_like_scene(3, size);
         assert_eq!(scene.agents.len(), 72);
         assert_eq!(scene.focal.len(), 8);
-        let SceneMap::Inline(map) = &scene.map else {
-            panic!()
-        };
-        assert_eq!(map.polylines.len(), 256);
+        assert_eq!(scene.map.polylines.len(), 256);
         assert!(Scene::from_proto(&scene.to_proto(), &SceneLimits::default()).is_ok());
         assert_eq!(womd_like_scene(3, size), scene, "deterministic by seed");
         assert_ne!(womd_like_scene(4, size), scene);

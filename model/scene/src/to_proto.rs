@@ -3,7 +3,7 @@
 
 use amp_proto::amp::v1 as pb;
 
-use super::{Agent, Map, Scene, SceneMap};
+use super::{Agent, Map, Scene};
 
 impl Scene {
     /// The scene as the API carries it.
@@ -11,10 +11,7 @@ impl Scene {
         pb::Scene {
             scene_id: self.id.clone(),
             agents: self.agents.iter().map(Agent::to_proto).collect(),
-            map_source: Some(match &self.map {
-                SceneMap::Inline(map) => pb::scene::MapSource::Map(map.to_proto()),
-                SceneMap::Stored(id) => pb::scene::MapSource::MapId(id.clone()),
-            }),
+            map_source: Some(pb::scene::MapSource::Map(self.map.to_proto())),
             focal_agent_ids: self.focal_agents().map(|a| a.id).collect(),
         }
     }

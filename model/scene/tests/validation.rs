@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
 use amp_proto::amp::v1 as pb;
-use amp_scene::{PredictOptions, SceneLimits, SceneMap, StepModes, parse_map_id, parse_request};
+use amp_scene::{Map, PredictOptions, SceneLimits, StepModes, parse_map_id, parse_request};
 
 fn state(t: usize) -> pb::AgentState {
     pb::AgentState {
@@ -95,14 +95,12 @@ fn rejects_with(
 
 #[test]
 fn the_base_request_is_valid_and_converts_faithfully() {
-    let (scene, options) = parse_request(&base(), &SceneLimits::default()).unwrap();
+    let amp_scene::ParsedRequest { scene, options, .. } =
+        parse_request(&base(), &SceneLimits::default()).unwrap();
     assert_eq!(scene.id, "tick-1");
     assert_eq!(scene.focal, vec![0, 1]);
     assert_eq!(scene.agents[2].history[10].x, 110.0);
-    let SceneMap::Inline(m) = &scene.map else {
-        panic!()
-    };
-    assert_eq!(m.polylines[0].points[19], [9.5, 2.0]);
+    assert_eq!(scene.map.polylines[0].points[19], [9.5, 2.0]);
     assert_eq!(options.step_modes, StepModes::All);
     assert_eq!(
         parse_request(
@@ -113,7 +111,7 @@ fn the_base_request_is_valid_and_converts_faithfully() {
             &SceneLimits::default()
         )
         .unwrap()
-        .1,
+        .options,
         PredictOptions::default()
     );
 }
@@ -128,7 +126,8 @@ fn values_of_invalid_states_are_ignored() {
         valid: false,
         ..*s
     };
-    let (scene, _) = parse_request(&r, &SceneLimits::default()).unwrap();
+    let amp_scene::ParsedRequest { scene, .. } =
+        parse_request(&r, &SceneLimits::default()).unwrap();
     assert!(!scene.agents[2].history[3].valid);
     assert_eq!(scene.agents[2].history[3].x, 0.0);
 }
@@ -137,7 +136,8 @@ fn values_of_invalid_states_are_ignored() {
 fn headings_are_wrapped() {
     let mut r = base();
     scene(&mut r).agents[0].history[10].heading = 7.0;
-    let (scene, _) = parse_request(&r, &SceneLimits::default()).unwrap();
+    let amp_scene::ParsedRequest { scene, .. } =
+        parse_request(&r, &SceneLimits::default()).unwrap();
     let h = scene.agents[0].history[10].heading;
     assert!((h - (7.0 - std::f32::consts::TAU)).abs() < 1e-5, "{h}");
 }
@@ -461,12 +461,14 @@ fn decode_modes_from_the_trajectories_asked_for_to_64_pass() {
         let mut request = base();
         opts(&mut request).num_trajectories = Some(trajectories);
         opts(&mut request).decode_modes = Some(modes);
-        let (_, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+        let amp_scene::ParsedRequest { options, .. } =
+            parse_request(&request, &SceneLimits::default()).unwrap();
         assert_eq!(options.decode_modes, Some(modes as usize));
     }
     let mut request = base();
     opts(&mut request).decode_modes = None;
-    let (_, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+    let amp_scene::ParsedRequest { options, .. } =
+        parse_request(&request, &SceneLimits::default()).unwrap();
     assert_eq!(options.decode_modes, None, "unset is left to the server");
 }
 
@@ -481,7 +483,8 @@ fn pair(first_agent_id: i32, second_agent_id: i32) -> pb::AgentPair {
 fn a_joint_pair_is_two_different_focal_agents_and_there_is_at_most_one() {
     let mut request = base();
     opts(&mut request).joint = vec![pair(8, 7)];
-    let (_, options) = parse_request(&request, &SceneLimits::default()).unwrap();
+    let amp_scene::ParsedRequest { options, .. } =
+        parse_request(&request, &SceneLimits::default()).unwrap();
     assert_eq!(
         options.joint,
         Some([1, 0]),
@@ -541,13 +544,13 @@ fn scene_and_map_ids_are_bounded() {
 fn a_scene_may_name_a_stored_map_or_none() {
     let mut r = base();
     scene(&mut r).map_source = Some(pb::scene::MapSource::MapId("city-3".into()));
-    assert_eq!(
-        parse_request(&r, &SceneLimits::default()).unwrap().0.map,
-        SceneMap::Stored("city-3".into())
-    );
+    let stored = parse_request(&r, &SceneLimits::default()).unwrap();
+    assert_eq!(stored.map_id.as_deref(), Some("city-3"));
+    assert_eq!(stored.scene.map, Map::default());
+    let err = amp_scene::Scene::from_proto(r.scene.as_ref().unwrap(), &SceneLimits::default())
+        .unwrap_err();
+    assert_eq!(err.field, "scene.map_id", "{err}");
     scene(&mut r).map_source = None;
-    assert_eq!(
-        parse_request(&r, &SceneLimits::default()).unwrap().0.map,
-        SceneMap::Inline(Default::default())
-    );
+    let none = parse_request(&r, &SceneLimits::default()).unwrap();
+    assert_eq!((none.map_id, none.scene.map), (None, Map::default()));
 }

@@ -12,7 +12,7 @@ use prost::Message;
 use super::{WomdError, pb, tfrecord::TfRecordReader};
 use amp_scene::{
     Agent, AgentState, AgentType, CURRENT_STEP, HISTORY_STEPS, Map, Polyline, PolylineChunking,
-    PolylineType, Scene, SceneMap, chunk_polyline, close_polygon, wrap_angle,
+    PolylineType, Scene, chunk_polyline, close_polygon, wrap_angle,
 };
 
 /// Half the length of the segment that stands for a stop sign, metres.
@@ -124,7 +124,7 @@ pub fn scenario_to_scene(
     Ok(Scene {
         id: scenario.scenario_id().to_owned(),
         agents,
-        map: SceneMap::Inline(map),
+        map,
         focal,
     })
 }

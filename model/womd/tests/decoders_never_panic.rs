@@ -129,7 +129,7 @@ fn check_invariants(scene: &Scene, limits: &SceneLimits) {
 fn decode_request(bytes: &[u8]) {
     let limits = SceneLimits::default();
     if let Ok(request) = pb::PredictRequest::decode(bytes)
-        && let Ok((scene, _)) = parse_request(&request, &limits)
+        && let Ok(amp_scene::ParsedRequest { scene, .. }) = parse_request(&request, &limits)
     {
         check_invariants(&scene, &limits);
     }
@@ -159,7 +159,7 @@ proptest! {
         let limits = SceneLimits::default();
         let text = apply(&REQUEST_JSON, &edits);
         if let Ok(request) = serde_json::from_slice::<pb::PredictRequest>(&text)
-            && let Ok((scene, _)) = parse_request(&request, &limits)
+            && let Ok(amp_scene::ParsedRequest { scene, .. }) = parse_request(&request, &limits)
         {
             check_invariants(&scene, &limits);
         }
@@ -310,7 +310,7 @@ proptest! {
     fn validation_of_hostile_structured_requests(request in hostile_request()) {
         let limits = SceneLimits::default();
         match parse_request(&request, &limits) {
-            Ok((scene, options)) => {
+            Ok(amp_scene::ParsedRequest { scene, options, .. }) => {
                 check_invariants(&scene, &limits);
                 prop_assert!((1..=6).contains(&options.num_trajectories));
                 prop_assert!((1..=16).contains(&options.horizon_tokens));

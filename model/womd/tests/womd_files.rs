@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use amp_scene::{PolylineChunking, Scene, SceneLimits, SceneMap};
+use amp_scene::{PolylineChunking, Scene, SceneLimits};
 use amp_test_kit::data;
 use amp_womd::{
     WomdError, read_scenarios, scenario_to_scene,
@@ -184,9 +184,7 @@ fn every_real_scenario_becomes_a_valid_scene() {
                 );
                 assert!(agent.current().valid);
             }
-            let SceneMap::Inline(map) = &scene.map else {
-                panic!("inline map expected")
-            };
+            let map = &scene.map;
             assert!(
                 map.polylines
                     .iter()

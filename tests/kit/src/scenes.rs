@@ -1,7 +1,7 @@
 //! Scenes moved and shuffled, for the equivariance and invariance properties.
 
 use amp_scene::{
-    Scene, SceneMap,
+    Scene,
     config::AmpConfig,
     tokens::{Pose, SceneTokens},
 };
@@ -19,10 +19,13 @@ pub fn transformed(scene: &Scene, motion: Pose) -> Scene {
             state.vy = (s * vx + c * vy) as f32;
         }
     }
-    if let SceneMap::Inline(map) = &mut out.map {
-        for p in map.polylines.iter_mut().flat_map(|p| p.points.iter_mut()) {
-            *p = motion.to_world(p[0], p[1]);
-        }
+    for p in out
+        .map
+        .polylines
+        .iter_mut()
+        .flat_map(|p| p.points.iter_mut())
+    {
+        *p = motion.to_world(p[0], p[1]);
     }
     out
 }
@@ -38,10 +41,7 @@ pub fn shuffle<T>(items: &mut [T], seed: u64) {
     }
 }
 
-/// The tokens of a scene with an inline map.
+/// The tokens of a scene.
 pub fn tokens_of(scene: &Scene, config: &AmpConfig) -> SceneTokens {
-    let SceneMap::Inline(map) = &scene.map else {
-        panic!()
-    };
-    SceneTokens::new(scene, map, config)
+    SceneTokens::new(scene, &scene.map, config)
 }

@@ -4,7 +4,7 @@
 //! 206 tracks seen in the history of the six real WOMD scenes of `../shared/data/womd/real6`,
 //! 9 have an invalid state between two valid ones; of the 18,328 of the SUMO validation split,
 //! none. A network trained on simulated tracks has never read such a hole and reads it badly
-//! (the README's real-scene section measures one), so the observed history is bridged before it
+//! (docs/results.md, "Real WOMD scenes", measures one), so the observed history is bridged before it
 //! is tokenized: each missing state between two valid ones is interpolated linearly in time
 //! between them, the heading along the shorter arc. States before the first valid one or after
 //! the last stay missing: nothing bounds them on that side (an agent entering or leaving the
