@@ -22,35 +22,35 @@ use crate::error::ServeError;
 /// Who a request is from: the tenant of its token, or [`Tenant::anonymous`] when
 /// authentication is off.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
-pub struct Tenant(Arc<str>);
+pub(crate) struct Tenant(Arc<str>);
 
 impl Tenant {
     /// The one tenant of a server without keys.
-    pub fn anonymous() -> Self {
+    pub(crate) fn anonymous() -> Self {
         Self(Arc::from(""))
     }
 
     /// The tenant called `name` in a key file.
-    pub fn named(name: &str) -> Self {
+    pub(crate) fn named(name: &str) -> Self {
         Self(Arc::from(name))
     }
 
     /// The tenant the token layer put in a request's extensions; none only if the layer was
     /// bypassed, which is refused.
-    pub fn required(found: Option<&Tenant>) -> Result<Self, ServeError> {
+    pub(crate) fn required(found: Option<&Tenant>) -> Result<Self, ServeError> {
         found.cloned().ok_or(ServeError::Unauthenticated)
     }
 }
 
 /// The keys of `--api-keys`.
 #[derive(Debug)]
-pub struct ApiKeys {
+pub(crate) struct ApiKeys {
     keys: Vec<(Tenant, [u8; 32])>,
 }
 
 impl ApiKeys {
     /// Reads a key file; the error names the line.
-    pub fn load(path: &Path) -> Result<Self, String> {
+    pub(crate) fn load(path: &Path) -> Result<Self, String> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("--api-keys {}: {e}", path.display()))?;
         let mut keys = Vec::new();
@@ -100,7 +100,7 @@ const OPEN: [&str; 5] = [
 /// A port's service behind the token check. Requests that pass carry their [`Tenant`];
 /// the others get `refuse()`, the protocol's own UNAUTHENTICATED answer.
 #[derive(Debug)]
-pub struct Authenticated<S, R> {
+pub(crate) struct Authenticated<S, R> {
     inner: S,
     keys: Option<Arc<ApiKeys>>,
     refuse: fn() -> R,
@@ -119,7 +119,7 @@ impl<S: Clone, R> Clone for Authenticated<S, R> {
 
 impl<S, R> Authenticated<S, R> {
     /// `inner`, checked against `keys` (none: every request is the anonymous tenant's).
-    pub fn new(inner: S, keys: Option<Arc<ApiKeys>>, refuse: fn() -> R) -> Self {
+    pub(crate) fn new(inner: S, keys: Option<Arc<ApiKeys>>, refuse: fn() -> R) -> Self {
         Self {
             inner,
             keys,

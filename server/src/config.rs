@@ -3,8 +3,14 @@
 
 use std::{net::SocketAddr, path::PathBuf, time::Duration};
 
-use amp_network::devices::{DeviceChoice, Precision};
-use amp_scene::{MAX_FOCAL_AGENTS, MAX_TRAJECTORIES, config::AmpConfig};
+use amp_network::{
+    AmpNetwork,
+    devices::{DeviceChoice, Precision},
+    weights,
+};
+use amp_scene::{MAX_FOCAL_AGENTS, MAX_TRAJECTORIES, SceneError, config::AmpConfig};
+use anyhow::Context;
+use burn::prelude::Device;
 
 use crate::{connections::ConnectionLimits, priority::ComputePriority};
 
@@ -14,8 +20,13 @@ const MIN_TIMEOUT_S: f64 = 0.01;
 /// The longest, seconds (a day).
 const MAX_TIMEOUT_S: f64 = 86_400.0;
 
-/// The model the repository ships, trained here on SUMO data (see the README).
-pub const SHIPPED_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/weights/small.ampw");
+/// The model the repository ships (`model/weights/small.ampw`, trained on SUMO data: see
+/// docs/model.md), built into the binary: a server runs without `--model` wherever its binary
+/// was copied, whatever the directory it starts in.
+const SHIPPED_MODEL: &[u8] = include_bytes!("../../model/weights/small.ampw");
+
+/// What the shipped model is called in logs and errors.
+const SHIPPED_MODEL_NAME: &str = "the shipped model (model/weights/small.ampw, built in)";
 
 /// Log line format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -38,11 +49,35 @@ pub struct DecodeModes {
     pub max: usize,
 }
 
+impl DecodeModes {
+    /// The goal modes a request decodes: what it asks for (`requested`, already checked
+    /// against the request's own `num_trajectories`), within the server's cap, or the
+    /// server's default; never fewer than `num_trajectories`.
+    pub fn resolve(
+        &self,
+        requested: Option<usize>,
+        num_trajectories: usize,
+    ) -> Result<usize, SceneError> {
+        let modes = requested.unwrap_or(self.default);
+        if modes > self.max {
+            return Err(SceneError::new(
+                "options.decode_modes",
+                format!(
+                    "must be at most {} (the server's --max-decode-modes), got {modes}",
+                    self.max
+                ),
+            ));
+        }
+        Ok(modes.max(num_trajectories))
+    }
+}
+
 /// `amp-server`: serves an AMP model over gRPC and HTTP with continuous batching.
 #[derive(Debug, Clone, clap::Parser)]
 #[command(name = "amp-server", version, about)]
 pub struct ServerConfig {
-    /// Weights file to serve [default: the shipped model, model/weights/small.ampw].
+    /// Weights file to serve [default: the shipped model, model/weights/small.ampw, which
+    /// the binary carries].
     #[arg(long, env = "AMP_MODEL")]
     pub model: Option<PathBuf>,
     /// gRPC listen address (port 0 picks a free port).
@@ -60,7 +95,7 @@ pub struct ServerConfig {
     #[arg(long, env = "AMP_DEVICE", value_parser = DeviceChoice::parse, default_value = "flex")]
     pub device: DeviceChoice,
     /// Float type the device computes in: f32, or f16 / bf16 (half precision, where the
-    /// device supports it: flex, cuda, wgpu with shader-f16; the README gives its accuracy
+    /// device supports it: flex, cuda, wgpu with shader-f16; docs/gpus.md gives its accuracy
     /// cost).
     #[arg(long, env = "AMP_FLOAT", value_parser = Precision::parse, default_value = "f32")]
     pub float: Precision,
@@ -79,7 +114,7 @@ pub struct ServerConfig {
     /// Goal modes decoded per focal agent when a request does not say: the highest-scoring
     /// at the first future token. Fewer is faster; at least 6 (the trajectories returned)
     /// [default: 32, or --max-decode-modes if lower: on the validation set 32 modes score as
-    /// all 64 do (README, "Decoded modes") at twice the speed].
+    /// all 64 do (docs/results.md, "Decoded modes") at twice the speed].
     #[arg(long, env = "AMP_DECODE_MODES")]
     pub decode_modes: Option<usize>,
     /// The most goal modes a request may ask to decode (`options.decode_modes`)
@@ -163,15 +198,22 @@ pub struct ServerConfig {
 }
 
 impl ServerConfig {
-    /// The weights file to load.
-    pub fn model_path(&self) -> PathBuf {
-        let path = self
-            .model
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(SHIPPED_MODEL));
-        // As logs name it: `.../server/../model/...` spelled out; a path that does not resolve
-        // stays as given, for the load's own error to name.
-        std::fs::canonicalize(&path).unwrap_or(path)
+    /// Loads the model to serve on `device`: `--model`, or the shipped one. Returns it with
+    /// the name logs give it.
+    pub fn load_model(&self, device: &Device) -> anyhow::Result<(AmpNetwork, String)> {
+        match &self.model {
+            Some(path) => {
+                let name = path.display().to_string();
+                let network = weights::load(path, device)
+                    .with_context(|| format!("loading the model {name} (--model)"))?;
+                Ok((network, name))
+            }
+            None => {
+                let network = weights::from_bytes(SHIPPED_MODEL, "small.ampw", device)
+                    .with_context(|| format!("loading {SHIPPED_MODEL_NAME}"))?;
+                Ok((network, SHIPPED_MODEL_NAME.to_owned()))
+            }
+        }
     }
 
     /// The goal modes requests decode, with the defaults filled in from `model`.
@@ -331,5 +373,35 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("f32, f16 or bf16"), "{err}");
+    }
+
+    #[test]
+    fn a_request_decodes_what_it_asks_within_the_cap_or_the_default() {
+        let modes = DecodeModes {
+            default: 32,
+            max: 48,
+        };
+        assert_eq!(modes.resolve(None, 6), Ok(32));
+        assert_eq!(modes.resolve(Some(48), 6), Ok(48));
+        assert_eq!(modes.resolve(Some(7), 6), Ok(7));
+        let small_default = DecodeModes {
+            default: 6,
+            max: 48,
+        };
+        assert_eq!(small_default.resolve(None, 6), Ok(6));
+        let err = modes.resolve(Some(49), 6).unwrap_err();
+        assert_eq!(err.field, "options.decode_modes");
+        assert!(err.problem.contains("at most 48"), "{err}");
+    }
+
+    #[test]
+    fn the_shipped_model_is_in_the_binary() {
+        let config = ServerConfig::try_parse_from(["amp-server"]).unwrap();
+        let (network, name) = config.load_model(&Device::flex()).unwrap();
+        assert_eq!(network.config().name, "small");
+        assert!(name.contains("built in"), "{name}");
+        let missing = ServerConfig::try_parse_from(["amp-server", "--model=nowhere.ampw"]).unwrap();
+        let err = format!("{:#}", missing.load_model(&Device::flex()).unwrap_err());
+        assert!(err.contains("nowhere.ampw (--model)"), "{err}");
     }
 }

@@ -40,7 +40,7 @@ type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
 /// What a port serves: an HTTP service (an axum router, tonic's routes) over request bodies
 /// held to the body timeout.
-pub trait PortService<B>:
+pub(crate) trait PortService<B>:
     tower_service::Service<
         Request<Timed<Incoming>>,
         Response = Response<B>,
@@ -65,7 +65,10 @@ impl<S, B> PortService<B> for S where
 }
 
 /// A response body a port can send.
-pub trait PortBody: Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static {}
+pub(crate) trait PortBody:
+    Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static
+{
+}
 
 impl<B> PortBody for B where B: Body<Data = Bytes, Error: Into<BoxError>> + Unpin + Send + 'static {}
 
@@ -94,7 +97,7 @@ pub struct ConnectionLimits {
 
 /// What a port speaks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Protocols {
+pub(crate) enum Protocols {
     /// HTTP/1.1 and HTTP/2 (prior knowledge), told apart by the first bytes.
     Any,
     /// HTTP/2 only (gRPC).
@@ -104,7 +107,7 @@ pub enum Protocols {
 /// Serves `service` on every connection `listener` accepts (over TLS with `tls`) until `stop`
 /// resolves; then stops accepting, lets each connection finish what is in flight on it, and
 /// returns when all are closed.
-pub async fn serve<S, B>(
+pub(crate) async fn serve<S, B>(
     listener: TcpListener,
     service: S,
     limits: ConnectionLimits,
@@ -375,7 +378,7 @@ where
 
 /// A response body that keeps its request counted as in flight until it is dropped.
 #[derive(Debug)]
-pub struct Counted<B> {
+pub(crate) struct Counted<B> {
     body: B,
     _in_flight: InFlight,
 }
@@ -402,7 +405,7 @@ impl<B: Body + Unpin> Body for Counted<B> {
 
 /// A request body that fails once it has taken longer than the body timeout to arrive.
 #[derive(Debug)]
-pub struct Timed<B> {
+pub(crate) struct Timed<B> {
     body: B,
     deadline: Pin<Box<Sleep>>,
     timeout: Duration,
@@ -421,7 +424,7 @@ impl<B> Timed<B> {
 /// The body of a request did not arrive within the body timeout.
 #[derive(Debug, thiserror::Error)]
 #[error("the request body did not arrive within {0:?}")]
-pub struct BodyTimeout(Duration);
+pub(crate) struct BodyTimeout(Duration);
 
 impl<B> Body for Timed<B>
 where

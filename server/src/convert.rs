@@ -16,7 +16,7 @@ fn pose(p: &Pose) -> pb::Pose {
 
 /// One decoded step: every agent's modes (all, or the `num_trajectories` most likely) and every
 /// joint mode of the pair.
-pub fn step_event(
+pub(crate) fn step_event(
     step: &StepOutput,
     agent_ids: &[i32],
     options: &PredictOptions,
@@ -73,7 +73,7 @@ fn trajectory(t: &Trajectory) -> pb::Trajectory {
 }
 
 /// The final prediction, with the joint futures of `options.joint`'s pair.
-pub fn prediction(
+pub(crate) fn prediction(
     scene_id: &str,
     agents: &[AgentTrajectories],
     joint: &[JointTrajectory],

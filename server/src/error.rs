@@ -1,6 +1,6 @@
 //! The one error of the serving layer, free of any protocol. Each front end spells an
 //! [`ErrorKind`] in its own file: the gRPC code in `api/grpc.rs`, the HTTP status in
-//! `api/http.rs` (which the OpenAPI document is generated from).
+//! `api/http_error.rs` (which the OpenAPI document is generated from).
 
 use amp_scene::SceneError;
 
@@ -34,10 +34,12 @@ pub enum ServeError {
         retry_after_s: u64,
     },
     /// The request's deadline passed before its prediction was complete.
-    #[error("deadline exceeded after {elapsed_ms} ms")]
+    #[error(
+        "deadline of {deadline_ms} ms exceeded (X-Timeout-Ms or grpc-timeout, else the server's --default-timeout-ms)"
+    )]
     DeadlineExceeded {
-        /// Time spent, milliseconds.
-        elapsed_ms: u64,
+        /// The deadline, milliseconds after the request arrived.
+        deadline_ms: u64,
     },
     /// The scene names a map that was never uploaded or was evicted.
     #[error("unknown map {0:?}: upload it with PutMap (PUT /v1/maps/{{id}}) first")]

@@ -1,39 +1,43 @@
 //! The AMP prediction server.
 //!
 //! - [`config`]: flags and environment, checked against the model.
-//! - [`scheduler`]: the bounded queue and the inference thread (continuous batching).
-//! - [`service`]: what every protocol does with a request.
-//! - [`api`]: gRPC (tonic, health, reflection) and HTTP (axum, SSE, OpenAPI).
-//! - [`auth`]: bearer tokens and the tenant each belongs to.
-//! - [`connections`]: each port's accept loop and connections, under timeouts and a cap.
-//! - [`maps`]: uploaded maps, pre-encoded, in an LRU.
-//! - [`convert`]: engine outputs as `amp.v1` messages.
-//! - [`error`]: the serving error, free of protocols (each front end maps its kind).
-//! - [`lifecycle`]: the one phase value readiness, admission and shutdown read.
-//! - [`observability`]: Prometheus metrics and logs.
-//! - [`tls`]: the optional TLS of both ports.
+//! - `scheduler`: the bounded queue and the inference thread (continuous batching).
+//! - `service`: what every protocol does with a request.
+//! - `api`: gRPC (tonic, health, reflection) and HTTP (axum, SSE, OpenAPI).
+//! - `auth`: bearer tokens and the tenant each belongs to.
+//! - `connections`: each port's accept loop and connections, under timeouts and a cap.
+//! - `maps`: uploaded maps, pre-encoded, in an LRU.
+//! - `convert`: engine outputs as `amp.v1` messages.
+//! - `error`: the serving error, free of protocols (each front end maps its kind).
+//! - `lifecycle`: the one phase value readiness, admission and shutdown read.
+//! - `observability`: Prometheus metrics and logs.
+//! - `tls`: the optional TLS of both ports.
 //!
 //! [`start`] brings a server up (model loaded, warm-up prediction run, both ports bound) and
 //! [`RunningServer::shutdown`] drains it: unready, new work refused, in-flight requests
-//! finished within the drain timeout.
+//! finished within the drain timeout. Only what the binary, the tests and the fuzz targets use
+//! is public: the configuration, the lifecycle, logging, and the HTTP body decoder.
 
-pub mod api;
-pub mod auth;
+mod api;
+mod auth;
 pub mod config;
-pub mod connections;
-pub mod convert;
-pub mod error;
-pub mod lifecycle;
-pub mod maps;
-pub mod observability;
-pub mod priority;
-pub mod scheduler;
-pub mod service;
-pub mod tls;
+mod connections;
+mod convert;
+mod error;
+mod lifecycle;
+mod maps;
+mod observability;
+mod priority;
+mod scheduler;
+mod service;
+mod tls;
+
+pub use api::formats::{Format, decode};
+pub use error::ServeError;
+pub use observability::init_logging;
 
 use std::{net::SocketAddr, sync::Arc, time::Duration};
 
-use amp_network::weights;
 use amp_proto::amp::v1::motion_predictor_server::MotionPredictorServer;
 use anyhow::Context;
 use burn::module::Module;
@@ -74,9 +78,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         .float
         .device(config.device)
         .map_err(|e| anyhow::anyhow!("--device / --float: {e}"))?;
-    let path = config.model_path();
-    let network = weights::load(&path, &device)
-        .with_context(|| format!("loading the model {}", path.display()))?;
+    let (network, model_name) = config.load_model(&device)?;
     let model = network.config().clone();
     config.validate(&model).map_err(anyhow::Error::msg)?;
     let parameters = network.num_params() as u64;
@@ -228,7 +230,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     health
         .set_serving::<MotionPredictorServer<api::grpc::GrpcApi>>()
         .await;
-    tracing::info!(%grpc_addr, %http_addr, model = %path.display(), "ready");
+    tracing::info!(%grpc_addr, %http_addr, model = %model_name, "ready");
     Ok(RunningServer {
         grpc_addr,
         http_addr,

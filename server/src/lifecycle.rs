@@ -8,7 +8,7 @@ use tokio::sync::watch;
 
 /// Where the server is in its life; phases only move forward.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Phase {
+pub(crate) enum Phase {
     /// Loading and warming up: only the warm-up prediction is queued.
     Starting,
     /// Serving.
@@ -21,7 +21,7 @@ pub enum Phase {
 
 /// A shared handle on the phase (cheap to clone).
 #[derive(Debug, Clone)]
-pub struct Lifecycle {
+pub(crate) struct Lifecycle {
     phase: Arc<watch::Sender<Phase>>,
 }
 
@@ -35,17 +35,17 @@ impl Default for Lifecycle {
 
 impl Lifecycle {
     /// The current phase.
-    pub fn phase(&self) -> Phase {
+    pub(crate) fn phase(&self) -> Phase {
         *self.phase.borrow()
     }
 
     /// Whether new requests are taken.
-    pub fn is_ready(&self) -> bool {
+    pub(crate) fn is_ready(&self) -> bool {
         self.phase() == Phase::Ready
     }
 
     /// Moves on to `phase`; a phase already passed is kept (phases never go back).
-    pub fn advance(&self, phase: Phase) {
+    pub(crate) fn advance(&self, phase: Phase) {
         self.phase.send_if_modified(|current| {
             let moved = phase > *current;
             if moved {
@@ -56,7 +56,7 @@ impl Lifecycle {
     }
 
     /// Waits until the server has reached `phase` (at once if it has).
-    pub async fn reached(&self, phase: Phase) {
+    pub(crate) async fn reached(&self, phase: Phase) {
         let mut receiver = self.phase.subscribe();
         let _ = receiver.wait_for(|current| *current >= phase).await;
     }

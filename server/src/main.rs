@@ -2,7 +2,7 @@
 
 use std::process::ExitCode;
 
-use amp_server::{config::ServerConfig, observability, start};
+use amp_server::{config::ServerConfig, init_logging, start};
 use amp_support::report::one_line;
 use clap::Parser;
 
@@ -13,7 +13,7 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 #[tokio::main]
 async fn main() -> ExitCode {
     let config = ServerConfig::parse();
-    observability::init_logging(config.log_format);
+    init_logging(config.log_format);
     let server = match start(config).await {
         Ok(server) => server,
         Err(error) => {

@@ -10,14 +10,14 @@ use crate::auth::Tenant;
 
 /// Every tenant's maps, each tenant within the same capacity.
 #[derive(Debug)]
-pub struct MapStore {
+pub(crate) struct MapStore {
     tenants: HashMap<Tenant, Lru>,
     capacity: usize,
 }
 
 impl MapStore {
     /// No maps yet; each tenant may hold `capacity` bytes.
-    pub fn new(capacity: usize) -> Self {
+    pub(crate) fn new(capacity: usize) -> Self {
         Self {
             tenants: HashMap::new(),
             capacity,
@@ -26,7 +26,7 @@ impl MapStore {
 
     /// Stores `tenant`'s `map` under `id` (replacing any), evicting that tenant's least
     /// recently used maps until it fits. Returns false if the map alone exceeds the capacity.
-    pub fn insert(&mut self, tenant: &Tenant, id: String, map: EncodedMap) -> bool {
+    pub(crate) fn insert(&mut self, tenant: &Tenant, id: String, map: EncodedMap) -> bool {
         let capacity = self.capacity;
         self.tenants
             .entry(tenant.clone())
@@ -35,19 +35,20 @@ impl MapStore {
     }
 
     /// `tenant`'s map `id`, marked as just used.
-    pub fn get(&mut self, tenant: &Tenant, id: &str) -> Option<Arc<EncodedMap>> {
+    pub(crate) fn get(&mut self, tenant: &Tenant, id: &str) -> Option<Arc<EncodedMap>> {
         self.tenants.get_mut(tenant)?.get(id)
     }
 
     /// Removes `tenant`'s map `id`; whether it was there.
-    pub fn remove(&mut self, tenant: &Tenant, id: &str) -> bool {
+    pub(crate) fn remove(&mut self, tenant: &Tenant, id: &str) -> bool {
         self.tenants
             .get_mut(tenant)
             .is_some_and(|maps| maps.remove(id))
     }
 
     /// Bytes `tenant` holds.
-    pub fn bytes(&self, tenant: &Tenant) -> usize {
+    #[cfg(test)]
+    pub(crate) fn bytes(&self, tenant: &Tenant) -> usize {
         self.tenants.get(tenant).map_or(0, |maps| maps.bytes)
     }
 }

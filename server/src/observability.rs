@@ -24,7 +24,7 @@ static RECORDER: OnceLock<Option<PrometheusHandle>> = OnceLock::new();
 
 /// Installs the process's metrics recorder (once; later calls share it) and returns the
 /// handle that renders `/metrics`.
-pub fn metrics_handle() -> Option<PrometheusHandle> {
+pub(crate) fn metrics_handle() -> Option<PrometheusHandle> {
     RECORDER
         .get_or_init(|| {
             let seconds = [
@@ -81,9 +81,9 @@ const UPKEEP_INTERVAL: Duration = Duration::from_secs(5);
 
 /// Folds recorded histogram samples into their buckets every few seconds until `stopped`.
 /// The recorder keeps each sample until a scrape or an upkeep drains it, so a server nobody
-/// scraped (run locally, or an admin port Prometheus does not reach) grew by every step it
-/// timed: a 30-minute soak's mean RSS rose 9%.
-pub async fn upkeep(handle: PrometheusHandle, stopped: impl Future<Output = ()>) {
+/// scraped (run locally, or an admin port Prometheus does not reach) would grow by every step
+/// it timed (deploy/README.md, "Reliability", has the soak that found it).
+pub(crate) async fn upkeep(handle: PrometheusHandle, stopped: impl Future<Output = ()>) {
     let mut tick = tokio::time::interval(UPKEEP_INTERVAL);
     tokio::pin!(stopped);
     loop {
@@ -105,7 +105,7 @@ pub(crate) fn request_finished(outcome: &'static str, received: Instant) {
 
 /// The front end a prediction request came through.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Protocol {
+pub(crate) enum Protocol {
     /// gRPC.
     Grpc,
     /// HTTP.
@@ -114,7 +114,7 @@ pub enum Protocol {
 
 impl Protocol {
     /// Its `protocol` label.
-    pub fn label(self) -> &'static str {
+    pub(crate) fn label(self) -> &'static str {
         match self {
             Self::Grpc => "grpc",
             Self::Http => "http",

@@ -58,7 +58,7 @@ impl ComputePriority {
 /// Makes every thread of rayon's global pool (where the model's kernels run) take `priority`
 /// as it starts. The pool is built once per process; when something built it before (a test
 /// process starting several servers), it stays as it was.
-pub fn lower_compute_pool(priority: ComputePriority) {
+pub(crate) fn lower_compute_pool(priority: ComputePriority) {
     let built = rayon::ThreadPoolBuilder::new()
         .thread_name(|i| format!("amp-compute-{i}"))
         .start_handler(move |_| priority.apply_to_this_thread())

@@ -6,10 +6,10 @@ use std::{
     time::{Duration, Instant},
 };
 
-use amp_network::engine::JOINT_MODES_PER_RETURNED;
+use amp_network::engine::{DecodePlan, JOINT_MODES_PER_RETURNED};
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
-    PolylineChunking, PredictOptions, SceneError, SceneLimits, SceneMap,
+    ParsedRequest, PolylineChunking, PredictOptions, SceneError, SceneLimits,
     config::AmpConfig,
     parse_map, parse_map_id, parse_request,
     tokens::{EncodedMap, STEP_SECONDS, SceneTokens},
@@ -31,7 +31,7 @@ use crate::{
 
 /// What the serving core is set to, from the server's flags.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ServiceConfig {
+pub(crate) struct ServiceConfig {
     /// Memory for each tenant's uploaded maps, bytes.
     pub map_cache_bytes: usize,
     /// Deadline for requests that bring none.
@@ -45,7 +45,7 @@ pub struct ServiceConfig {
 }
 
 /// Scenarios one [`Service::requests_from_womd`] call converts at most.
-pub const MAX_SCENARIOS: usize = 64;
+pub(crate) const MAX_SCENARIOS: usize = 64;
 
 /// A WOMD file that does not read or convert, as the client's mistake.
 fn malformed_file(error: WomdError) -> ServeError {
@@ -54,7 +54,7 @@ fn malformed_file(error: WomdError) -> ServeError {
 
 /// The serving core the gRPC and HTTP front ends share.
 #[derive(Debug)]
-pub struct Service {
+pub(crate) struct Service {
     scheduler: Scheduler,
     maps: Mutex<MapStore>,
     model: AmpConfig,
@@ -69,7 +69,7 @@ pub struct Service {
 
 /// A prediction call as its front end decoded it: the request and its deadline, or why not.
 /// Run on a blocking thread, so decoding a large body costs no async worker.
-pub trait Call:
+pub(crate) trait Call:
     FnOnce() -> Result<(pb::PredictRequest, Option<Duration>), ServeError> + Send + 'static
 {
 }
@@ -81,7 +81,7 @@ impl<F> Call for F where
 
 /// What a request is told, as `amp.v1` messages.
 #[derive(Debug, Clone)]
-pub enum PredictEvent {
+pub(crate) enum PredictEvent {
     /// One decoded step.
     Step(pb::StepEvent),
     /// The final prediction; nothing follows.
@@ -93,7 +93,7 @@ pub enum PredictEvent {
 /// A queued request's events, cut off at its deadline and turned into protobuf messages here,
 /// on the caller's task rather than on the inference thread.
 #[derive(Debug)]
-pub struct Events {
+pub(crate) struct Events {
     receiver: mpsc::UnboundedReceiver<JobEvent>,
     outcome: RequestOutcome,
     deadline: Option<Instant>,
@@ -106,14 +106,14 @@ pub struct Events {
 
 impl Events {
     /// The next event; after `Done` or `Failed`, `None`.
-    pub async fn next(&mut self) -> Option<PredictEvent> {
+    pub(crate) async fn next(&mut self) -> Option<PredictEvent> {
         let event = match self.deadline {
             None => self.receiver.recv().await,
             Some(deadline) => {
                 match tokio::time::timeout_at(deadline.into(), self.receiver.recv()).await {
                     Ok(event) => event,
                     Err(_) => Some(JobEvent::Failed(ServeError::DeadlineExceeded {
-                        elapsed_ms: self.received.elapsed().as_millis() as u64,
+                        deadline_ms: deadline.duration_since(self.received).as_millis() as u64,
                     })),
                 }
             }
@@ -150,7 +150,7 @@ impl Events {
     }
 
     /// Skips the steps and waits for the final prediction.
-    pub async fn prediction(mut self) -> Result<pb::Prediction, ServeError> {
+    pub(crate) async fn prediction(mut self) -> Result<pb::Prediction, ServeError> {
         loop {
             match self.next().await {
                 Some(PredictEvent::Step(_)) => continue,
@@ -169,7 +169,7 @@ impl Events {
 impl Service {
     /// A service over a started scheduler, in the server's `lifecycle`, serving a model of
     /// `model`'s shape with `parameters` parameters.
-    pub fn new(
+    pub(crate) fn new(
         scheduler: Scheduler,
         lifecycle: Lifecycle,
         config: ServiceConfig,
@@ -193,7 +193,7 @@ impl Service {
     /// Decodes, validates and queues a prediction off the async workers; errors come before
     /// any event. Every prediction call passes through here, so each is counted exactly once
     /// (here if refused, else by its events).
-    pub async fn predict(
+    pub(crate) async fn predict(
         self: &Arc<Self>,
         tenant: Tenant,
         call: impl Call,
@@ -224,7 +224,7 @@ impl Service {
 
     /// Refuses a prediction call from its headers alone, counted, while the server is unready
     /// or its queue is full (see [`crate::api::admission`]).
-    pub fn admit(&self, protocol: Protocol) -> Result<(), ServeError> {
+    pub(crate) fn admit(&self, protocol: Protocol) -> Result<(), ServeError> {
         self.room()
             .inspect_err(|refused| RequestOutcome::new(protocol).finish(refused.kind().outcome()))
     }
@@ -261,7 +261,7 @@ impl Service {
     }
 
     /// Runs one prediction of a generated scene through the whole path, before readiness.
-    pub async fn warm_up(&self) -> Result<(), ServeError> {
+    pub(crate) async fn warm_up(&self) -> Result<(), ServeError> {
         let scene = amp_scene::synthetic::womd_like_scene(
             1,
             amp_scene::synthetic::SceneSize {
@@ -287,10 +287,14 @@ impl Service {
         timeout: Option<Duration>,
     ) -> Result<Events, ServeError> {
         let received = Instant::now();
-        let (scene, options) = parse_request(request, &self.limits)?;
-        let tokens = match &scene.map {
-            SceneMap::Inline(map) => SceneTokens::new(&scene, map, &self.model),
-            SceneMap::Stored(id) => {
+        let ParsedRequest {
+            scene,
+            map_id,
+            options,
+        } = parse_request(request, &self.limits)?;
+        let tokens = match &map_id {
+            None => SceneTokens::new(&scene, &scene.map, &self.model),
+            Some(id) => {
                 let found = self
                     .maps
                     .lock()
@@ -301,7 +305,7 @@ impl Service {
                 SceneTokens::with_encoded_map(&scene, &map, &self.model)
             }
         };
-        let decode_modes = self.decode_modes(&options)?;
+        let plan = self.plan(&tokens, &options)?;
         let agent_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
         let (events, receiver) = mpsc::unbounded_channel();
         let deadline = timeout.or(self.default_timeout).map(|t| received + t);
@@ -310,8 +314,7 @@ impl Service {
             scene_id: scene.id.clone(),
             tokens,
             options,
-            decode_modes,
-            sequences: agent_ids.len() * decode_modes + 2 * joint_modes(&options),
+            plan,
             received,
             deadline,
             events,
@@ -330,24 +333,30 @@ impl Service {
         })
     }
 
-    /// The goal modes a request decodes: what it asks for, within the server's cap, or the
-    /// server's default (a joint rollout's joint modes come on top: [`joint_modes`]).
-    fn decode_modes(&self, options: &PredictOptions) -> Result<usize, ServeError> {
-        let modes = options.decode_modes.unwrap_or(self.decode_modes.default);
-        if modes > self.decode_modes.max {
-            return Err(ServeError::Invalid(SceneError::new(
-                "options.decode_modes",
-                format!(
-                    "must be at most {} (the server's --max-decode-modes), got {modes}",
-                    self.decode_modes.max
-                ),
-            )));
-        }
-        Ok(modes.max(options.num_trajectories))
+    /// What a request decodes, resolved once: its goal modes ([`DecodeModes::resolve`]) and,
+    /// with a joint pair, [`JOINT_MODES_PER_RETURNED`] joint modes per returned joint future.
+    /// The scheduler budgets by this plan and the engine decodes it as it stands.
+    fn plan(
+        &self,
+        tokens: &SceneTokens,
+        options: &PredictOptions,
+    ) -> Result<DecodePlan, ServeError> {
+        let modes = self
+            .decode_modes
+            .resolve(options.decode_modes, options.num_trajectories)
+            .map_err(ServeError::Invalid)?;
+        let plan =
+            DecodePlan::new(&self.model, tokens, options.horizon_tokens).with_decode_modes(modes);
+        Ok(match options.joint {
+            Some(pair) => {
+                plan.with_joint_rollout(pair, JOINT_MODES_PER_RETURNED * options.num_trajectories)
+            }
+            None => plan,
+        })
     }
 
     /// Decodes, validates, encodes and stores a map, off the async workers.
-    pub async fn put_map(
+    pub(crate) async fn put_map(
         self: &Arc<Self>,
         tenant: Tenant,
         request: impl FnOnce() -> Result<pb::PutMapRequest, ServeError> + Send + 'static,
@@ -360,7 +369,7 @@ impl Service {
     /// Every scenario of a WOMD `Scenario` TFRecord file as a request for its tracks to
     /// predict (the viewer's dropped files), decoded off the async workers; at most
     /// [`MAX_SCENARIOS`] of them.
-    pub async fn requests_from_womd(
+    pub(crate) async fn requests_from_womd(
         &self,
         file: bytes::Bytes,
     ) -> Result<Vec<pb::PredictRequest>, ServeError> {
@@ -417,8 +426,9 @@ impl Service {
         Ok(pb::PutMapResponse { map_id: id, tokens })
     }
 
-    /// Removes one of `tenant`'s stored maps.
-    pub fn delete_map(
+    /// Removes one of `tenant`'s stored maps; one it does not hold (never uploaded, deleted,
+    /// evicted, or another tenant's) is [`ServeError::UnknownMap`].
+    pub(crate) fn delete_map(
         &self,
         tenant: &Tenant,
         map_id: &str,
@@ -429,15 +439,18 @@ impl Service {
             .lock()
             .map(|mut m| m.remove(tenant, &id))
             .unwrap_or(false);
+        if !deleted {
+            return Err(ServeError::UnknownMap(id));
+        }
         Ok(pb::DeleteMapResponse { deleted })
     }
 
     /// What is served.
-    pub fn model_info(&self) -> pb::ModelInfo {
+    pub(crate) fn model_info(&self) -> pb::ModelInfo {
         let l = &self.limits;
         pb::ModelInfo {
             name: format!("AMP {}", self.model.name),
-            config: serde_json::to_string(&self.model).unwrap_or_default(),
+            config: Some(model_config(&self.model)),
             parameters: self.parameters,
             history_steps: amp_scene::HISTORY_STEPS as u32,
             max_horizon_tokens: self.model.future_tokens as u32,
@@ -458,20 +471,66 @@ impl Service {
     }
 
     /// Whether new work is accepted.
-    pub fn is_ready(&self) -> bool {
+    pub(crate) fn is_ready(&self) -> bool {
         self.lifecycle.is_ready()
     }
 
     /// Blocks until every admitted request is done.
-    pub fn join(&self) {
+    pub(crate) fn join(&self) {
         self.scheduler.join();
     }
 }
 
-/// Joint modes a request's joint rollout decodes (0 without a pair): the final joint NMS keeps
-/// `num_trajectories` of them.
-pub(crate) fn joint_modes(options: &PredictOptions) -> usize {
-    options
-        .joint
-        .map_or(0, |_| JOINT_MODES_PER_RETURNED * options.num_trajectories)
+/// The served network's configuration as the API spells it.
+fn model_config(config: &AmpConfig) -> pb::ModelConfig {
+    // The ablation switches by their serde names, so a new switch is listed without an edit.
+    let ablated = match serde_json::to_value(config.ablation) {
+        Ok(serde_json::Value::Object(switches)) => switches
+            .into_iter()
+            .filter(|(_, on)| *on == serde_json::Value::Bool(false))
+            .map(|(name, _)| name)
+            .collect(),
+        _ => Vec::new(),
+    };
+    pb::ModelConfig {
+        name: config.name.clone(),
+        hidden: config.hidden as u32,
+        heads: config.heads as u32,
+        encoder_layers: config.encoder_layers as u32,
+        decoder_layers: config.decoder_layers as u32,
+        pose_hidden: config.pose_hidden as u32,
+        fourier_bands: config.fourier_bands as u32,
+        map_points: config.map_points as u32,
+        max_map_tokens: config.max_map_tokens as u32,
+        max_context_agents: config.max_context_agents as u32,
+        encoder_neighbors: config.encoder_neighbors as u32,
+        decoder_map_neighbors: config.decoder_map_neighbors as u32,
+        decoder_agent_neighbors: config.decoder_agent_neighbors as u32,
+        modes: config.modes as u32,
+        short_modes: config.short_modes as u32,
+        steps_per_token: config.steps_per_token as u32,
+        history_tokens: config.history_tokens as u32,
+        future_tokens: config.future_tokens as u32,
+        fuse_tau: config.fuse_tau,
+        nms_distance: config.nms_distance,
+        calibrated_confidence: config.confidence.is_some(),
+        ablated,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_model_config_lists_what_is_switched_off() {
+        let mut config = AmpConfig::tiny();
+        assert!(model_config(&config).ablated.is_empty());
+        config.ablation.rope = false;
+        config.ablation.short_goals = false;
+        let api = model_config(&config);
+        assert_eq!(api.ablated, ["rope", "short_goals"]);
+        assert_eq!((api.name.as_str(), api.hidden), ("tiny", 32));
+        assert!(!api.calibrated_confidence);
+    }
 }

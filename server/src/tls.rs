@@ -11,14 +11,14 @@ use crate::connections::Protocols;
 
 /// A certificate chain and its private key, read once for every port.
 #[derive(Debug)]
-pub struct Identity {
+pub(crate) struct Identity {
     chain: Vec<CertificateDer<'static>>,
     key: PrivateKeyDer<'static>,
 }
 
 impl Identity {
     /// Reads the chain in `cert` and its private key in `key`; the error names the flag.
-    pub fn load(cert: &Path, key: &Path) -> Result<Self, String> {
+    pub(crate) fn load(cert: &Path, key: &Path) -> Result<Self, String> {
         let chain = CertificateDer::pem_file_iter(cert)
             .and_then(Iterator::collect::<Result<Vec<_>, _>>)
             .map_err(|e| format!("--tls-cert {}: {e}", cert.display()))?;
@@ -31,7 +31,7 @@ impl Identity {
     }
 
     /// An acceptor for a port speaking `protocols` (announced by ALPN).
-    pub fn acceptor(&self, protocols: Protocols) -> Result<TlsAcceptor, String> {
+    pub(crate) fn acceptor(&self, protocols: Protocols) -> Result<TlsAcceptor, String> {
         // ring builds with nothing but a C compiler (aws-lc-rs wants more of a fresh machine);
         // it lacks only the post-quantum key exchange, hence the deprecation.
         #[allow(deprecated)]

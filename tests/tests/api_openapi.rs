@@ -30,7 +30,41 @@ async fn every_reference_names_a_schema_and_the_routes_name_their_messages() {
     let (server, _dir) = server(&[]).await;
     let url = http_url(&server, "/openapi.json");
     let doc: Value = reqwest::get(url).await.unwrap().json().await.unwrap();
+    // Every documented route and method is served: none answers the unknown-route 404 or 405.
+    let http = reqwest::Client::new();
+    for (path, methods) in doc["paths"].as_object().unwrap() {
+        let concrete = path
+            .replace("{id}", "some-id")
+            .replace("{name}", "some-name");
+        let operations = methods.as_object().unwrap().keys();
+        for method in operations.filter(|key| *key != "parameters") {
+            let method = reqwest::Method::from_bytes(method.to_uppercase().as_bytes()).unwrap();
+            let r = http
+                .request(method.clone(), http_url(&server, &concrete))
+                .send()
+                .await
+                .unwrap();
+            let status = r.status();
+            let text = r.text().await.unwrap();
+            assert_ne!(status, 405, "{method} {path}: {text}");
+            assert!(!text.contains("no route"), "{method} {path}: {text}");
+        }
+    }
     server.shutdown().await.unwrap();
+    for (path, method) in [
+        ("/v1/examples", "get"),
+        ("/v1/examples/{name}", "get"),
+        ("/v1/scenes/from-womd", "post"),
+        ("/v1/model", "get"),
+        ("/metrics", "get"),
+    ] {
+        assert!(doc["paths"][path][method].is_object(), "{method} {path}");
+    }
+    let maps = &doc["paths"]["/v1/maps/{id}"];
+    assert!(maps["delete"]["responses"]["404"].is_object(), "{maps}");
+    for code in ["401", "415"] {
+        assert!(maps["put"]["responses"][code].is_object(), "PUT {code}");
+    }
     let schemas = doc["components"]["schemas"].as_object().unwrap();
     let mut refs = Vec::new();
     references(&doc, &mut refs);

@@ -5,7 +5,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use amp_test_kit::server::{grpc_frame as frame, http_url, raw_grpc, request, server};
+use amp_proto::amp::v1::{self as pb, motion_predictor_client::MotionPredictorClient};
+use amp_test_kit::server::{grpc, grpc_frame as frame, http_url, raw_grpc, request, server};
 use prost::Message;
 use serde_json::Value;
 
@@ -141,7 +142,106 @@ async fn http_refusals_are_json_errors_naming_the_field_and_the_limit() {
     .await;
     assert_eq!(r.status(), 400);
     let body = error(r).await;
-    assert_eq!(body["error"]["field"], "options.horizon_tokens", "{body}");
+    assert_eq!(body["error"]["field"], "options.horizonTokens", "{body}");
     assert_eq!(body["error"]["code"], "INVALID_ARGUMENT", "{body}");
     server.shutdown().await.unwrap();
+}
+
+/// An error answer's envelope, checked whole: `{"error": {"code", "status", "message",
+/// "field"}}` with `status`, `code`, and a message that says `says`.
+async fn envelope(r: reqwest::Response, status: u16, code: &str, says: &str) -> Value {
+    assert_eq!(r.status(), status, "{says}");
+    assert_eq!(r.headers()["content-type"], "application/json", "{says}");
+    let body: Value = r.json().await.unwrap();
+    assert_eq!(body["error"]["code"], code, "{body}");
+    assert_eq!(body["error"]["status"], status, "{body}");
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(message.contains(says), "{body}");
+    body
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_http_error_is_the_envelope_and_unknown_maps_are_not_found() {
+    let (server, _dir) = server(&[]).await;
+    let http = reqwest::Client::new();
+    use reqwest::Method;
+    for (method, path, status, code, says) in [
+        (
+            Method::GET,
+            "/v1/nothing",
+            404,
+            "NOT_FOUND",
+            "no route GET /v1/nothing",
+        ),
+        (
+            Method::GET,
+            "/v1/predict",
+            405,
+            "UNIMPLEMENTED",
+            "/v1/predict does not take GET",
+        ),
+        (
+            Method::DELETE,
+            "/v1/model",
+            405,
+            "UNIMPLEMENTED",
+            "/v1/model does not take DELETE",
+        ),
+        // Deleting a map that is not stored.
+        (
+            Method::DELETE,
+            "/v1/maps/never-uploaded",
+            404,
+            "NOT_FOUND",
+            "\"never-uploaded\"",
+        ),
+    ] {
+        let r = http
+            .request(method, http_url(&server, path))
+            .send()
+            .await
+            .unwrap();
+        envelope(r, status, code, says).await;
+    }
+
+    // The same on gRPC: NOT_FOUND; a stored map deletes once.
+    let mut client = grpc(&server).await;
+    let unknown = delete_map(&mut client, "never-uploaded").await.unwrap_err();
+    assert_eq!(unknown.code(), tonic::Code::NotFound, "{unknown:?}");
+    let mut scene = request(3, 1);
+    let map = amp_test_kit::server::by_map_id(&mut scene, "stored");
+    let map_id = "stored".to_owned();
+    let stored = pb::PutMapRequest {
+        map_id,
+        map: Some(map),
+    };
+    client.put_map(stored).await.unwrap();
+    assert!(delete_map(&mut client, "stored").await.unwrap().deleted);
+    let again = delete_map(&mut client, "stored").await.unwrap_err();
+    assert_eq!(again.code(), tonic::Code::NotFound, "deleted once only");
+
+    // A validation error names the field as proto3 JSON does, however the request spelled it.
+    let mut valid = serde_json::to_value(request(1, 1)).unwrap();
+    for spelling in ["horizonTokens", "horizon_tokens"] {
+        valid["options"] = serde_json::json!({ spelling: 10_000 });
+        let r = http
+            .post(http_url(&server, "/v1/predict"))
+            .json(&valid)
+            .send()
+            .await
+            .unwrap();
+        let body = envelope(r, 422, "INVALID_ARGUMENT", "options.horizonTokens: ").await;
+        assert_eq!(body["error"]["field"], "options.horizonTokens", "{body}");
+    }
+    server.shutdown().await.unwrap();
+}
+
+/// `DeleteMap` of map `id` over gRPC.
+async fn delete_map(
+    client: &mut MotionPredictorClient<tonic::transport::Channel>,
+    id: &str,
+) -> Result<pb::DeleteMapResponse, tonic::Status> {
+    let map_id = id.to_owned();
+    let answer = client.delete_map(pb::DeleteMapRequest { map_id }).await;
+    answer.map(tonic::Response::into_inner)
 }

@@ -178,24 +178,31 @@ async fn a_bad_pair_is_refused_with_its_field_on_both_protocols() {
             .collect();
         r
     };
+    // Each field as gRPC names it (the .proto's names) and as HTTP does (proto3 JSON's).
     let cases = [
         (
             with(vec![[pair[0], not_focal]]),
-            "options.joint[0].second_agent_id",
+            (
+                "options.joint[0].second_agent_id",
+                "options.joint[0].secondAgentId",
+            ),
             format!("agent {not_focal} is not among scene.focal_agent_ids"),
         ),
         (
             with(vec![[pair[1], pair[1]]]),
-            "options.joint[0].second_agent_id",
+            (
+                "options.joint[0].second_agent_id",
+                "options.joint[0].secondAgentId",
+            ),
             format!("got agent {} twice", pair[1]),
         ),
         (
             with(vec![pair, [pair[1], pair[0]]]),
-            "options.joint",
+            ("options.joint", "options.joint"),
             "at most 1 pair per request, got 2".to_owned(),
         ),
     ];
-    for (bad, field, problem) in cases {
+    for (bad, (field, json_field), problem) in cases {
         let status = client.predict(bad.clone()).await.unwrap_err();
         assert_eq!(status.code(), tonic::Code::InvalidArgument);
         assert!(
@@ -212,7 +219,7 @@ async fn a_bad_pair_is_refused_with_its_field_on_both_protocols() {
             .unwrap();
         assert_eq!(response.status(), 422);
         let error: serde_json::Value = response.json().await.unwrap();
-        assert_eq!(error["error"]["field"], field, "{error}");
+        assert_eq!(error["error"]["field"], json_field, "{error}");
         assert!(
             error["error"]["message"]
                 .as_str()

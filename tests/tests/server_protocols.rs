@@ -210,6 +210,9 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
         .await
         .unwrap();
     assert_eq!(r.status(), 504);
+    let body: serde_json::Value = r.json().await.unwrap();
+    let message = body["error"]["message"].as_str().unwrap();
+    assert!(message.starts_with("deadline of 1 ms exceeded"), "{body}");
     // A whole body that arrives at once, and a deadline well inside the prediction's time: the
     // server answers it, before tonic's own timer would cancel the call.
     let long = request(12, 8);
@@ -220,6 +223,7 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
     late.set_timeout(full / 3);
     let status = client.predict(late).await.unwrap_err();
     assert_eq!(status.code(), tonic::Code::DeadlineExceeded);
+    assert!(status.message().starts_with("deadline of "), "{status:?}");
 
     // Still healthy and still right.
     assert_eq!(get(&http, &server, "/health").await.status(), 200);
@@ -228,8 +232,17 @@ async fn every_protocol_gives_the_same_prediction_and_bad_input_the_right_error(
     assert!(difference(&unary, &again) < 1e-9);
 
     // Model info, OpenAPI, docs, metrics.
-    let info: pb::ModelInfo = get(&http, &server, "/v1/model").await.json().await.unwrap();
+    let raw: serde_json::Value = get(&http, &server, "/v1/model").await.json().await.unwrap();
+    assert_eq!(
+        raw["config"]["name"], "tiny",
+        "the config is a JSON object: {raw}"
+    );
+    assert_eq!(raw["config"]["hidden"], 32, "{raw}");
+    // The full model: nothing ablated (proto3 JSON leaves the empty list out).
+    assert!(raw["config"]["ablated"].is_null(), "{raw}");
+    let info: pb::ModelInfo = serde_json::from_value(raw).unwrap();
     assert_eq!(info.modes, 16);
+    assert_eq!(info.config.unwrap().decoder_layers, 1);
     let openapi: serde_json::Value = get(&http, &server, "/openapi.json")
         .await
         .json()

@@ -18,7 +18,7 @@ use crate::{error::ServeError, observability::Protocol, service::Service};
 /// A port's service with its prediction paths (`paths`) gated by [`Service::admit`]; a
 /// refused call gets `refuse(error)`, the protocol's own answer.
 #[derive(Debug)]
-pub struct Admitted<S, R> {
+pub(crate) struct Admitted<S, R> {
     inner: S,
     service: Arc<Service>,
     protocol: Protocol,
@@ -41,7 +41,7 @@ impl<S: Clone, R> Clone for Admitted<S, R> {
 
 impl<S, R> Admitted<S, R> {
     /// `inner`, whose calls to `paths` over `protocol` are admitted by `service` first.
-    pub fn new(
+    pub(crate) fn new(
         inner: S,
         service: Arc<Service>,
         protocol: Protocol,

@@ -1,7 +1,7 @@
 //! HTTP request bodies, read under a byte budget: at most the budget's worth of bodies is held
 //! at once (as each declares by `Content-Length`, or the largest allowed when it does not say),
-//! until each is decoded. Without it forty maximal bodies took forty times the memory of one
-//! (1.47 GB of a 2 GiB pod).
+//! until each is decoded. Without it many maximal bodies at once take that many times the
+//! memory of one, enough to end a pod (docs/deployment.md, "Reliability").
 
 use std::sync::Arc;
 

@@ -22,7 +22,7 @@ pub enum Format {
 }
 
 /// The format a request's Content-Type names; 415 for any other.
-pub fn format(headers: &HeaderMap) -> Result<Format, ServeError> {
+pub(crate) fn format(headers: &HeaderMap) -> Result<Format, ServeError> {
     let value = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())

@@ -21,13 +21,13 @@ use crate::{
 
 /// The gRPC service.
 #[derive(Debug, Clone)]
-pub struct GrpcApi {
+pub(crate) struct GrpcApi {
     service: Arc<Service>,
 }
 
 impl GrpcApi {
     /// Serves `service`.
-    pub fn new(service: Arc<Service>) -> Self {
+    pub(crate) fn new(service: Arc<Service>) -> Self {
         Self { service }
     }
 
@@ -46,12 +46,12 @@ fn tenant<T>(request: &Request<T>) -> Result<Tenant, ServeError> {
 }
 
 /// The answer to a call without a valid token.
-pub fn unauthenticated() -> http::Response<tonic::body::Body> {
+pub(crate) fn unauthenticated() -> http::Response<tonic::body::Body> {
     refused(ServeError::Unauthenticated)
 }
 
 /// The answer to a call refused by a layer, before any handler.
-pub fn refused(error: ServeError) -> http::Response<tonic::body::Body> {
+pub(crate) fn refused(error: ServeError) -> http::Response<tonic::body::Body> {
     Status::from(error).into_http()
 }
 
@@ -104,7 +104,7 @@ const DECODE_FAILURES: [&str; 3] = [
 /// mistake, and here INTERNAL means a model failure, so those trailers-only answers become
 /// INVALID_ARGUMENT and RESOURCE_EXHAUSTED.
 #[derive(Debug, Clone)]
-pub struct ClientErrors<S>(pub S);
+pub(crate) struct ClientErrors<S>(pub S);
 
 impl<S, B, RB> tower_service::Service<http::Request<B>> for ClientErrors<S>
 where
@@ -136,7 +136,7 @@ where
 }
 
 /// The paths of the prediction calls (what `amp_requests_total` counts).
-pub const PREDICTIONS: &[&str] = &[
+pub(crate) const PREDICTIONS: &[&str] = &[
     "/amp.v1.MotionPredictor/Predict",
     "/amp.v1.MotionPredictor/PredictStream",
 ];
@@ -163,7 +163,7 @@ fn client_error(headers: &mut http::HeaderMap) -> Option<ErrorKind> {
 }
 
 /// The gRPC status code of each kind of error.
-pub fn code(kind: ErrorKind) -> tonic::Code {
+pub(crate) fn code(kind: ErrorKind) -> tonic::Code {
     match kind {
         ErrorKind::Invalid | ErrorKind::Malformed | ErrorKind::UnsupportedMediaType => {
             tonic::Code::InvalidArgument

@@ -3,9 +3,9 @@
 //!
 //! Routes: `POST /v1/predict`, `POST /v1/predict/stream`, `PUT`/`DELETE /v1/maps/{id}`,
 //! `GET /v1/model`, `GET /health`, `GET /ready`, `GET /metrics`, `GET /openapi.json`,
-//! `GET /docs`. A deadline comes as `X-Timeout-Ms`. Errors are
-//! `{"error": {"code", "status", "message", "field"}}` with the status of [`status`] (and
-//! `Retry-After` on 429).
+//! `GET /docs`, and the viewer's (`api/viewer.rs`): `GET /`, `GET /v1/examples`,
+//! `GET /v1/examples/{name}`, `POST /v1/scenes/from-womd`. A deadline comes as `X-Timeout-Ms`. Errors are
+//! `{"error": {"code", "status", "message", "field"}}` (`api/http_error.rs`).
 
 use std::{convert::Infallible, sync::Arc, time::Duration};
 
@@ -26,6 +26,7 @@ use tower_http::cors::{AllowOrigin, CorsLayer};
 use super::{
     bodies::Bodies,
     formats::{decode, format},
+    http_error::{error_body, no_route, status, wrong_method},
     openapi, viewer,
 };
 
@@ -44,11 +45,11 @@ struct AppState {
 }
 
 /// The paths of the prediction calls: unary, then server-sent events.
-pub const PREDICTIONS: &[&str] = &["/v1/predict", "/v1/predict/stream"];
+pub(crate) const PREDICTIONS: &[&str] = &["/v1/predict", "/v1/predict/stream"];
 
 /// The router, with bodies of at most `max_body_bytes` each and `body_budget_bytes` held at
 /// once.
-pub fn router(
+pub(crate) fn router(
     service: Arc<Service>,
     metrics: Option<PrometheusHandle>,
     max_body_bytes: usize,
@@ -79,12 +80,14 @@ pub fn router(
             bodies: bodies.clone(),
         })
         .merge(viewer::routes(service, bodies))
+        .fallback(no_route)
+        .method_not_allowed_fallback(wrong_method)
 }
 
 /// The CORS policy: cross-origin calls from `origins` only (validated by the config), with
 /// the headers the API reads. Outside the token check, so a browser's preflight (which carries
 /// no token) is answered; with no origins every preflight is answered without permission.
-pub fn cors(origins: &[String]) -> CorsLayer {
+pub(crate) fn cors(origins: &[String]) -> CorsLayer {
     let origins: Vec<HeaderValue> = origins
         .iter()
         .filter_map(|o| HeaderValue::from_str(o).ok())
@@ -98,67 +101,6 @@ pub fn cors(origins: &[String]) -> CorsLayer {
             HeaderName::from_static("x-timeout-ms"),
         ])
         .max_age(Duration::from_secs(600))
-}
-
-/// The HTTP status of each kind of error.
-pub fn status(kind: ErrorKind) -> StatusCode {
-    match kind {
-        ErrorKind::Invalid => StatusCode::UNPROCESSABLE_ENTITY,
-        ErrorKind::Malformed => StatusCode::BAD_REQUEST,
-        ErrorKind::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
-        ErrorKind::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
-        ErrorKind::QueueFull => StatusCode::TOO_MANY_REQUESTS,
-        ErrorKind::DeadlineExceeded => StatusCode::GATEWAY_TIMEOUT,
-        ErrorKind::UnknownMap => StatusCode::NOT_FOUND,
-        ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
-        ErrorKind::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
-        ErrorKind::Unauthenticated => StatusCode::UNAUTHORIZED,
-    }
-}
-
-/// What each kind of error means to an HTTP caller (the OpenAPI descriptions).
-pub(super) fn meaning(kind: ErrorKind) -> &'static str {
-    match kind {
-        ErrorKind::Invalid => {
-            "validation failed: error.field names the field and error.message the limit"
-        }
-        ErrorKind::Malformed => "malformed JSON or protobuf",
-        ErrorKind::TooLarge => "body over the server's --max-request-bytes",
-        ErrorKind::UnsupportedMediaType => {
-            "Content-Type neither application/json nor application/x-protobuf"
-        }
-        ErrorKind::QueueFull => "queue full; see Retry-After",
-        ErrorKind::DeadlineExceeded => "deadline (X-Timeout-Ms) exceeded",
-        ErrorKind::UnknownMap => "unknown map_id",
-        ErrorKind::Internal => "the model failed on this request's batch",
-        ErrorKind::Unavailable => "not ready or shutting down",
-        ErrorKind::Unauthenticated => "no valid bearer token (the server checks --api-keys)",
-    }
-}
-
-impl IntoResponse for ServeError {
-    fn into_response(self) -> Response {
-        let status = status(self.kind());
-        let mut response = (status, Json(error_body(&self))).into_response();
-        if let Some(seconds) = self.retry_after() {
-            response
-                .headers_mut()
-                .insert(header::RETRY_AFTER, HeaderValue::from(seconds));
-        }
-        response
-    }
-}
-
-/// `{"error": {"code", "status", "message", "field"}}`.
-fn error_body(error: &ServeError) -> serde_json::Value {
-    serde_json::json!({
-        "error": {
-            "code": error.kind().code_name(),
-            "status": status(error.kind()).as_u16(),
-            "message": error.to_string(),
-            "field": error.field(),
-        }
-    })
 }
 
 fn timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
@@ -195,7 +137,7 @@ async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> 
 }
 
 /// The answer to a call without a valid token.
-pub fn unauthenticated() -> Response {
+pub(crate) fn unauthenticated() -> Response {
     let mut response = before_the_body(ServeError::Unauthenticated);
     response
         .headers_mut()
@@ -207,7 +149,7 @@ pub fn unauthenticated() -> Response {
 /// connection then closes (the unread body is still on it), and says so: an HTTP/1 client
 /// that reused it for its next call would see it end under that call. (HTTP/2 drops the
 /// header; its streams end alone.)
-pub fn before_the_body(error: ServeError) -> Response {
+pub(crate) fn before_the_body(error: ServeError) -> Response {
     let mut response = error.into_response();
     response
         .headers_mut()
@@ -271,16 +213,9 @@ async fn delete_map(
     State(app): State<AppState>,
     Path(id): Path<String>,
     request: Request,
-) -> Result<Response, ServeError> {
-    let response = app
-        .service
-        .delete_map(&Tenant::required(request.extensions().get())?, &id)?;
-    let status = if response.deleted {
-        StatusCode::OK
-    } else {
-        StatusCode::NOT_FOUND
-    };
-    Ok((status, Json(response)).into_response())
+) -> Result<Json<pb::DeleteMapResponse>, ServeError> {
+    let tenant = Tenant::required(request.extensions().get())?;
+    Ok(Json(app.service.delete_map(&tenant, &id)?))
 }
 
 async fn model(State(app): State<AppState>) -> Json<pb::ModelInfo> {
@@ -312,7 +247,7 @@ fn render(metrics: Option<&PrometheusHandle>) -> Response {
 
 /// The admin port's router (`--admin-addr`): `/metrics` and `/health`, without a token, for
 /// the scraper and the operator; bind it where only they reach.
-pub fn admin_router(metrics: Option<PrometheusHandle>) -> Router {
+pub(crate) fn admin_router(metrics: Option<PrometheusHandle>) -> Router {
     Router::new()
         .route(
             "/metrics",
@@ -322,4 +257,6 @@ pub fn admin_router(metrics: Option<PrometheusHandle>) -> Router {
             }),
         )
         .route("/health", get(|| async { "ok" }))
+        .fallback(no_route)
+        .method_not_allowed_fallback(wrong_method)
 }

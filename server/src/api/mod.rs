@@ -1,11 +1,12 @@
 //! The two front ends over [`crate::service::Service`]: gRPC (tonic, with health and
 //! reflection) and HTTP (axum, JSON and SSE).
 
-pub mod admission;
+pub(crate) mod admission;
 mod bodies;
-pub mod formats;
-pub mod grpc;
-pub mod http;
+pub(crate) mod formats;
+pub(crate) mod grpc;
+pub(crate) mod http;
+mod http_error;
 mod openapi;
 mod schemas;
 mod viewer;

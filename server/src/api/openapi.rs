@@ -6,7 +6,7 @@ use std::sync::OnceLock;
 use serde_json::{Map, Value, json};
 
 use super::{
-    http::{meaning, status},
+    http_error::{meaning, status},
     schemas,
 };
 use crate::error::ErrorKind;
@@ -102,17 +102,27 @@ pub(super) fn document() -> &'static str {
 }
 
 fn make_document() -> Value {
+    use ErrorKind::{
+        Invalid, Malformed, TooLarge, Unauthenticated, UnknownMap, UnsupportedMediaType,
+    };
     let predict_errors = errors(&ErrorKind::ALL, true);
     let put_map_errors = errors(
         &[
-            ErrorKind::Malformed,
-            ErrorKind::TooLarge,
-            ErrorKind::Invalid,
+            Malformed,
+            TooLarge,
+            Invalid,
+            Unauthenticated,
+            UnsupportedMediaType,
         ],
         true,
     );
+    let delete_map_errors = errors(&[Invalid, UnknownMap, Unauthenticated], false);
+    let token = errors(&[Unauthenticated], false);
+    let example_errors = errors(&[Invalid, Unauthenticated], false);
+    let womd_errors = errors(&[Malformed, Invalid, Unauthenticated], true);
     let ready_errors = errors(&[ErrorKind::Unavailable], false);
     let text = |what| Body::Other("text/plain", what);
+    let json = |what| Body::Other("application/json", what);
     let mut stream = prediction(
         "Predict a scene, streaming each decoded token",
         events(),
@@ -130,7 +140,7 @@ fn make_document() -> Value {
         "info": {
             "title": "AMP Serve",
             "version": env!("CARGO_PKG_VERSION"),
-            "description": "Autoregressive motion prediction. Messages are the amp.v1 protos in the proto3 JSON mapping (the one grpcurl prints); the same service is on gRPC as amp.v1.MotionPredictor."
+            "description": "Autoregressive motion prediction. Messages are the amp.v1 protos in the proto3 JSON mapping (the one grpcurl prints); the same service is on gRPC as amp.v1.MotionPredictor. With --api-keys every route but /, /health and /ready takes a bearer token. An unknown route answers 404 and a method a route does not take 405, both with the Error body."
         },
         "paths": {
             "/v1/predict": {"post": prediction("Predict a scene", Body::Message("amp.v1.Prediction"), &predict_errors)},
@@ -138,14 +148,20 @@ fn make_document() -> Value {
             "/v1/maps/{id}": {
                 "parameters": [{"name": "id", "in": "path", "required": true, "schema": {"type": "string"}, "description": "The map's id; scenes name it with mapId"}],
                 "put": operation("Upload a map once; scenes then name it with mapId", Some(Body::Message("amp.v1.Map")), Body::Message("amp.v1.PutMapResponse"), &put_map_errors),
-                "delete": operation("Forget a map (404 if it was not there)", None, Body::Message("amp.v1.DeleteMapResponse"), &[])
+                "delete": operation("Forget a map (404 if it is not stored)", None, Body::Message("amp.v1.DeleteMapResponse"), &delete_map_errors)
             },
-            "/v1/model": {"get": operation("What is served", None, Body::Message("amp.v1.ModelInfo"), &[])},
+            "/v1/model": {"get": operation("What is served", None, Body::Message("amp.v1.ModelInfo"), &token)},
+            "/v1/examples": {"get": operation("The example scenes the viewer offers", None, json("{\"examples\": [{\"name\", \"description\"}]}: each name is a request GET /v1/examples/{name} gives"), &token)},
+            "/v1/examples/{name}": {
+                "parameters": [{"name": "name", "in": "path", "required": true, "schema": {"type": "string"}, "description": "An example's name, as GET /v1/examples lists them"}],
+                "get": operation("One example scene as a ready request (422 for a name that is no example)", None, Body::Message("amp.v1.PredictRequest"), &example_errors)
+            },
+            "/v1/scenes/from-womd": {"post": operation("Every scenario of a WOMD Scenario TFRecord file (the body, any content type) as a request for its tracks to predict", Some(Body::Other("application/octet-stream", "a TFRecord file of waymo.open_dataset.Scenario protos")), json("{\"requests\": [amp.v1.PredictRequest, ...]}, one per scenario, in file order"), &womd_errors)},
             "/health": {"get": operation("Liveness", None, text("ok"), &[])},
             "/ready": {"get": operation("Readiness: 200 once the model is loaded and warmed up, 503 while draining", None, text("ready"), &ready_errors)},
-            "/metrics": {"get": operation("Prometheus metrics (on the admin port when --admin-addr is set)", None, text("Prometheus text exposition format"), &[])},
-            "/openapi.json": {"get": operation("This document", None, Body::Other("application/json", "OpenAPI 3.1"), &[])},
-            "/docs": {"get": operation("This document as a page", None, Body::Other("text/html", "HTML"), &[])}
+            "/metrics": {"get": operation("Prometheus metrics (on the admin port when --admin-addr is set)", None, text("Prometheus text exposition format"), &token)},
+            "/openapi.json": {"get": operation("This document", None, json("OpenAPI 3.1"), &token)},
+            "/docs": {"get": operation("This document as a page", None, Body::Other("text/html", "HTML"), &token)}
         },
         "components": {"schemas": components}
     })

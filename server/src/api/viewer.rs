@@ -63,7 +63,7 @@ impl ViewerState {
             .get_or_try_init(|| async {
                 let readme = Example {
                     name: "readme".to_owned(),
-                    description: "the README's request: two cars on a straight road",
+                    description: "the README's request: two cars and a pedestrian on a straight road",
                     request: decode(Format::Json, &Bytes::from_static(README_EXAMPLE.as_bytes()))?,
                 };
                 let sumo = self

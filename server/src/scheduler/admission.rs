@@ -80,11 +80,11 @@ pub(super) fn admit(
         };
         if dropped.is_none() {
             let alone = sequences == 0 && admission.admitted.is_empty();
-            if sequences + job.sequences > budget.max_active_sequences && !alone {
+            if sequences + job.sequences() > budget.max_active_sequences && !alone {
                 admission.held = true;
                 break;
             }
-            sequences += job.sequences;
+            sequences += job.sequences();
         }
         let Some(job) = waiting.pop_front() else {
             break;

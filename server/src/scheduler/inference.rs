@@ -16,7 +16,7 @@ use super::{
     queue::JobQueue,
     retirement::{Active, Outcome, retire, settle},
 };
-use crate::{error::ServeError, lifecycle::Lifecycle, observability, service::joint_modes};
+use crate::{error::ServeError, lifecycle::Lifecycle, observability};
 
 /// How long an idle thread waits for work before checking whether it should exit.
 const IDLE_POLL: Duration = Duration::from_millis(50);
@@ -46,7 +46,7 @@ pub(super) fn run(
             if outcome == Outcome::Finished {
                 answer(&scene, &selection, now);
             }
-            settle(&scene.job, outcome, now);
+            settle(&scene.job, outcome);
         }
         let sequences: usize = active.iter().map(|a| a.state.sequences()).sum();
         let idle = active.is_empty().then_some(IDLE_POLL);
@@ -54,7 +54,7 @@ pub(super) fn run(
             admit(waiting, sequences, budget, pace, Instant::now())
         });
         for (job, outcome) in &admission.dropped {
-            settle(job, *outcome, Instant::now());
+            settle(job, *outcome);
         }
         if !admission.admitted.is_empty() {
             prefill(&engine, admission.admitted, &mut active, &mut pace);
@@ -119,13 +119,9 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
     let cache_before = engine.map_cache_stats();
     let requests: Vec<DecodeRequest<'_>> = jobs
         .iter()
-        .map(|j| {
-            let request = DecodeRequest::new(&j.tokens, j.options.horizon_tokens)
-                .with_decode_modes(j.decode_modes);
-            match j.options.joint {
-                Some(pair) => request.with_joint_rollout(pair, joint_modes(&j.options)),
-                None => request,
-            }
+        .map(|j| DecodeRequest {
+            tokens: &j.tokens,
+            plan: j.plan,
         })
         .collect();
     let prefilled = engine.prefill(&requests);
@@ -208,6 +204,6 @@ fn fail<'a>(jobs: impl Iterator<Item = &'a Job>, message: &str) {
     for job in jobs {
         tracing::error!(scene_id = %job.scene_id, "model failure: {message}");
         job.send(JobEvent::Failed(ServeError::Internal(message.to_owned())));
-        settle(job, Outcome::Failed, Instant::now());
+        settle(job, Outcome::Failed);
     }
 }

@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use amp_network::engine::{AgentTrajectories, JointTrajectory, StepOutput};
+use amp_network::engine::{AgentTrajectories, DecodePlan, JointTrajectory, StepOutput};
 use amp_scene::{PredictOptions, tokens::SceneTokens};
 use tokio::sync::mpsc;
 
@@ -11,7 +11,7 @@ use crate::error::ServeError;
 /// What the inference thread tells a request, in the engine's types: turning them into
 /// protobuf messages is the front ends' work, off the inference thread.
 #[derive(Debug)]
-pub enum JobEvent {
+pub(crate) enum JobEvent {
     /// One decoded step, as soon as it exists.
     Step(StepOutput),
     /// The kept trajectories per focal agent; nothing follows.
@@ -29,7 +29,7 @@ pub enum JobEvent {
 
 /// Where a request's time went, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Timing {
+pub(crate) struct Timing {
     /// Waiting in the queue.
     pub queue_ms: f64,
     /// Its prefill (context encoding and observed tokens), shared with its batch.
@@ -42,17 +42,15 @@ pub struct Timing {
 
 /// One scene to predict.
 #[derive(Debug)]
-pub struct Job {
+pub(crate) struct Job {
     /// The caller's scene id, for logs.
     pub scene_id: String,
     /// The scene's tokens.
     pub tokens: SceneTokens,
     /// Validated options.
     pub options: PredictOptions,
-    /// Goal modes it decodes per focal agent.
-    pub decode_modes: usize,
-    /// Sequences it decodes once admitted (focal agents x modes).
-    pub sequences: usize,
+    /// What it decodes, resolved against the model and the server's limits.
+    pub plan: DecodePlan,
     /// When the request arrived.
     pub received: Instant,
     /// When it must be done by, if ever.
@@ -65,25 +63,31 @@ pub struct Job {
 }
 
 impl Job {
+    /// Sequences it decodes once admitted, as its plan counts them.
+    pub(crate) fn sequences(&self) -> usize {
+        self.plan.sequences()
+    }
+
     /// Whether the client is gone (its receiver dropped).
-    pub fn is_cancelled(&self) -> bool {
+    pub(crate) fn is_cancelled(&self) -> bool {
         self.events.is_closed()
     }
 
     /// Whether its deadline has passed.
-    pub fn is_expired(&self, now: Instant) -> bool {
+    pub(crate) fn is_expired(&self, now: Instant) -> bool {
         self.deadline.is_some_and(|d| now >= d)
     }
 
     /// Sends an event; a gone client is noticed at the next step.
-    pub fn send(&self, event: JobEvent) {
+    pub(crate) fn send(&self, event: JobEvent) {
         let _ = self.events.send(event);
     }
 
     /// Fails the job because its deadline passed.
-    pub fn expire(&self, now: Instant) {
+    pub(crate) fn expire(&self) {
+        let deadline = self.deadline.unwrap_or(self.received);
         self.send(JobEvent::Failed(ServeError::DeadlineExceeded {
-            elapsed_ms: now.duration_since(self.received).as_millis() as u64,
+            deadline_ms: deadline.duration_since(self.received).as_millis() as u64,
         }));
     }
 }
@@ -92,7 +96,6 @@ impl Job {
 #[cfg(test)]
 pub(crate) mod testing {
     use amp_scene::{
-        SceneMap,
         config::AmpConfig,
         synthetic::{SceneSize, womd_like_scene},
     };
@@ -113,17 +116,20 @@ pub(crate) mod testing {
                 polylines: 4,
             },
         );
-        let SceneMap::Inline(map) = &scene.map else {
-            unreachable!("generated scenes carry their map")
+        // One focal agent under a model of `sequences` modes: `sequences` sequences.
+        let config = AmpConfig {
+            modes: sequences,
+            ..AmpConfig::tiny()
         };
-        let tokens = SceneTokens::new(&scene, map, &AmpConfig::tiny());
+        let tokens = SceneTokens::new(&scene, &scene.map, &config);
+        let plan = DecodePlan::new(&config, &tokens, config.future_tokens);
+        assert_eq!(plan.sequences(), sequences);
         let (events, receiver) = mpsc::unbounded_channel();
         let job = Job {
             scene_id: id.to_owned(),
             tokens,
             options: PredictOptions::default(),
-            decode_modes: 64,
-            sequences,
+            plan,
             received: Instant::now(),
             deadline,
             events,

@@ -15,7 +15,7 @@
 
 mod admission;
 mod inference;
-pub mod job;
+pub(crate) mod job;
 mod queue;
 mod retirement;
 
@@ -25,13 +25,13 @@ use amp_network::AmpNetwork;
 use burn::prelude::Device;
 
 use crate::{error::ServeError, lifecycle::Lifecycle, priority::ComputePriority};
-pub use job::{Job, JobEvent, Timing};
+pub(crate) use job::{Job, JobEvent, Timing};
 use queue::JobQueue;
 use retirement::Outcome;
 
 /// Budgets of the scheduler.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SchedulerConfig {
+pub(crate) struct SchedulerConfig {
     /// Requests that may wait.
     pub queue_capacity: usize,
     /// Sequences (focal agents x modes) decoded together at most.
@@ -48,7 +48,7 @@ pub struct SchedulerConfig {
 
 /// The handle request handlers submit through.
 #[derive(Debug)]
-pub struct Scheduler {
+pub(crate) struct Scheduler {
     queue: Arc<JobQueue>,
     lifecycle: Lifecycle,
     thread: std::sync::Mutex<Option<JoinHandle<()>>>,
@@ -57,7 +57,7 @@ pub struct Scheduler {
 impl Scheduler {
     /// Starts the inference thread with `network` on `device`; it runs until `lifecycle` is
     /// draining and everything it was given is done.
-    pub fn start(
+    pub(crate) fn start(
         network: AmpNetwork,
         device: Device,
         config: SchedulerConfig,
@@ -82,17 +82,17 @@ impl Scheduler {
 
     /// Refuses at once when the queue is full: checked before a request is decoded, so that a
     /// full server spends nothing on the requests it sheds. [`Self::submit`] checks again.
-    pub fn has_room(&self) -> Result<(), ServeError> {
+    pub(crate) fn has_room(&self) -> Result<(), ServeError> {
         self.queue.has_room()
     }
 
     /// Queues a job, or refuses it at once (full queue, draining, or no thread).
-    pub fn submit(&self, job: Job) -> Result<(), ServeError> {
+    pub(crate) fn submit(&self, job: Job) -> Result<(), ServeError> {
         self.queue.push(job, &self.lifecycle)
     }
 
     /// Waits (blocking) until the inference thread has finished everything it held.
-    pub fn join(&self) {
+    pub(crate) fn join(&self) {
         let thread = self.thread.lock().ok().and_then(|mut t| t.take());
         if let Some(thread) = thread {
             let _ = thread.join();

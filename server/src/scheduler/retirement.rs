@@ -88,9 +88,9 @@ pub(super) fn retire<S: Progress>(
 /// Closes the books on a job that leaves with `outcome`: an expired job is told so, and every
 /// outcome is recorded in the request metrics. The answer of a finished job is sent by the
 /// caller, which has its trajectories.
-pub(super) fn settle(job: &Job, outcome: Outcome, now: Instant) {
+pub(super) fn settle(job: &Job, outcome: Outcome) {
     if outcome == Outcome::Expired {
-        job.expire(now);
+        job.expire();
     }
     observability::request_finished(outcome.label(), job.received);
 }
@@ -164,7 +164,7 @@ mod tests {
         metrics::with_local_recorder(&recorder, || {
             let mut scenes = vec![active(late, false), active(gone, false)];
             for (scene, outcome) in retire(&mut scenes, now) {
-                settle(&scene.job, outcome, now);
+                settle(&scene.job, outcome);
             }
         });
         assert!(matches!(
