@@ -184,11 +184,15 @@ impl Client {
         let mut deleted = false;
         for index in 0..self.inner.endpoints.len() {
             let (endpoint, channel) = self.inner.endpoints.get(index);
-            let reply = predictor(channel)
+            // A server that does not hold the map answers NOT_FOUND: not an error here.
+            match predictor(channel)
                 .delete_map(self.request(request.clone()))
                 .await
-                .map_err(|status| status_error(endpoint, status))?;
-            deleted |= reply.into_inner().deleted;
+            {
+                Ok(reply) => deleted |= reply.into_inner().deleted,
+                Err(status) if status.code() == tonic::Code::NotFound => {}
+                Err(status) => return Err(status_error(endpoint, status)),
+            }
         }
         Ok(deleted)
     }

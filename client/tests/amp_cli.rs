@@ -296,3 +296,36 @@ async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
     }
     server.shutdown().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_reader_that_stops_early_ends_amp_quietly() {
+    let (server, _dir) = kit::server(&[]).await;
+    let endpoint = kit::grpc_endpoint(&server);
+    let file = scenarios().display().to_string();
+    let args = third("predict", &file, &["--json"]);
+    let (ok, whole, err) = blocking(&endpoint, &args).await;
+    assert!(ok, "{err}");
+    // More than a pipe holds (64 KiB on Linux), so the writes after the reader left fail.
+    assert!(whole.len() > 128 * 1024, "{} bytes", whole.len());
+
+    let args: Vec<String> = args.iter().map(|a| (*a).to_owned()).collect();
+    let out = tokio::task::spawn_blocking(move || {
+        use std::io::Read;
+        let mut child = Command::new(env!("CARGO_BIN_EXE_amp"))
+            .arg(format!("--endpoint={endpoint}"))
+            .args(&args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut head = [0u8; 100];
+        child.stdout.take().unwrap().read_exact(&mut head).unwrap();
+        child.wait_with_output().unwrap()
+    })
+    .await
+    .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+    assert!(stderr.is_empty(), "{stderr}");
+    server.shutdown().await.unwrap();
+}

@@ -8,6 +8,8 @@ use amp_womd::{pb, read_scenarios};
 use anyhow::{Context, bail};
 use futures::StreamExt;
 
+use crate::out::outln;
+
 /// Which scenario of which file.
 #[derive(Debug, clap::Args)]
 pub(crate) struct ScenarioArgs {
@@ -98,8 +100,8 @@ pub(crate) async fn predict(client: &Client, args: &PredictArgs) -> anyhow::Resu
     let mut stream = client.predict_stream(request).await?;
     while let Some(event) = stream.next().await {
         match event? {
-            StreamEvent::Step(step) if args.json => println!("{}", serde_json::to_string(&step)?),
-            StreamEvent::Step(step) => println!(
+            StreamEvent::Step(step) if args.json => outln!("{}", serde_json::to_string(&step)?),
+            StreamEvent::Step(step) => outln!(
                 "step {:2} ({:.1}-{:.1} s): {} agents",
                 step.token_index,
                 step.t_start,
@@ -114,15 +116,15 @@ pub(crate) async fn predict(client: &Client, args: &PredictArgs) -> anyhow::Resu
 
 fn print_prediction(prediction: &api::Prediction, json: bool) -> anyhow::Result<()> {
     if json {
-        println!("{}", serde_json::to_string(prediction)?);
+        outln!("{}", serde_json::to_string(prediction)?);
         return Ok(());
     }
-    println!("scene {}", prediction.scene_id);
+    outln!("scene {}", prediction.scene_id);
     for agent in &prediction.agents {
-        println!("  agent {}", agent.agent_id);
+        outln!("  agent {}", agent.agent_id);
         for t in &agent.trajectories {
             let end = t.states.last().map_or((0.0, 0.0), |p| (p.x, p.y));
-            println!(
+            outln!(
                 "    p={:.3} mode {:2}: {} states, ends at ({:.1}, {:.1})",
                 t.probability,
                 t.mode,
@@ -134,10 +136,10 @@ fn print_prediction(prediction: &api::Prediction, json: bool) -> anyhow::Result<
     }
     for joint in &prediction.joint {
         let pair = joint.pair.unwrap_or_default();
-        println!("  joint {} + {}", pair.first_agent_id, pair.second_agent_id);
+        outln!("  joint {} + {}", pair.first_agent_id, pair.second_agent_id);
         for t in &joint.trajectories {
             let modes: Vec<String> = t.agents.iter().map(|a| a.mode.to_string()).collect();
-            println!("    p={:.3} modes {}", t.probability, modes.join(" + "));
+            outln!("    p={:.3} modes {}", t.probability, modes.join(" + "));
         }
     }
     Ok(())
@@ -159,7 +161,7 @@ pub(crate) async fn put_map(client: &Client, args: &PutMapArgs) -> anyhow::Resul
         bail!("the scenario has no map");
     };
     let reply = client.put_map(&args.id, map).await?;
-    println!("map {} stored: {} tokens", reply.map_id, reply.tokens);
+    outln!("map {} stored: {} tokens", reply.map_id, reply.tokens);
     Ok(())
 }
 
@@ -173,13 +175,13 @@ pub(crate) struct InfoArgs {
 pub(crate) async fn info(client: &Client, args: &InfoArgs) -> anyhow::Result<()> {
     let info = client.model_info().await?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&info)?);
+        outln!("{}", serde_json::to_string_pretty(&info)?);
         return Ok(());
     }
-    println!(
-        "model {} ({} config, {} parameters): {} history steps, up to {} tokens of {} steps, {} modes, {} trajectories",
+    let preset = info.config.as_ref().map_or("unknown", |c| c.name.as_str());
+    outln!(
+        "model {} ({preset} config, {} parameters): {} history steps, up to {} tokens of {} steps, {} modes, {} trajectories",
         info.name,
-        info.config,
         info.parameters,
         info.history_steps,
         info.max_horizon_tokens,
@@ -188,6 +190,6 @@ pub(crate) async fn info(client: &Client, args: &InfoArgs) -> anyhow::Result<()>
         info.max_trajectories
     );
     let limits = info.limits.context("the server sent no limits")?;
-    println!("limits: {}", serde_json::to_string(&limits)?);
+    outln!("limits: {}", serde_json::to_string(&limits)?);
     Ok(())
 }

@@ -3,6 +3,7 @@
 
 mod calls;
 mod load;
+mod out;
 
 use std::time::Duration;
 
@@ -104,6 +105,7 @@ enum Command {
 async fn main() -> std::process::ExitCode {
     match run(Cli::parse()).await {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) if error.is::<out::Closed>() => std::process::ExitCode::SUCCESS,
         Err(error) => {
             eprintln!("amp: {}", amp_support::report::one_line(error.as_ref()));
             std::process::ExitCode::FAILURE

@@ -15,6 +15,7 @@ use amp_proto::amp::v1 as api;
 use amp_womd::{pb, read_scenarios};
 use anyhow::{Context, bail};
 
+use crate::out::{out, outln};
 use drive::{Faults, Load, Stop};
 use report::{Report, Shape};
 
@@ -168,9 +169,9 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs, retries: u32) -> anyho
             sweep::run(&load, callers, fractions, stop, latency_target, args.seed).await?;
         sweep::write(out, &reports)?;
         if args.json {
-            println!("{}", serde_json::to_string_pretty(&reports)?);
+            outln!("{}", serde_json::to_string_pretty(&reports)?);
         } else {
-            print!("{}", sweep::table(&reports));
+            out!("{}", sweep::table(&reports));
         }
         return Ok(());
     }
@@ -187,9 +188,9 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs, retries: u32) -> anyho
         }
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", report.text());
+        out!("{}", report.text());
     }
     Ok(())
 }
