@@ -15,8 +15,10 @@ use std::{
 /// The packages whose binaries the README builds one after another.
 const BINARY_PACKAGES: [&str; 3] = ["amp-server", "amp-client", "amp-train"];
 
-/// Every crate (name and version) that a build of `package` compiles, with its features.
-fn resolved(package: &str) -> BTreeMap<String, BTreeSet<String>> {
+/// Every crate (name and version) that a build of `package` compiles, with the feature set of
+/// each of its builds: a crate that build scripts or proc macros use as well as the binary is
+/// built once per distinct set, and a set that differs between packages is built again.
+fn resolved(package: &str) -> BTreeMap<String, BTreeSet<BTreeSet<String>>> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
         .args(["tree", "--offline", "--locked", "-e", "normal,build"])
@@ -29,17 +31,18 @@ fn resolved(package: &str) -> BTreeMap<String, BTreeSet<String>> {
         "cargo tree -p {package}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let mut crates: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut crates: BTreeMap<String, BTreeSet<BTreeSet<String>>> = BTreeMap::new();
     for line in String::from_utf8(out.stdout).unwrap().lines() {
         let Some((name, features)) = line.trim_end_matches(" (*)").split_once('|') else {
             continue;
         };
         let name = name.split(" (").next().unwrap_or(name).to_owned();
-        crates.entry(name).or_default().extend(
+        crates.entry(name).or_default().insert(
             features
                 .split(',')
                 .filter(|f| !f.is_empty())
-                .map(str::to_owned),
+                .map(str::to_owned)
+                .collect(),
         );
     }
     crates
@@ -63,7 +66,7 @@ fn the_binaries_resolve_every_shared_dependency_alike() {
                 {
                     let only: Vec<_> = features.symmetric_difference(other).collect();
                     differing.push(format!(
-                        "{name}: {} and {} differ in {only:?}",
+                        "{name}: {} and {} differ in the builds {only:?}",
                         BINARY_PACKAGES[i], BINARY_PACKAGES[j]
                     ));
                 }
