@@ -13,6 +13,7 @@ const PROTOS: &[&str] = &[
     "waymo_open_dataset/protos/map.proto",
     "waymo_open_dataset/protos/scenario.proto",
     "waymo_open_dataset/protos/motion_submission.proto",
+    "waymo_open_dataset/protos/sim_agents_submission.proto",
 ];
 
 fn main() -> Result<(), Box<dyn Error>> {

@@ -8,12 +8,15 @@
 //!   mAP), reproduced to the official op's outputs.
 //! - [`baseline`]: constant-velocity and constant-turn-rate baselines, as submissions.
 //! - [`joint`]: joint predictions of an interacting pair from the pair's own predictions.
+//! - [`sim_agents`]: the official Sim Agents Challenge metrics of closed-loop rollouts, and
+//!   their submission files.
 
 pub mod baseline;
 mod error;
 pub mod joint;
 pub mod metrics;
 pub mod scenario;
+pub mod sim_agents;
 pub mod submission;
 pub mod summary;
 pub mod tfrecord;

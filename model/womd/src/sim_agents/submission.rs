@@ -1,0 +1,41 @@
+//! `SimAgentsChallengeSubmission` files: one serialized proto, as the challenge takes them.
+
+use std::path::Path;
+
+use prost::Message;
+
+use crate::{WomdError, pb};
+
+/// Decodes a submission; `file` names the source in errors. Its rollouts are checked against
+/// their scenarios when scored.
+pub fn decode_sim_agents_submission(
+    bytes: &[u8],
+    file: &str,
+) -> Result<pb::SimAgentsChallengeSubmission, WomdError> {
+    let submission =
+        pb::SimAgentsChallengeSubmission::decode(bytes).map_err(|source| WomdError::Decode {
+            file: file.to_owned(),
+            offset: 0,
+            message: "waymo.open_dataset.SimAgentsChallengeSubmission",
+            source,
+        })?;
+    for (i, rollouts) in submission.scenario_rollouts.iter().enumerate() {
+        if rollouts.scenario_id.is_none() {
+            return Err(WomdError::Submission {
+                file: file.to_owned(),
+                field: format!("scenario_rollouts[{i}].scenario_id"),
+                problem: "missing".to_owned(),
+            });
+        }
+    }
+    Ok(submission)
+}
+
+/// Reads a submission file.
+pub fn read_sim_agents_submission(
+    path: &Path,
+) -> Result<pb::SimAgentsChallengeSubmission, WomdError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| WomdError::io(&name, e))?;
+    decode_sim_agents_submission(&bytes, &name)
+}

@@ -1,0 +1,197 @@
+//! Red-light violations: an agent on a surface-street lane whose signal says stop, crossing the
+//! signal's stop point from one step to the next.
+//!
+//! The agent's lane at each step is the lane of the segment nearest to it. The official op
+//! measures that nearness as `|p - a + (b - a) t|` (the clipped foot mirrored behind the
+//! segment's start) over polylines padded with zeros to the longest one, where the segment
+//! from a lane's last point to the padding counts; both are reproduced here, as the
+//! challenge's numbers depend on them.
+
+use std::collections::BTreeSet;
+
+use crate::{metrics::MetricsError, pb};
+
+use super::trajectories::AgentTrack;
+
+type Point = [f64; 2];
+
+/// Surface-street lanes as the op tensorises them.
+#[derive(Debug, Clone)]
+struct Lanes {
+    ids: Vec<i32>,
+    /// Each lane's points, padded with the origin to the longest lane's length.
+    points: Vec<Vec<Point>>,
+    /// Real points per lane.
+    lengths: Vec<usize>,
+}
+
+impl Lanes {
+    /// Index of the lane and segment nearest to `q` by the op's measure, among `lanes`.
+    fn nearest(&self, lanes: impl Iterator<Item = usize>, q: Point) -> (usize, usize) {
+        let mut best: Option<(f64, usize, usize)> = None;
+        for lane in lanes {
+            let points = &self.points[lane];
+            // A segment counts when its start point is real.
+            for j in 0..self.lengths[lane].min(points.len() - 1) {
+                let (a, b) = (points[j], points[j + 1]);
+                let to_point = [q[0] - a[0], q[1] - a[1]];
+                let to_end = [b[0] - a[0], b[1] - a[1]];
+                let length2 = to_end[0] * to_end[0] + to_end[1] * to_end[1];
+                let dot = to_point[0] * to_end[0] + to_point[1] * to_end[1];
+                let t = if length2 == 0.0 { 0.0 } else { dot / length2 }.clamp(0.0, 1.0);
+                let distance = (to_point[0] + to_end[0] * t).hypot(to_point[1] + to_end[1] * t);
+                if best.is_none_or(|(d, ..)| distance < d) {
+                    best = Some((distance, lane, j));
+                }
+            }
+        }
+        best.map_or((0, 0), |(_, lane, j)| (lane, j))
+    }
+}
+
+/// One signalled lane at one step.
+#[derive(Debug, Clone, Copy)]
+struct Signal {
+    lane_id: i32,
+    /// Red: `LANE_STATE_STOP` or `LANE_STATE_ARROW_STOP`.
+    stop: bool,
+    /// Index of the signalled lane among the surface-street lanes, if it is one.
+    lane: Option<usize>,
+    /// The segment of that lane nearest the stop point, and the stop point's position along it.
+    segment: (Point, Point),
+    stop_along: f64,
+}
+
+impl Signal {
+    /// Position of `q` along the stop point's segment (0 at its start, 1 at its end).
+    fn along(&self, q: Point) -> f64 {
+        let (a, b) = self.segment;
+        let to_end = [b[0] - a[0], b[1] - a[1]];
+        let length2 = to_end[0] * to_end[0] + to_end[1] * to_end[1];
+        let dot = (q[0] - a[0]) * to_end[0] + (q[1] - a[1]) * to_end[1];
+        if length2 == 0.0 { 0.0 } else { dot / length2 }
+    }
+}
+
+/// The signals of one scenario at each step, and its lanes.
+#[derive(Debug, Clone)]
+pub(super) struct TrafficLights {
+    lanes: Lanes,
+    /// `signals[step][k]`: every lane any step signals, at every step (unknown when absent).
+    signals: Vec<Vec<Signal>>,
+}
+
+const ARROW_STOP: i32 = pb::traffic_signal_lane_state::State::LaneStateArrowStop as i32;
+const STOP: i32 = pb::traffic_signal_lane_state::State::LaneStateStop as i32;
+
+impl TrafficLights {
+    /// `None` when the scenario has no surface-street lane or no signal states: then nobody
+    /// can run a light. `steps` is the trajectories' length, which the states must match.
+    pub(super) fn of(scenario: &pb::Scenario, steps: usize) -> Result<Option<Self>, MetricsError> {
+        use pb::map_feature::FeatureData;
+        let mut ids = Vec::new();
+        let mut lines = Vec::new();
+        for feature in &scenario.map_features {
+            if let Some(FeatureData::Lane(lane)) = &feature.feature_data
+                && lane.r#type() == pb::lane_center::LaneType::TypeSurfaceStreet
+                && lane.polyline.len() >= 2
+            {
+                ids.push(feature.id() as i32);
+                lines.push(
+                    lane.polyline
+                        .iter()
+                        .map(|p| [p.x(), p.y()].map(|v| f64::from(v as f32)))
+                        .collect::<Vec<Point>>(),
+                );
+            }
+        }
+        if lines.is_empty() || scenario.dynamic_map_states.is_empty() {
+            return Ok(None);
+        }
+        if scenario.dynamic_map_states.len() != steps {
+            return Err(MetricsError {
+                scenario_id: scenario.scenario_id().to_owned(),
+                problem: format!(
+                    "dynamic_map_states has {} steps; the tracks have {steps}",
+                    scenario.dynamic_map_states.len()
+                ),
+            });
+        }
+        let longest = lines.iter().map(Vec::len).max().unwrap_or(0);
+        let lengths = lines.iter().map(Vec::len).collect();
+        let points = lines
+            .into_iter()
+            .map(|mut line| {
+                line.resize(longest, [0.0, 0.0]);
+                line
+            })
+            .collect();
+        let lanes = Lanes {
+            ids,
+            points,
+            lengths,
+        };
+        let signalled: BTreeSet<i32> = scenario
+            .dynamic_map_states
+            .iter()
+            .flat_map(|s| s.lane_states.iter().map(|l| l.lane() as i32))
+            .collect();
+        let signals = scenario
+            .dynamic_map_states
+            .iter()
+            .map(|state| {
+                signalled
+                    .iter()
+                    .map(|&lane_id| {
+                        let here = state
+                            .lane_states
+                            .iter()
+                            .find(|l| l.lane() as i32 == lane_id);
+                        let stop =
+                            here.is_some_and(|l| matches!(l.state.unwrap_or(0), ARROW_STOP | STOP));
+                        let stop_point = here
+                            .and_then(|l| l.stop_point.as_ref())
+                            .map_or([0.0, 0.0], |p| [p.x(), p.y()].map(|v| f64::from(v as f32)));
+                        let lane = lanes.ids.iter().position(|&id| id == lane_id);
+                        let (_, j) = lanes.nearest(std::iter::once(lane.unwrap_or(0)), stop_point);
+                        let line = &lanes.points[lane.unwrap_or(0)];
+                        let mut signal = Signal {
+                            lane_id,
+                            stop,
+                            lane,
+                            segment: (line[j], line[j + 1]),
+                            stop_along: 0.0,
+                        };
+                        signal.stop_along = signal.along(stop_point);
+                        signal
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(Some(Self { lanes, signals }))
+    }
+
+    /// Whether `agent` runs a red light at each step.
+    pub(super) fn violations(&self, agent: &AgentTrack) -> Vec<bool> {
+        let positions: Vec<Point> = agent.states.iter().map(|s| [s.x, s.y]).collect();
+        let lane_ids: Vec<i32> = positions
+            .iter()
+            .map(|&q| self.lanes.ids[self.lanes.nearest(0..self.lanes.ids.len(), q).0])
+            .collect();
+        (0..positions.len())
+            .map(|step| {
+                step > 0
+                    && agent.states[step].valid
+                    && self.signals[step].iter().zip(&self.signals[step - 1]).any(
+                        |(now, before)| {
+                            now.stop
+                                && now.lane.is_some()
+                                && lane_ids[step] == now.lane_id
+                                && before.along(positions[step - 1]) < before.stop_along
+                                && now.along(positions[step]) > now.stop_along
+                        },
+                    )
+            })
+            .collect()
+    }
+}
