@@ -19,6 +19,7 @@
 //! is their weighted sum. `../shared/data/womd/sim_agents/expected.json` holds the official
 //! op's outputs for a fixture submission; a test reproduces every field.
 
+pub mod baseline;
 pub mod config;
 mod estimators;
 mod features;

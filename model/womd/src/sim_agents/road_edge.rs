@@ -14,14 +14,33 @@ const CYCLE_TOLERANCE_M2: f64 = 1.0;
 
 type Point3 = [f64; 3];
 
+/// Segments per bounding box of the search.
+const CHUNK: usize = 8;
+
+/// The bounding box of a run of segments, to skip it when it cannot hold the nearest.
+#[derive(Debug, Clone)]
+struct Chunk {
+    segments: std::ops::Range<usize>,
+    low: Point3,
+    high: Point3,
+}
+
+impl Chunk {
+    /// A lower bound of the stretched distance from `q` to any of the chunk's segments: their
+    /// nearest points lie in the box.
+    fn lower_bound2(&self, q: Point3) -> f64 {
+        let gap = |k: usize| (self.low[k] - q[k]).max(q[k] - self.high[k]).max(0.0);
+        gap(0).powi(2) + gap(1).powi(2) + (Z_STRETCH * gap(2)).powi(2)
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Polyline {
     points: Vec<Point3>,
     /// A closed loop whose wrap-around segments are neighbours. The official op pads every
     /// polyline to the longest one's length, which leaves only the longest loops wrapped.
     wraps: bool,
-    low: Point3,
-    high: Point3,
+    chunks: Vec<Chunk>,
 }
 
 /// The road edges of one scenario.
@@ -32,10 +51,10 @@ pub(super) struct RoadEdges {
 
 /// One segment measured from a point.
 struct Measure {
-    /// 3D distance with stretched heights.
-    stretched: f64,
-    /// Ground-plane distance.
-    flat: f64,
+    /// Squared 3D distance with stretched heights.
+    stretched2: f64,
+    /// Ground-plane offset from the segment's nearest point.
+    flat: [f64; 2],
     /// Position of the foot along the segment, unclipped.
     along: f64,
     /// Side of the segment: -1 left (on the road), 1 right, 0 on it.
@@ -63,8 +82,8 @@ fn measure(q: Point3, start: Point3, end: Point3) -> Measure {
         0.0
     };
     Measure {
-        stretched: (off[0] * off[0] + off[1] * off[1] + (Z_STRETCH * off[2]).powi(2)).sqrt(),
-        flat: off[0].hypot(off[1]),
+        stretched2: off[0] * off[0] + off[1] * off[1] + (Z_STRETCH * off[2]).powi(2),
+        flat: [off[0], off[1]],
         along,
         side,
     }
@@ -81,12 +100,6 @@ impl Polyline {
 
     fn segment(&self, j: usize) -> (Point3, Point3) {
         (self.points[j], self.points[j + 1])
-    }
-
-    /// A lower bound of the stretched distance from `q` to any of the segments.
-    fn lower_bound(&self, q: Point3) -> f64 {
-        let gap = |k: usize| (self.low[k] - q[k]).max(q[k] - self.high[k]).max(0.0);
-        (gap(0).powi(2) + gap(1).powi(2) + (Z_STRETCH * gap(2)).powi(2)).sqrt()
     }
 
     /// The sign of `q`'s distance when segment `j` is the nearest.
@@ -150,13 +163,26 @@ impl RoadEdges {
             .map(|points| {
                 let (first, last) = (points[0], points[points.len() - 1]);
                 let gap2: f64 = (0..3).map(|k| (first[k] - last[k]).powi(2)).sum();
-                let bound = |pick: fn(f64, f64) -> f64| {
-                    std::array::from_fn(|k| points.iter().map(|p| p[k]).fold(points[0][k], pick))
-                };
+                let chunks = (0..points.len() - 1)
+                    .step_by(CHUNK)
+                    .map(|first| {
+                        let segments = first..(first + CHUNK).min(points.len() - 1);
+                        let span = &points[segments.start..=segments.end];
+                        let bound = |pick: fn(f64, f64) -> f64| {
+                            std::array::from_fn(|k| {
+                                span.iter().map(|p| p[k]).fold(span[0][k], pick)
+                            })
+                        };
+                        Chunk {
+                            low: bound(f64::min),
+                            high: bound(f64::max),
+                            segments,
+                        }
+                    })
+                    .collect();
                 Polyline {
                     wraps: gap2 < CYCLE_TOLERANCE_M2 && points.len() == longest,
-                    low: bound(f64::min),
-                    high: bound(f64::max),
+                    chunks,
                     points,
                 }
             })
@@ -170,19 +196,21 @@ impl RoadEdges {
     pub(super) fn signed_distance(&self, q: Point3, hint: &mut Option<(usize, usize)>) -> f64 {
         let mut bound = hint.map_or(f64::INFINITY, |(p, j)| {
             let (start, end) = self.polylines[p].segment(j);
-            measure(q, start, end).stretched
+            measure(q, start, end).stretched2
         });
-        let mut best: Option<(f64, f64, usize, usize)> = None;
+        let mut best: Option<(f64, [f64; 2], usize, usize)> = None;
         for (p, line) in self.polylines.iter().enumerate() {
-            if line.lower_bound(q) > bound {
-                continue;
-            }
-            for j in 0..line.segments() {
-                let (start, end) = line.segment(j);
-                let m = measure(q, start, end);
-                if best.is_none_or(|(stretched, ..)| m.stretched < stretched) {
-                    best = Some((m.stretched, m.flat, p, j));
-                    bound = bound.min(m.stretched);
+            for chunk in &line.chunks {
+                if chunk.lower_bound2(q) > bound {
+                    continue;
+                }
+                for j in chunk.segments.clone() {
+                    let (start, end) = line.segment(j);
+                    let m = measure(q, start, end);
+                    if best.is_none_or(|(stretched2, ..)| m.stretched2 < stretched2) {
+                        best = Some((m.stretched2, m.flat, p, j));
+                        bound = bound.min(m.stretched2);
+                    }
                 }
             }
         }
@@ -190,7 +218,7 @@ impl RoadEdges {
             unreachable!("a scenario's road edges have at least one segment")
         };
         *hint = Some((p, j));
-        self.polylines[p].sign(q, j) * flat
+        self.polylines[p].sign(q, j) * flat[0].hypot(flat[1])
     }
 }
 

@@ -39,3 +39,12 @@ pub fn read_sim_agents_submission(
     let bytes = std::fs::read(path).map_err(|e| WomdError::io(&name, e))?;
     decode_sim_agents_submission(&bytes, &name)
 }
+
+/// Writes a submission file, replacing any file at `path`.
+pub fn write_sim_agents_submission(
+    path: &Path,
+    submission: &pb::SimAgentsChallengeSubmission,
+) -> Result<(), WomdError> {
+    let name = path.display().to_string();
+    std::fs::write(path, submission.encode_to_vec()).map_err(|e| WomdError::io(&name, e))
+}

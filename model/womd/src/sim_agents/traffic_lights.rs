@@ -15,33 +15,98 @@ use super::trajectories::AgentTrack;
 
 type Point = [f64; 2];
 
+/// Segments per bounding box of the search.
+const CHUNK: usize = 8;
+
 /// Surface-street lanes as the op tensorises them.
 #[derive(Debug, Clone)]
 struct Lanes {
     ids: Vec<i32>,
     /// Each lane's points, padded with the origin to the longest lane's length.
     points: Vec<Vec<Point>>,
-    /// Real points per lane.
-    lengths: Vec<usize>,
+    /// Each lane's counted segments (those whose start point is real), in runs with the
+    /// bounding box of the points the op's measure reaches: `a - (b - a) t`, t in [0, 1].
+    chunks: Vec<Vec<(std::ops::Range<usize>, Point, Point)>>,
+}
+
+/// The op's measure from `q` to segment `a`-`b`, squared.
+fn mirrored_distance2(q: Point, a: Point, b: Point) -> f64 {
+    let to_point = [q[0] - a[0], q[1] - a[1]];
+    let to_end = [b[0] - a[0], b[1] - a[1]];
+    let length2 = to_end[0] * to_end[0] + to_end[1] * to_end[1];
+    let dot = to_point[0] * to_end[0] + to_point[1] * to_end[1];
+    let t = if length2 == 0.0 { 0.0 } else { dot / length2 }.clamp(0.0, 1.0);
+    (to_point[0] + to_end[0] * t).powi(2) + (to_point[1] + to_end[1] * t).powi(2)
 }
 
 impl Lanes {
-    /// Index of the lane and segment nearest to `q` by the op's measure, among `lanes`.
-    fn nearest(&self, lanes: impl Iterator<Item = usize>, q: Point) -> (usize, usize) {
+    fn new(ids: Vec<i32>, lines: Vec<Vec<Point>>) -> Self {
+        let longest = lines.iter().map(Vec::len).max().unwrap_or(0);
+        let chunks = lines
+            .iter()
+            .map(|line| {
+                let counted = line.len().min(longest - 1);
+                (0..counted)
+                    .step_by(CHUNK)
+                    .map(|first| {
+                        let segments = first..(first + CHUNK).min(counted);
+                        let reach: Vec<Point> = segments
+                            .clone()
+                            .flat_map(|j| {
+                                let (a, b) =
+                                    (line[j], line.get(j + 1).copied().unwrap_or([0.0, 0.0]));
+                                [a, [2.0 * a[0] - b[0], 2.0 * a[1] - b[1]]]
+                            })
+                            .collect();
+                        let bound = |pick: fn(f64, f64) -> f64| {
+                            [0, 1].map(|k| reach.iter().map(|p| p[k]).fold(reach[0][k], pick))
+                        };
+                        (segments, bound(f64::min), bound(f64::max))
+                    })
+                    .collect()
+            })
+            .collect();
+        let points = lines
+            .into_iter()
+            .map(|mut line| {
+                line.resize(longest, [0.0, 0.0]);
+                line
+            })
+            .collect();
+        Self {
+            ids,
+            points,
+            chunks,
+        }
+    }
+
+    /// Index of the lane and segment nearest to `q` by the op's measure, among `lanes` (the
+    /// first on ties). `hint`, a lane and segment near `q`, only bounds the search.
+    fn nearest(
+        &self,
+        lanes: impl Iterator<Item = usize>,
+        q: Point,
+        hint: Option<(usize, usize)>,
+    ) -> (usize, usize) {
+        let segment = |lane: usize, j: usize| (self.points[lane][j], self.points[lane][j + 1]);
+        let mut bound = hint.map_or(f64::INFINITY, |(lane, j)| {
+            let (a, b) = segment(lane, j);
+            mirrored_distance2(q, a, b)
+        });
         let mut best: Option<(f64, usize, usize)> = None;
         for lane in lanes {
-            let points = &self.points[lane];
-            // A segment counts when its start point is real.
-            for j in 0..self.lengths[lane].min(points.len() - 1) {
-                let (a, b) = (points[j], points[j + 1]);
-                let to_point = [q[0] - a[0], q[1] - a[1]];
-                let to_end = [b[0] - a[0], b[1] - a[1]];
-                let length2 = to_end[0] * to_end[0] + to_end[1] * to_end[1];
-                let dot = to_point[0] * to_end[0] + to_point[1] * to_end[1];
-                let t = if length2 == 0.0 { 0.0 } else { dot / length2 }.clamp(0.0, 1.0);
-                let distance = (to_point[0] + to_end[0] * t).hypot(to_point[1] + to_end[1] * t);
-                if best.is_none_or(|(d, ..)| distance < d) {
-                    best = Some((distance, lane, j));
+            for (segments, low, high) in &self.chunks[lane] {
+                let gap = |k: usize| (low[k] - q[k]).max(q[k] - high[k]).max(0.0);
+                if gap(0).powi(2) + gap(1).powi(2) > bound {
+                    continue;
+                }
+                for j in segments.clone() {
+                    let (a, b) = segment(lane, j);
+                    let distance2 = mirrored_distance2(q, a, b);
+                    if best.is_none_or(|(d, ..)| distance2 < d) {
+                        best = Some((distance2, lane, j));
+                        bound = bound.min(distance2);
+                    }
                 }
             }
         }
@@ -117,20 +182,7 @@ impl TrafficLights {
                 ),
             });
         }
-        let longest = lines.iter().map(Vec::len).max().unwrap_or(0);
-        let lengths = lines.iter().map(Vec::len).collect();
-        let points = lines
-            .into_iter()
-            .map(|mut line| {
-                line.resize(longest, [0.0, 0.0]);
-                line
-            })
-            .collect();
-        let lanes = Lanes {
-            ids,
-            points,
-            lengths,
-        };
+        let lanes = Lanes::new(ids, lines);
         let signalled: BTreeSet<i32> = scenario
             .dynamic_map_states
             .iter()
@@ -153,7 +205,8 @@ impl TrafficLights {
                             .and_then(|l| l.stop_point.as_ref())
                             .map_or([0.0, 0.0], |p| [p.x(), p.y()].map(|v| f64::from(v as f32)));
                         let lane = lanes.ids.iter().position(|&id| id == lane_id);
-                        let (_, j) = lanes.nearest(std::iter::once(lane.unwrap_or(0)), stop_point);
+                        let (_, j) =
+                            lanes.nearest(std::iter::once(lane.unwrap_or(0)), stop_point, None);
                         let line = &lanes.points[lane.unwrap_or(0)];
                         let mut signal = Signal {
                             lane_id,
@@ -174,9 +227,14 @@ impl TrafficLights {
     /// Whether `agent` runs a red light at each step.
     pub(super) fn violations(&self, agent: &AgentTrack) -> Vec<bool> {
         let positions: Vec<Point> = agent.states.iter().map(|s| [s.x, s.y]).collect();
+        let mut hint = None;
         let lane_ids: Vec<i32> = positions
             .iter()
-            .map(|&q| self.lanes.ids[self.lanes.nearest(0..self.lanes.ids.len(), q).0])
+            .map(|&q| {
+                let nearest = self.lanes.nearest(0..self.lanes.ids.len(), q, hint);
+                hint = Some(nearest);
+                self.lanes.ids[nearest.0]
+            })
             .collect();
         (0..positions.len())
             .map(|step| {
