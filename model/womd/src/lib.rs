@@ -8,6 +8,7 @@
 //!   mAP), reproduced to the official op's outputs.
 //! - [`baseline`]: constant-velocity and constant-turn-rate baselines, as submissions.
 //! - [`joint`]: joint predictions of an interacting pair from the pair's own predictions.
+//! - [`traffic`]: the traffic a file holds as distributions, to compare two sources by.
 //! - [`sim_agents`]: the official Sim Agents Challenge metrics of closed-loop rollouts, and
 //!   their submission files.
 
@@ -20,6 +21,7 @@ pub mod sim_agents;
 pub mod submission;
 pub mod summary;
 pub mod tfrecord;
+pub mod traffic;
 
 pub use amp_proto::waymo::open_dataset as pb;
 pub use error::WomdError;

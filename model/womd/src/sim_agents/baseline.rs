@@ -10,7 +10,7 @@
 
 use amp_support::seeded::{Uniform, hash_text, mix};
 
-use super::trajectories::{CURRENT_STEP, FUTURE_STEPS, STEP_SECONDS};
+use super::trajectories::{CURRENT_STEP, FUTURE_STEPS, STEP_SECONDS, simulated_tracks};
 use crate::pb;
 
 /// One simple generator and its noise.
@@ -72,15 +72,7 @@ impl SimBaseline {
         rollouts: usize,
         seed: u64,
     ) -> pb::ScenarioRollouts {
-        let agents: Vec<&pb::Track> = scenario
-            .tracks
-            .iter()
-            .filter(|t| {
-                t.states
-                    .get(CURRENT_STEP)
-                    .is_some_and(pb::ObjectState::valid)
-            })
-            .collect();
+        let agents = simulated_tracks(scenario);
         let scene_key = mix(seed ^ hash_text(scenario.scenario_id()));
         let joint_scenes = (0..rollouts)
             .map(|r| pb::JointScene {

@@ -8,7 +8,7 @@
 use super::trajectories::{AgentTrack, BoxState};
 
 /// What a masked pair reads as: far enough never to be the nearest.
-pub(super) const FAR: f64 = 1e10;
+pub(crate) const FAR: f64 = 1e10;
 /// Rounding of box corners: 0 none, 1 a capsule.
 const CORNER_ROUNDING: f64 = 0.7;
 /// Largest heading difference at which one agent can follow another.
@@ -105,7 +105,7 @@ fn rounded_box(state: &BoxState) -> ([Point; 4], f64) {
 
 /// Signed distance (metres, negative when overlapping) from evaluated agent `agent` to the
 /// nearest other valid agent of `agents` at `step`; [`FAR`] when there is none.
-pub(super) fn distance_to_nearest_object(agents: &[AgentTrack], agent: usize, step: usize) -> f64 {
+pub(crate) fn distance_to_nearest_object(agents: &[AgentTrack], agent: usize, step: usize) -> f64 {
     let own = &agents[agent].states[step];
     if !own.valid {
         return FAR;

@@ -40,7 +40,7 @@ pub(super) fn linear_speed(states: &[BoxState], with_z: bool) -> Vec<f64> {
 }
 
 /// Linear speed, linear acceleration, angular speed and angular acceleration of every step.
-pub(super) fn kinematics(states: &[BoxState]) -> [Vec<f64>; 4] {
+pub(crate) fn kinematics(states: &[BoxState]) -> [Vec<f64>; 4] {
     let speed = linear_speed(states, true);
     let acceleration: Vec<f64> = central_difference(&speed)
         .into_iter()
@@ -65,7 +65,7 @@ pub(super) fn kinematics(states: &[BoxState]) -> [Vec<f64>; 4] {
 
 /// Where a central difference of `valid` data is valid: both neighbours valid, never at the
 /// ends.
-pub(super) fn central_validity(valid: &[bool]) -> Vec<bool> {
+pub(crate) fn central_validity(valid: &[bool]) -> Vec<bool> {
     let n = valid.len();
     (0..n)
         .map(|i| i > 0 && i + 1 < n && valid[i - 1] && valid[i + 1])

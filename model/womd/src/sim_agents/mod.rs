@@ -23,13 +23,13 @@ pub mod baseline;
 pub mod config;
 mod estimators;
 mod features;
-mod interaction;
-mod kinematics;
+pub(crate) mod interaction;
+pub(crate) mod kinematics;
 pub mod report;
-mod road_edge;
+pub(crate) mod road_edge;
 pub mod submission;
 mod traffic_lights;
-mod trajectories;
+pub(crate) mod trajectories;
 
 use std::collections::HashMap;
 

@@ -45,7 +45,7 @@ struct Polyline {
 
 /// The road edges of one scenario.
 #[derive(Debug, Clone)]
-pub(super) struct RoadEdges {
+pub(crate) struct RoadEdges {
     polylines: Vec<Polyline>,
 }
 
@@ -141,7 +141,7 @@ impl Polyline {
 
 impl RoadEdges {
     /// The scenario's road edges of two or more points; `None` when it has none.
-    pub(super) fn of(scenario: &pb::Scenario) -> Option<Self> {
+    pub(crate) fn of(scenario: &pb::Scenario) -> Option<Self> {
         use pb::map_feature::FeatureData;
         let lines: Vec<Vec<Point3>> = scenario
             .map_features
@@ -193,7 +193,7 @@ impl RoadEdges {
     /// Signed ground-plane distance from `q` to the nearest road edge segment. `hint` is a
     /// segment near `q` (the last answer's, for a point that moved little) to bound the search;
     /// the answer is the same with or without it, and the hint is updated.
-    pub(super) fn signed_distance(&self, q: Point3, hint: &mut Option<(usize, usize)>) -> f64 {
+    pub(crate) fn signed_distance(&self, q: Point3, hint: &mut Option<(usize, usize)>) -> f64 {
         let mut bound = hint.map_or(f64::INFINITY, |(p, j)| {
             let (start, end) = self.polylines[p].segment(j);
             measure(q, start, end).stretched2

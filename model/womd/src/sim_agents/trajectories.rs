@@ -7,32 +7,42 @@ use std::collections::HashMap;
 use crate::{metrics::MetricsError, pb};
 
 /// Index of the current step: the last logged one a rollout starts from.
-pub(super) const CURRENT_STEP: usize = 10;
+pub(crate) const CURRENT_STEP: usize = 10;
 /// Simulated steps after the current one.
 pub(super) const FUTURE_STEPS: usize = 80;
 /// History and future.
 pub(super) const STEPS: usize = CURRENT_STEP + 1 + FUTURE_STEPS;
 /// Seconds between two steps.
-pub(super) const STEP_SECONDS: f64 = 0.1;
+pub(crate) const STEP_SECONDS: f64 = 0.1;
 
 /// One agent's box at one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) struct BoxState {
-    pub(super) x: f64,
-    pub(super) y: f64,
-    pub(super) z: f64,
-    pub(super) heading: f64,
-    pub(super) length: f64,
-    pub(super) width: f64,
-    pub(super) height: f64,
-    pub(super) valid: bool,
+pub(crate) struct BoxState {
+    pub(crate) x: f64,
+    pub(crate) y: f64,
+    pub(crate) z: f64,
+    pub(crate) heading: f64,
+    pub(crate) length: f64,
+    pub(crate) width: f64,
+    pub(crate) height: f64,
+    pub(crate) valid: bool,
 }
 
 /// One agent over all [`STEPS`].
 #[derive(Debug, Clone, PartialEq)]
-pub(super) struct AgentTrack {
-    pub(super) object_type: i32,
-    pub(super) states: Vec<BoxState>,
+pub(crate) struct AgentTrack {
+    pub(crate) object_type: i32,
+    pub(crate) states: Vec<BoxState>,
+}
+
+impl AgentTrack {
+    /// A logged track as it is.
+    pub(crate) fn logged(track: &pb::Track) -> Self {
+        Self {
+            object_type: track.object_type.unwrap_or(0),
+            states: track.states.iter().map(logged_state).collect(),
+        }
+    }
 }
 
 /// Every simulated agent of one rollout (or of the log), the evaluated ones first.
@@ -47,6 +57,19 @@ impl SceneTracks {
     pub(super) fn evaluated(&self) -> &[AgentTrack] {
         &self.agents[..self.evaluated]
     }
+}
+
+/// The tracks a rollout simulates: every one valid at the current step, in track order.
+pub(crate) fn simulated_tracks(scenario: &pb::Scenario) -> Vec<&pb::Track> {
+    scenario
+        .tracks
+        .iter()
+        .filter(|t| {
+            t.states
+                .get(CURRENT_STEP)
+                .is_some_and(pb::ObjectState::valid)
+        })
+        .collect()
 }
 
 fn rounded(v: f64) -> f64 {
@@ -99,15 +122,7 @@ impl<'a> ScenarioAgents<'a> {
         }
         evaluated_ids.sort_unstable();
         evaluated_ids.dedup();
-        let simulated: Vec<&pb::Track> = scenario
-            .tracks
-            .iter()
-            .filter(|t| {
-                t.states
-                    .get(CURRENT_STEP)
-                    .is_some_and(pb::ObjectState::valid)
-            })
-            .collect();
+        let simulated = simulated_tracks(scenario);
         if let Some(short) = simulated.iter().find(|t| t.states.len() != STEPS) {
             return Err(error(format!(
                 "track {} has {} states; the sim-agents protocol needs {STEPS} (11 history, 80 future)",

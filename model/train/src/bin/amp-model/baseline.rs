@@ -54,13 +54,13 @@ pub(crate) struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Standard deviation of the per-rollout acceleration, m/s² (`cv-noise`, `ctrv-noise`).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::non_negative)]
     acceleration_sigma: f64,
     /// Standard deviation of the per-rollout yaw rate, rad/s (`cv-noise`, `ctrv-noise`).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, value_parser = crate::non_negative)]
     yaw_rate_sigma: f64,
     /// Standard deviation of each step's position increment, metres (`log-noise`).
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.02, value_parser = crate::non_negative)]
     position_sigma: f64,
     /// Where to write the submission.
     #[arg(long)]

@@ -10,6 +10,7 @@ mod inspect;
 mod interpolate;
 mod metrics;
 mod sumo;
+mod traffic;
 mod train;
 
 use std::process::ExitCode;
@@ -53,13 +54,20 @@ enum Command {
     Interpolate(interpolate::Args),
     /// Score a challenge submission with the official WOMD motion metrics.
     Metrics(metrics::Args),
-    /// Write a kinematic baseline's predictions as a challenge submission.
+    /// Write a kinematic baseline's predictions (or simple sim agents' rollouts) as a challenge submission.
     Baseline(baseline::Args),
+    /// Compare the traffic of two sets of scenarios feature by feature (training data against real scenes).
+    Traffic(traffic::Args),
 }
 
 /// A distance option: a finite, non-negative number of metres.
 fn metres(value: &str) -> Result<f64, String> {
     finite(value, |m| m >= 0.0, "a non-negative number of metres")
+}
+
+/// A spread option: a finite number, 0 or more.
+fn non_negative(value: &str) -> Result<f64, String> {
+    finite(value, |x| x >= 0.0, "a finite number, 0 or more")
 }
 
 /// A scale option: a finite number above 0.
@@ -88,6 +96,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Interpolate(args) => interpolate::run(&args),
         Command::Baseline(args) => baseline::run(&args),
+        Command::Traffic(args) => traffic::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
