@@ -217,3 +217,55 @@ fn the_models_predictions_of_a_pair_combine_into_scored_joint_modes() {
     assert_eq!(report.num_scenarios, scenarios.len());
     assert!(report.metrics.values().any(|b| b.min_fde > 0.0));
 }
+
+#[test]
+fn closed_loop_rollouts_are_a_valid_sim_agents_submission() {
+    use amp_train::evaluation::rollouts::{RolloutSettings, rollout_scenarios};
+    use amp_womd::sim_agents::{SimAgentsConfig, compute_sim_agents_metrics, simulated_tracks};
+    let (_guard, _, network, device, _) = network_and_scenarios(17);
+    // The fixture's two real scenes: every agent valid now, a few of them of no model type.
+    let scenarios: Vec<_> = read_scenarios(&data("womd/sim_agents/scenarios.tfrecord"))
+        .unwrap()
+        .split_off(6);
+    let settings = RolloutSettings {
+        rollouts: 3,
+        seed: 4,
+        temperature: 1.0,
+        batch: 2,
+    };
+    let mut done = Vec::new();
+    let rollouts = rollout_scenarios(&network, &device, &scenarios, settings, &mut |n| {
+        done.push(n)
+    })
+    .unwrap();
+    assert_eq!(done, [2]);
+    for (scenario, scene) in scenarios.iter().zip(&rollouts) {
+        assert_eq!(scene.scenario_id(), scenario.scenario_id());
+        assert_eq!(scene.joint_scenes.len(), 3);
+        let agents = simulated_tracks(scenario).len();
+        assert!(
+            scene
+                .joint_scenes
+                .iter()
+                .all(|j| j.simulated_trajectories.len() == agents)
+        );
+        assert_ne!(
+            scene.joint_scenes[0], scene.joint_scenes[1],
+            "rollouts differ"
+        );
+    }
+    let again =
+        rollout_scenarios(&network, &device, &scenarios[1..], settings, &mut |_| {}).unwrap();
+    assert_eq!(
+        again[0], rollouts[1],
+        "the seed decides the rollouts, not the batch"
+    );
+    let submission = amp_womd::pb::SimAgentsChallengeSubmission {
+        scenario_rollouts: rollouts,
+        ..Default::default()
+    };
+    let report =
+        compute_sim_agents_metrics(&SimAgentsConfig::challenge_2025(), &scenarios, &submission)
+            .unwrap();
+    assert!(report.aggregate.metametric > 0.0 && report.aggregate.metametric < 1.0);
+}

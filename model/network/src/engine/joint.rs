@@ -70,9 +70,9 @@ impl SceneState {
         for kept in nms(&ends, &products, distance, decode) {
             let picks = &candidates[kept.mode].picks;
             let first = base + joint.len();
-            for (k, (&pick, own)) in picks.iter().zip(&agents).enumerate() {
+            for (&pick, own) in picks.iter().zip(&agents) {
                 joint.push(Sequence {
-                    partner: Some(first + 1 - k),
+                    group: Some(first..first + 2),
                     ..own[pick].clone()
                 });
             }

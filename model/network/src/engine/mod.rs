@@ -15,6 +15,9 @@
 //!   probabilities of the first future token's mode scores renormalised over the kept modes.
 //! - [`DecodePlan::with_joint_rollout`] also decodes joint modes of a pair whose tokens
 //!   attend to each other at every step; [`SceneState::finish_joint`] picks its joint futures.
+//! - [`DecodePlan::with_rollouts`] decodes closed-loop rollouts of every focal agent instead:
+//!   each rollout draws every agent's goal mode (seeded, with a temperature) and its agents'
+//!   tokens attend to each other at every step; [`SceneState::finish_rollouts`] returns them.
 //!
 //! Scenes of different sizes and at different steps share one forward through index tables;
 //! nothing is padded to a common size, and a scene's outputs do not depend on its batch mates.
@@ -25,11 +28,12 @@ mod fuse;
 mod joint;
 mod prefill;
 mod request;
+mod rollouts;
 mod state;
 mod step;
 
 pub use joint::{JOINT_MODES_PER_RETURNED, JointTrajectory};
-pub use request::{DecodePlan, DecodeRequest};
+pub use request::{DecodePlan, DecodeRequest, Rollouts};
 pub use state::{
     AgentTrajectories, JointStep, ModeStep, SceneState, Selection, StepOutput, Trajectory,
 };

@@ -9,6 +9,7 @@ use super::{
     cache::{LayerCache, Projected},
     fuse::{fuse_chunk, row_states},
     request::DecodeRequest,
+    rollouts::draw_modes,
     state::{SceneState, Sequence, StepOutput},
 };
 use crate::{
@@ -107,7 +108,8 @@ impl Engine<'_> {
 
     /// Every goal mode scored on each focal agent's last observed token (`features`: the
     /// decoder's output of the batch), and the best [`super::DecodePlan::modes`] of them
-    /// decoded: per focal agent (scene-major), its first-chunk sequences in mode order.
+    /// decoded: per focal agent (scene-major), its first-chunk sequences in mode order. A
+    /// rollout plan's agents decode their drawn mode of each rollout instead, in rollout order.
     fn first_chunks(
         &self,
         features: Tensor<2>,
@@ -138,10 +140,12 @@ impl Engine<'_> {
             .iter()
             .zip(&logits)
             .enumerate()
-            .flat_map(|(f, (&(s, _), logits))| {
-                best_modes(logits, scenes[s].plan.modes())
-                    .into_iter()
-                    .map(move |mode| (f, mode))
+            .flat_map(|(f, (&(s, a), logits))| {
+                let modes = match scenes[s].plan.rollouts() {
+                    Some(rollouts) => draw_modes(logits, &rollouts, a),
+                    None => best_modes(logits, scenes[s].plan.modes()),
+                };
+                modes.into_iter().map(move |mode| (f, mode))
             })
             .collect();
         let column = |pick: &dyn Fn(&(usize, usize)) -> usize| {
@@ -189,7 +193,7 @@ fn first_sequence(
     Sequence {
         agent,
         mode,
-        partner: None,
+        group: None,
         states: fuse_chunk(&short, &long, 0, config.fuse_tau),
         long,
         token_poses: Vec::new(),
@@ -221,9 +225,13 @@ fn admitted(
         ),
         sequences,
         horizon: plan.horizon(),
+        rollouts: 0,
     };
     if let Some((pair, decode)) = plan.joint() {
         state.add_joint_rollout(pair, decode, config.nms_distance as f32);
+    }
+    if let Some(rollouts) = plan.rollouts() {
+        state.arrange_rollouts(rollouts.count);
     }
     state
 }

@@ -5,14 +5,33 @@
 use amp_scene::{config::AmpConfig, tokens::SceneTokens};
 
 /// How much of one scene to decode: every value is one the model can decode.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DecodePlan {
     focal_agents: usize,
     model_modes: usize,
     horizon: usize,
     modes: usize,
     joint: Option<([usize; 2], usize)>,
+    rollouts: Option<Rollouts>,
 }
+
+/// Closed-loop rollouts of every focal agent together: in each rollout every agent follows one
+/// goal mode drawn from its first-token probabilities, and at every future step each agent's
+/// new token attends to the other agents' tokens of the same rollout.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rollouts {
+    /// Rollouts of the scene.
+    pub count: usize,
+    /// Seed of the mode draws: rollout `r`'s draw for focal agent `a` depends only on the seed,
+    /// `r`, `a` and the scene, never on batch mates.
+    pub seed: u64,
+    /// Temperature of the draws: the logits are divided by it (1: the model's probabilities;
+    /// towards 0: the most likely mode).
+    pub temperature: f64,
+}
+
+/// The lowest temperature a draw uses: below it the most likely mode is drawn anyway.
+const MIN_TEMPERATURE: f64 = 1e-3;
 
 impl DecodePlan {
     /// Every goal mode of every focal agent of `tokens`, `horizon` tokens ahead (clamped to
@@ -25,6 +44,7 @@ impl DecodePlan {
             horizon: horizon.clamp(1, config.future_tokens.max(1)),
             modes: model_modes,
             joint: None,
+            rollouts: None,
         }
     }
 
@@ -41,13 +61,41 @@ impl DecodePlan {
 
     /// Also a joint rollout of `decode` joint modes of focal agents `pair` (positions among
     /// the focal agents), whose tokens attend to each other at every step
-    /// ([`super::SceneState::finish_joint`]); none unless the two are different focal agents.
+    /// ([`super::SceneState::finish_joint`]); none unless the two are different focal agents,
+    /// and none in a rollout plan.
     pub fn with_joint_rollout(self, pair: [usize; 2], decode: usize) -> Self {
-        let valid = pair[0] != pair[1] && pair.iter().all(|&a| a < self.focal_agents);
+        let valid = pair[0] != pair[1]
+            && pair.iter().all(|&a| a < self.focal_agents)
+            && self.rollouts.is_none();
         Self {
             joint: (valid && decode > 0).then_some((pair, decode)),
             ..self
         }
+    }
+
+    /// Closed-loop rollouts of all focal agents instead of their marginal modes: `count`
+    /// (at least 1) rollouts, modes drawn with `seed` at `temperature` (see [`Rollouts`]).
+    /// A rollout plan decodes no marginal modes and no joint pair.
+    pub fn with_rollouts(self, count: usize, seed: u64, temperature: f64) -> Self {
+        let temperature = if temperature.is_finite() {
+            temperature.max(MIN_TEMPERATURE)
+        } else {
+            1.0
+        };
+        Self {
+            joint: None,
+            rollouts: Some(Rollouts {
+                count: count.max(1),
+                seed,
+                temperature,
+            }),
+            ..self
+        }
+    }
+
+    /// The rollouts, if this plan decodes rollouts.
+    pub fn rollouts(&self) -> Option<Rollouts> {
+        self.rollouts
     }
 
     /// Future tokens to decode.
@@ -66,9 +114,13 @@ impl DecodePlan {
     }
 
     /// The sequences the scene decodes once admitted: one per focal agent and decoded mode,
-    /// then two per joint mode. The scene's cache and a scheduler's budget are sized by it.
+    /// then two per joint mode; or one per focal agent and rollout. The scene's cache and a
+    /// scheduler's budget are sized by it.
     pub fn sequences(&self) -> usize {
-        self.focal_agents * self.modes + self.joint.map_or(0, |(_, joint)| 2 * joint)
+        match self.rollouts {
+            Some(rollouts) => self.focal_agents * rollouts.count,
+            None => self.focal_agents * self.modes + self.joint.map_or(0, |(_, joint)| 2 * joint),
+        }
     }
 }
 
@@ -136,6 +188,23 @@ mod tests {
         let some = all.with_decode_modes(6);
         assert_eq!(some.sequences(), 18);
         assert_eq!(some.with_joint_rollout([0, 2], 18).sequences(), 18 + 36);
+        let rollouts = some
+            .with_joint_rollout([0, 2], 18)
+            .with_rollouts(32, 7, 1.0);
+        assert_eq!(rollouts.sequences(), 3 * 32);
+        assert_eq!(rollouts.joint(), None);
+        assert_eq!(
+            all.with_rollouts(0, 0, 0.0)
+                .rollouts()
+                .map(|r| (r.count, r.temperature)),
+            Some((1, 1e-3))
+        );
+        assert_eq!(
+            all.with_rollouts(4, 0, f64::NAN)
+                .rollouts()
+                .map(|r| r.temperature),
+            Some(1.0)
+        );
     }
 
     #[test]

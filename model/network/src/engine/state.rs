@@ -1,5 +1,7 @@
 //! What the engine keeps per scene between steps, and what each step hands back.
 
+use std::ops::Range;
+
 use super::cache::{LayerCache, future_row};
 use crate::{
     batch::{Key, Row},
@@ -18,10 +20,10 @@ pub(super) struct Sequence {
     pub agent: usize,
     /// The goal mode it follows.
     pub mode: usize,
-    /// In a joint rollout, the sequence (index in the scene) of the other agent of the same
-    /// joint mode: the two attend to each other at every future step. Always adjacent to this
-    /// one, so a step never separates them.
-    pub partner: Option<usize>,
+    /// In a joint rollout or a closed-loop rollout, the sequences (indices in the scene) of the
+    /// same joint mode or rollout, this one among them: they attend to each other at every
+    /// future step. Always contiguous, so a step never separates them.
+    pub group: Option<Range<usize>>,
     /// Fused predicted states so far, scene frame.
     pub states: Vec<Pose>,
     /// The long-term prediction of each decoded token, scene frame, `future_steps` each.
@@ -39,7 +41,7 @@ pub(super) struct Sequence {
 
 impl Sequence {
     /// Its states of chunk `chunk`.
-    fn mode_step(&self, chunk: usize, steps_per_token: usize) -> ModeStep {
+    pub(super) fn mode_step(&self, chunk: usize, steps_per_token: usize) -> ModeStep {
         ModeStep {
             mode: self.mode,
             score: self.score,
@@ -57,9 +59,12 @@ pub struct SceneState {
     pub(super) observed: Vec<Vec<Key>>,
     pub(super) cache: Vec<LayerCache>,
     /// Agent-major, each agent's decoded modes in mode order; then, with a joint rollout, its
-    /// joint modes' pairs one after the other.
+    /// joint modes' pairs one after the other. With closed-loop rollouts instead, only those:
+    /// rollout-major, every focal agent in order within each.
     pub(super) sequences: Vec<Sequence>,
     pub(super) horizon: usize,
+    /// Closed-loop rollouts decoded (0: none).
+    pub(super) rollouts: usize,
 }
 
 /// One mode of one agent at one step.
@@ -93,6 +98,9 @@ pub struct StepOutput {
     pub agents: Vec<Vec<ModeStep>>,
     /// With a joint rollout, every joint mode in joint-mode order; else empty.
     pub joint: Vec<JointStep>,
+    /// With closed-loop rollouts, per rollout every focal agent's chunk (request order); else
+    /// empty.
+    pub rollouts: Vec<Vec<ModeStep>>,
 }
 
 /// A returned trajectory.
@@ -193,20 +201,21 @@ impl SceneState {
     pub(super) fn agent_sequences(&self, agent: usize) -> Vec<&Sequence> {
         self.sequences
             .iter()
-            .filter(|s| s.agent == agent && s.partner.is_none())
+            .filter(|s| s.agent == agent && s.group.is_none())
             .collect()
     }
 
     /// The scene's sequences as runs a step may cut: (sequences, unit), a cut falling only at
     /// multiples of the unit within its run. The marginal sequences cut anywhere; a joint
-    /// rollout's pairs attend to each other and stay together.
-    pub(super) fn runs(&self) -> [(usize, usize); 2] {
-        let joint = self
-            .sequences
-            .iter()
-            .filter(|s| s.partner.is_some())
-            .count();
-        [(self.sequences.len() - joint, 1), (joint, 2)]
+    /// rollout's pairs attend to each other and stay together, as do a closed-loop rollout's
+    /// agents.
+    pub(super) fn runs(&self) -> [(usize, usize); 3] {
+        if self.rollouts > 0 {
+            let agents = self.focal.len().max(1);
+            return [(0, 1), (0, 2), (self.sequences.len(), agents)];
+        }
+        let joint = self.sequences.iter().filter(|s| s.group.is_some()).count();
+        [(self.sequences.len() - joint, 1), (joint, 2), (0, 1)]
     }
 
     /// The decoded rollouts of focal agent `agent`, in mode order, as the confidence sees them.
@@ -288,6 +297,7 @@ impl SceneState {
             chunk,
             agents,
             joint,
+            rollouts: self.rollout_steps(chunk, steps_per_token),
         }
     }
 
@@ -296,7 +306,8 @@ impl SceneState {
         let first = self
             .sequences
             .iter()
-            .position(|s| s.partner.is_some())
+            .position(|s| s.group.is_some())
+            .filter(|_| self.rollouts == 0)
             .unwrap_or(self.sequences.len());
         self.sequences[first..]
             .chunks_exact(2)

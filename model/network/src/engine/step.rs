@@ -177,14 +177,13 @@ impl Described {
         };
         for (q, _, (pose, states, mask)) in &tokens {
             let sequence = &scene.sequences[*q];
-            // A joint pair attends spatially to itself, both tokens of this step, as focal
-            // agents do on observed steps (the plan never puts the two in different pieces).
-            let spatial: Option<Vec<Peer>> = sequence.partner.map(|partner| {
-                [(*q).min(partner), (*q).max(partner)]
-                    .into_iter()
-                    .filter_map(peer)
-                    .collect()
-            });
+            // A joint pair, or a rollout's agents, attend spatially to the group's tokens of
+            // this step, their own included, as focal agents do on observed steps (the plan
+            // never puts a group in different pieces).
+            let spatial: Option<Vec<Peer>> = sequence
+                .group
+                .clone()
+                .map(|group| group.filter_map(peer).collect());
             let token = Token {
                 pose: *pose,
                 index,

@@ -6,11 +6,13 @@
 //! - [`calibration`]: fitting the learned confidence on the model's own rollouts.
 //! - [`predict`]: running the engine over scenarios in batches.
 //! - [`render`]: a scene with its map, history, ground truth and predictions as SVG.
+//! - [`rollouts`]: closed-loop rollouts of whole scenarios as a sim-agents submission.
 
 pub mod bootstrap;
 pub mod calibration;
 pub mod predict;
 pub mod render;
+pub mod rollouts;
 
 pub use predict::{
     Decoding, JointFuture, ObjectPrediction, Predicted, ScenarioPrediction, Scored,

@@ -42,7 +42,8 @@ use features::{Features, SceneMap};
 use kinematics::central_validity;
 use road_edge::RoadEdges;
 use traffic_lights::TrafficLights;
-use trajectories::{CURRENT_STEP, FUTURE_STEPS, STEPS, ScenarioAgents};
+pub use trajectories::{CURRENT_STEP, FUTURE_STEPS, simulated_tracks};
+use trajectories::{STEPS, ScenarioAgents};
 
 const VEHICLE: i32 = pb::track::ObjectType::TypeVehicle as i32;
 

@@ -7,9 +7,9 @@ use std::collections::HashMap;
 use crate::{metrics::MetricsError, pb};
 
 /// Index of the current step: the last logged one a rollout starts from.
-pub(crate) const CURRENT_STEP: usize = 10;
+pub const CURRENT_STEP: usize = 10;
 /// Simulated steps after the current one.
-pub(super) const FUTURE_STEPS: usize = 80;
+pub const FUTURE_STEPS: usize = 80;
 /// History and future.
 pub(super) const STEPS: usize = CURRENT_STEP + 1 + FUTURE_STEPS;
 /// Seconds between two steps.
@@ -60,7 +60,7 @@ impl SceneTracks {
 }
 
 /// The tracks a rollout simulates: every one valid at the current step, in track order.
-pub(crate) fn simulated_tracks(scenario: &pb::Scenario) -> Vec<&pb::Track> {
+pub fn simulated_tracks(scenario: &pb::Scenario) -> Vec<&pb::Track> {
     scenario
         .tracks
         .iter()

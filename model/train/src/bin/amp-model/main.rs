@@ -9,6 +9,7 @@ mod eval;
 mod inspect;
 mod interpolate;
 mod metrics;
+mod rollouts;
 mod sumo;
 mod traffic;
 mod train;
@@ -56,6 +57,8 @@ enum Command {
     Metrics(metrics::Args),
     /// Write a kinematic baseline's predictions (or simple sim agents' rollouts) as a challenge submission.
     Baseline(baseline::Args),
+    /// Roll every agent of scenarios forward in closed loop with a model (a Sim Agents Challenge submission).
+    Rollouts(rollouts::Args),
     /// Compare the traffic of two sets of scenarios feature by feature (training data against real scenes).
     Traffic(traffic::Args),
 }
@@ -97,6 +100,7 @@ fn main() -> ExitCode {
         Command::Interpolate(args) => interpolate::run(&args),
         Command::Baseline(args) => baseline::run(&args),
         Command::Traffic(args) => traffic::run(&args),
+        Command::Rollouts(args) => rollouts::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

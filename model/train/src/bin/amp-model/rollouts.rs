@@ -1,0 +1,100 @@
+//! `amp-model rollouts --model M --scenarios F... --out P [--rollouts 32] [--seed S]
+//! [--temperature T] [--shard I/N]`: closed-loop rollouts of every agent by the model, as a
+//! Sim Agents Challenge submission.
+
+use std::{path::PathBuf, time::Instant};
+
+use amp_network::{devices::DeviceChoice, weights};
+use amp_train::evaluation::rollouts::{RolloutSettings, rollout_scenarios};
+use amp_womd::{pb, read_scenarios, sim_agents::submission::write_sim_agents_submission};
+
+/// Which of N equal parts of the scenarios to roll out: `I/N`, `0 <= I < N`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Shard {
+    index: usize,
+    count: usize,
+}
+
+fn shard(value: &str) -> Result<Shard, String> {
+    let parsed = value.split_once('/').and_then(|(i, n)| {
+        let (index, count) = (i.trim().parse().ok()?, n.trim().parse().ok()?);
+        (count > 0 && index < count).then_some(Shard { index, count })
+    });
+    parsed.ok_or_else(|| format!("expected I/N with 0 <= I < N, got {value:?}"))
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct Args {
+    /// Weights file.
+    #[arg(long)]
+    model: PathBuf,
+    /// WOMD `Scenario` TFRecords (shards) to roll out, in order.
+    #[arg(long, num_args = 1.., required = true)]
+    scenarios: Vec<PathBuf>,
+    /// Where to write the `SimAgentsChallengeSubmission`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Rollouts per scenario (the challenge asks for 32).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u16).range(1..=256))]
+    rollouts: u16,
+    /// Seed of the goal-mode draws: the same seed gives the same rollouts.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Temperature of the goal-mode draws (1: the model's probabilities).
+    #[arg(long, default_value_t = 1.0, value_parser = crate::positive)]
+    temperature: f64,
+    /// Roll out only every scenario whose position `p` (over all files, in order) has
+    /// `p % N == I`: the part of one worker of N.
+    #[arg(long, value_parser = shard)]
+    shard: Option<Shard>,
+    /// Scenes per engine call.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    batch: u16,
+    /// Device to run on: flex or ndarray (CPU), wgpu or cuda in a build with those features.
+    #[arg(long, value_parser = DeviceChoice::parse, default_value = "flex")]
+    device: DeviceChoice,
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    let device = args.device.device();
+    let network = weights::load(&args.model, &device)?;
+    let shard = args.shard.unwrap_or(Shard { index: 0, count: 1 });
+    let mut scenarios = Vec::new();
+    let mut position = 0;
+    for file in &args.scenarios {
+        for scenario in read_scenarios(file)? {
+            if position % shard.count == shard.index {
+                scenarios.push(scenario);
+            }
+            position += 1;
+        }
+    }
+    let settings = RolloutSettings {
+        rollouts: usize::from(args.rollouts),
+        seed: args.seed,
+        temperature: args.temperature,
+        batch: usize::from(args.batch),
+    };
+    let started = Instant::now();
+    let total = scenarios.len();
+    let rollouts = rollout_scenarios(&network, &device, &scenarios, settings, &mut |done| {
+        eprint!("\r{done}/{total} scenarios rolled out");
+    })?;
+    let seconds = started.elapsed().as_secs_f64();
+    eprintln!(
+        "\r{total} scenarios x {} rollouts in {seconds:.1} s ({:.2} scenarios/min)",
+        args.rollouts,
+        total as f64 / seconds * 60.0
+    );
+    let submission = pb::SimAgentsChallengeSubmission {
+        scenario_rollouts: rollouts,
+        submission_type: Some(
+            pb::sim_agents_challenge_submission::SubmissionType::SimAgentsSubmission as i32,
+        ),
+        unique_method_name: Some("amp".to_owned()),
+        ..Default::default()
+    };
+    write_sim_agents_submission(&args.out, &submission)?;
+    eprintln!("written to {}", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,151 @@
+//! Closed-loop rollouts of whole scenarios by the model, as a Sim Agents Challenge submission:
+//! every agent valid at the current step is a focal agent, decoded jointly with the others of
+//! its rollout for the full 8 s.
+
+use burn::prelude::*;
+
+use super::EvalError;
+use amp_network::{
+    AmpNetwork,
+    engine::{DecodeRequest, Engine, SceneState},
+};
+use amp_scene::{PolylineChunking, tokens::SceneTokens};
+use amp_womd::{
+    pb, scenario_to_scene,
+    sim_agents::{FUTURE_STEPS, simulated_tracks},
+};
+
+/// How scenarios are rolled out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RolloutSettings {
+    /// Rollouts per scenario.
+    pub rollouts: usize,
+    /// Seed of the goal-mode draws.
+    pub seed: u64,
+    /// Temperature of the goal-mode draws.
+    pub temperature: f64,
+    /// Scenes per engine call.
+    pub batch: usize,
+}
+
+/// The rollouts of every scenario; `progress` is told how many scenarios are done. Agents the
+/// model cannot move (valid now, but not a vehicle, pedestrian or cyclist) hold their pose.
+pub fn rollout_scenarios(
+    network: &AmpNetwork,
+    device: &Device,
+    scenarios: &[pb::Scenario],
+    settings: RolloutSettings,
+    progress: &mut dyn FnMut(usize),
+) -> Result<Vec<pb::ScenarioRollouts>, EvalError> {
+    let config = network.config();
+    let chunking = PolylineChunking {
+        max_points: config.map_points,
+        ..PolylineChunking::default()
+    };
+    let engine = Engine::new(network, device.clone());
+    let mut out = Vec::with_capacity(scenarios.len());
+    for group in scenarios.chunks(settings.batch.max(1)) {
+        let mut scenes = Vec::with_capacity(group.len());
+        for scenario in group {
+            let mut scene = scenario_to_scene(scenario, &chunking)?;
+            scene.focal = (0..scene.agents.len())
+                .filter(|&a| {
+                    scene.agents[a].current().valid && scene.agents[a].kind.is_predictable()
+                })
+                .collect();
+            let ids: Vec<i32> = scene.focal.iter().map(|&a| scene.agents[a].id).collect();
+            scenes.push((SceneTokens::new(&scene, &scene.map, config), ids));
+        }
+        let moving: Vec<usize> = (0..scenes.len())
+            .filter(|&s| !scenes[s].1.is_empty())
+            .collect();
+        let requests: Vec<DecodeRequest<'_>> = moving
+            .iter()
+            .map(|&s| {
+                let request = DecodeRequest::new(config, &scenes[s].0, config.future_tokens);
+                DecodeRequest {
+                    plan: request.plan.with_rollouts(
+                        settings.rollouts,
+                        settings.seed,
+                        settings.temperature,
+                    ),
+                    ..request
+                }
+            })
+            .collect();
+        let mut states: Vec<SceneState> = engine
+            .prefill(&requests)?
+            .into_iter()
+            .map(|(s, _)| s)
+            .collect();
+        loop {
+            let mut active: Vec<&mut SceneState> =
+                states.iter_mut().filter(|s| !s.is_finished()).collect();
+            if active.is_empty() {
+                break;
+            }
+            engine.step(&mut active)?;
+        }
+        for (s, scenario) in group.iter().enumerate() {
+            let state = moving.iter().position(|&m| m == s).map(|i| &states[i]);
+            out.push(scenario_rollouts(
+                scenario,
+                &scenes[s].1,
+                state,
+                settings.rollouts,
+            ));
+        }
+        progress(out.len());
+    }
+    Ok(out)
+}
+
+/// One scenario's rollouts: the decoded agents' states, every other agent held in place.
+fn scenario_rollouts(
+    scenario: &pb::Scenario,
+    decoded_ids: &[i32],
+    state: Option<&SceneState>,
+    rollouts: usize,
+) -> pb::ScenarioRollouts {
+    let decoded = state.map(SceneState::finish_rollouts).unwrap_or_default();
+    let joint_scenes = (0..rollouts)
+        .map(|r| pb::JointScene {
+            simulated_trajectories: simulated_tracks(scenario)
+                .into_iter()
+                .map(|track| {
+                    let current = &track.states[amp_womd::sim_agents::CURRENT_STEP];
+                    let z = current.center_z() as f32;
+                    let held = [
+                        current.center_x() as f32,
+                        current.center_y() as f32,
+                        current.heading(),
+                    ];
+                    let poses: Vec<[f32; 3]> = decoded_ids
+                        .iter()
+                        .position(|&id| id == track.id())
+                        .and_then(|a| decoded.get(r).map(|agents| &agents[a].states))
+                        .map(|states| {
+                            states
+                                .iter()
+                                .map(|p| [p.x as f32, p.y as f32, p.heading as f32])
+                                .collect()
+                        })
+                        .unwrap_or_default();
+                    let pose = |k: usize| poses.get(k).or(poses.last()).copied().unwrap_or(held);
+                    pb::SimulatedTrajectory {
+                        center_x: (0..FUTURE_STEPS).map(|k| pose(k)[0]).collect(),
+                        center_y: (0..FUTURE_STEPS).map(|k| pose(k)[1]).collect(),
+                        center_z: vec![z; FUTURE_STEPS],
+                        heading: (0..FUTURE_STEPS).map(|k| pose(k)[2]).collect(),
+                        object_id: track.id,
+                        ..Default::default()
+                    }
+                })
+                .collect(),
+        })
+        .collect();
+    pb::ScenarioRollouts {
+        scenario_id: scenario.scenario_id.clone(),
+        joint_scenes,
+    }
+}
