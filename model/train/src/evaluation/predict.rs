@@ -8,7 +8,7 @@ use amp_network::{
     engine::{AgentTrajectories, DecodeRequest, Engine, SceneState, Selection},
 };
 use amp_scene::{
-    AgentType, PolylineChunking,
+    AgentType,
     tokens::{Pose, SceneTokens},
     trajectory::{Candidate, nms},
 };
@@ -91,10 +91,7 @@ pub fn predict_scenarios(
     progress: &mut dyn FnMut(usize),
 ) -> Result<Vec<ScenarioPrediction>, EvalError> {
     let config = network.config();
-    let chunking = PolylineChunking {
-        max_points: config.map_points,
-        ..PolylineChunking::default()
-    };
+    let chunking = super::chunking(config);
     let engine = Engine::new(network, device.clone());
     let mut out = Vec::with_capacity(scenarios.len());
     for group in scenarios.chunks(decoding.batch.max(1)) {
@@ -139,14 +136,7 @@ pub fn predict_scenarios(
             confidence: None,
             ..selection.clone()
         };
-        loop {
-            let mut active: Vec<&mut SceneState> =
-                states.iter_mut().filter(|s| !s.is_finished()).collect();
-            if active.is_empty() {
-                break;
-            }
-            engine.step(&mut active)?;
-        }
+        super::decode_to_end(&engine, &mut states)?;
         for (((id, _, ids), state), scores) in scenes.iter().zip(&states).zip(&first_scores) {
             let fused = state.finish(TRAJECTORIES, &selection);
             let first_token = match selection.confidence {

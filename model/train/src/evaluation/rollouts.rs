@@ -9,7 +9,7 @@ use amp_network::{
     AmpNetwork,
     engine::{DecodeRequest, Engine, SceneState},
 };
-use amp_scene::{PolylineChunking, tokens::SceneTokens};
+use amp_scene::tokens::SceneTokens;
 use amp_womd::{
     pb, scenario_to_scene,
     sim_agents::{FUTURE_STEPS, simulated_tracks},
@@ -38,10 +38,7 @@ pub fn rollout_scenarios(
     progress: &mut dyn FnMut(usize),
 ) -> Result<Vec<pb::ScenarioRollouts>, EvalError> {
     let config = network.config();
-    let chunking = PolylineChunking {
-        max_points: config.map_points,
-        ..PolylineChunking::default()
-    };
+    let chunking = super::chunking(config);
     let engine = Engine::new(network, device.clone());
     let mut out = Vec::with_capacity(scenarios.len());
     for group in scenarios.chunks(settings.batch.max(1)) {
@@ -78,14 +75,7 @@ pub fn rollout_scenarios(
             .into_iter()
             .map(|(s, _)| s)
             .collect();
-        loop {
-            let mut active: Vec<&mut SceneState> =
-                states.iter_mut().filter(|s| !s.is_finished()).collect();
-            if active.is_empty() {
-                break;
-            }
-            engine.step(&mut active)?;
-        }
+        super::decode_to_end(&engine, &mut states)?;
         for (s, scenario) in group.iter().enumerate() {
             let state = moving.iter().position(|&m| m == s).map(|i| &states[i]);
             out.push(scenario_rollouts(
