@@ -5,7 +5,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
-use amp_network::engine::{DecodeRequest, Engine, SceneState, Selection, StepOutput, Trajectory};
+use amp_network::engine::{
+    DecodePlan, DecodeRequest, Engine, SceneState, Selection, StepOutput, Trajectory,
+};
 use amp_scene::{
     config::AmpConfig,
     synthetic::{SceneSize, womd_like_scene},
@@ -123,6 +125,42 @@ fn rollouts_draw_their_modes_and_their_agents_see_each_other() {
     );
     assert_eq!(modes(&rolled_out(&engine, &tokens, 9)), modes(&rollouts));
     assert_ne!(modes(&rolled_out(&engine, &tokens, 10)), modes(&rollouts));
+
+    // The independent ablation draws the same modes, and each agent then decodes as alone.
+    let (blind, _) = admit_with(&engine, &tokens, |plan| {
+        plan.with_rollouts(ROLLOUTS, 9, 1.0).independent()
+    });
+    let mut states = vec![blind];
+    run_to_end(&engine, &mut states);
+    let independent = states[0].finish_rollouts();
+    assert_eq!(modes(&independent), modes(&rollouts));
+    for rollout in &independent {
+        for (agent, trajectory) in rollout.iter().enumerate() {
+            let alone = marginals[agent]
+                .trajectories
+                .iter()
+                .find(|t| t.mode == trajectory.mode)
+                .unwrap();
+            for (p, q) in trajectory.states.iter().zip(&alone.states) {
+                let d = (p.x - q.x).abs().max((p.y - q.y).abs());
+                assert!(d < 1e-5, "an independent agent decodes as alone: {d} m");
+            }
+        }
+    }
+}
+
+/// Admits `tokens` alone with the plan `edit` makes of its default one.
+fn admit_with(
+    engine: &Engine<'_>,
+    tokens: &SceneTokens,
+    edit: impl Fn(DecodePlan) -> DecodePlan,
+) -> (SceneState, StepOutput) {
+    let request = DecodeRequest::new(engine.network().config(), tokens, HORIZON);
+    let request = DecodeRequest {
+        plan: edit(request.plan),
+        ..request
+    };
+    engine.prefill(&[request]).unwrap().remove(0)
 }
 
 #[test]

@@ -232,6 +232,7 @@ fn closed_loop_rollouts_are_a_valid_sim_agents_submission() {
         seed: 4,
         temperature: 1.0,
         batch: 2,
+        independent: false,
     };
     let mut done = Vec::new();
     let rollouts = rollout_scenarios(&network, &device, &scenarios, settings, &mut |n| {

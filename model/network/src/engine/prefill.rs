@@ -231,7 +231,7 @@ fn admitted(
         state.add_joint_rollout(pair, decode, config.nms_distance as f32);
     }
     if let Some(rollouts) = plan.rollouts() {
-        state.arrange_rollouts(rollouts.count);
+        state.arrange_rollouts(rollouts.count, rollouts.interactive);
     }
     state
 }

@@ -28,6 +28,9 @@ pub struct Rollouts {
     /// Temperature of the draws: the logits are divided by it (1: the model's probabilities;
     /// towards 0: the most likely mode).
     pub temperature: f64,
+    /// Whether a rollout's agents attend to each other's future tokens (`false`: the
+    /// independent ablation, each agent rolled out as if alone after the observed steps).
+    pub interactive: bool,
 }
 
 /// The lowest temperature a draw uses: below it the most likely mode is drawn anyway.
@@ -88,6 +91,19 @@ impl DecodePlan {
                 count: count.max(1),
                 seed,
                 temperature,
+                interactive: true,
+            }),
+            ..self
+        }
+    }
+
+    /// The same rollouts with each agent blind to the others' future tokens: the independent
+    /// ablation of closed-loop rollouts (no change to a plan without rollouts).
+    pub fn independent(self) -> Self {
+        Self {
+            rollouts: self.rollouts.map(|r| Rollouts {
+                interactive: false,
+                ..r
             }),
             ..self
         }

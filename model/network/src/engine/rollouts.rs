@@ -39,8 +39,9 @@ pub(super) fn draw_modes(logits: &[f32], rollouts: &Rollouts, agent: usize) -> V
 
 impl SceneState {
     /// Orders a freshly admitted rollout scene's sequences (agent-major, each agent's in
-    /// rollout order) rollout-major and groups each rollout's agents.
-    pub(super) fn arrange_rollouts(&mut self, count: usize) {
+    /// rollout order) rollout-major and, for interactive rollouts, groups each rollout's
+    /// agents.
+    pub(super) fn arrange_rollouts(&mut self, count: usize, interactive: bool) {
         let agents = self.focal.len();
         let mut by_agent: Vec<std::vec::IntoIter<Sequence>> = Vec::with_capacity(agents);
         let mut sequences = std::mem::take(&mut self.sequences).into_iter();
@@ -58,7 +59,7 @@ impl SceneState {
             for own in &mut by_agent {
                 if let Some(sequence) = own.next() {
                     self.sequences.push(Sequence {
-                        group: Some(group.clone()),
+                        group: interactive.then(|| group.clone()),
                         ..sequence
                     });
                 }
@@ -116,6 +117,7 @@ mod tests {
             count,
             seed,
             temperature,
+            interactive: true,
         }
     }
 

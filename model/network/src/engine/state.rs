@@ -197,11 +197,11 @@ impl SceneState {
         sequence.long.get(chunk).map(Vec::as_slice)
     }
 
-    /// The (marginal) sequences of focal agent `agent`, in mode order.
+    /// The (marginal) sequences of focal agent `agent`, in mode order; none in a rollout scene.
     pub(super) fn agent_sequences(&self, agent: usize) -> Vec<&Sequence> {
         self.sequences
             .iter()
-            .filter(|s| s.agent == agent && s.group.is_none())
+            .filter(|s| s.agent == agent && s.group.is_none() && self.rollouts == 0)
             .collect()
     }
 
@@ -211,8 +211,9 @@ impl SceneState {
     /// agents.
     pub(super) fn runs(&self) -> [(usize, usize); 3] {
         if self.rollouts > 0 {
-            let agents = self.focal.len().max(1);
-            return [(0, 1), (0, 2), (self.sequences.len(), agents)];
+            let grouped = self.sequences.iter().any(|s| s.group.is_some());
+            let unit = if grouped { self.focal.len().max(1) } else { 1 };
+            return [(0, 1), (0, 2), (self.sequences.len(), unit)];
         }
         let joint = self.sequences.iter().filter(|s| s.group.is_some()).count();
         [(self.sequences.len() - joint, 1), (joint, 2), (0, 1)]

@@ -26,6 +26,8 @@ pub struct RolloutSettings {
     pub temperature: f64,
     /// Scenes per engine call.
     pub batch: usize,
+    /// The independent ablation: agents blind to each other's simulated tokens.
+    pub independent: bool,
 }
 
 /// The rollouts of every scenario; `progress` is told how many scenarios are done. Agents the
@@ -60,12 +62,17 @@ pub fn rollout_scenarios(
             .iter()
             .map(|&s| {
                 let request = DecodeRequest::new(config, &scenes[s].0, config.future_tokens);
+                let plan = request.plan.with_rollouts(
+                    settings.rollouts,
+                    settings.seed,
+                    settings.temperature,
+                );
                 DecodeRequest {
-                    plan: request.plan.with_rollouts(
-                        settings.rollouts,
-                        settings.seed,
-                        settings.temperature,
-                    ),
+                    plan: if settings.independent {
+                        plan.independent()
+                    } else {
+                        plan
+                    },
                     ..request
                 }
             })

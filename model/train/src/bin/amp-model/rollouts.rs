@@ -47,6 +47,10 @@ pub(crate) struct Args {
     /// `p % N == I`: the part of one worker of N.
     #[arg(long, value_parser = shard)]
     shard: Option<Shard>,
+    /// The independent ablation: each agent blind to the others' simulated tokens (they still
+    /// see each other's observed history).
+    #[arg(long)]
+    independent: bool,
     /// Scenes per engine call.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
     batch: u16,
@@ -74,6 +78,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         seed: args.seed,
         temperature: args.temperature,
         batch: usize::from(args.batch),
+        independent: args.independent,
     };
     let started = Instant::now();
     let total = scenarios.len();
