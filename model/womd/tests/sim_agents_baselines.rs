@@ -10,7 +10,9 @@ use amp_womd::{
         SimAgentsConfig,
         baseline::SimBaseline,
         compute_sim_agents_metrics,
-        submission::{decode_sim_agents_submission, write_sim_agents_submission},
+        submission::{
+            decode_sim_agents_submission, merge_sim_agents_submissions, write_sim_agents_submission,
+        },
     },
 };
 use prost::Message;
@@ -88,5 +90,34 @@ fn a_file_that_is_not_a_submission_is_refused_naming_it() {
     assert!(
         error.contains("scenario_rollouts[0].scenario_id: missing"),
         "{error}"
+    );
+}
+
+#[test]
+fn shards_merge_into_one_submission_and_a_scenario_twice_is_refused() {
+    let scenarios = read_scenarios(&data("womd/sim_agents/scenarios.tfrecord")).unwrap();
+    let whole = CV.submission(&scenarios, 2, 3);
+    let shards: Vec<_> = (0..3)
+        .map(|i| {
+            let part: Vec<_> = scenarios.iter().skip(i).step_by(3).cloned().collect();
+            CV.submission(&part, 2, 3)
+        })
+        .collect();
+    let names: Vec<String> = (0..3).map(|i| format!("shard{i}")).collect();
+    let merged = merge_sim_agents_submissions(shards.clone(), &names).unwrap();
+    let mut got: Vec<_> = merged.scenario_rollouts.clone();
+    let mut want = whole.scenario_rollouts.clone();
+    got.sort_by(|a, b| a.scenario_id.cmp(&b.scenario_id));
+    want.sort_by(|a, b| a.scenario_id.cmp(&b.scenario_id));
+    assert_eq!(
+        got, want,
+        "the shards hold exactly the whole set's rollouts"
+    );
+    let twice = merge_sim_agents_submissions(vec![shards[0].clone(), shards[0].clone()], &names)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        twice.contains("shard1") && twice.contains("already rolled out by shard0"),
+        "{twice}"
     );
 }

@@ -48,3 +48,43 @@ pub fn write_sim_agents_submission(
     let name = path.display().to_string();
     std::fs::write(path, submission.encode_to_vec()).map_err(|e| WomdError::io(&name, e))
 }
+
+/// One submission of every scenario of `parts` (the shards' outputs, in order); `names` name
+/// the parts in errors. A scenario rolled out by two parts is refused, naming both.
+pub fn merge_sim_agents_submissions(
+    parts: Vec<pb::SimAgentsChallengeSubmission>,
+    names: &[String],
+) -> Result<pb::SimAgentsChallengeSubmission, WomdError> {
+    let mut seen: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
+    let mut merged = pb::SimAgentsChallengeSubmission {
+        submission_type: Some(
+            pb::sim_agents_challenge_submission::SubmissionType::SimAgentsSubmission as i32,
+        ),
+        ..Default::default()
+    };
+    for (p, part) in parts.into_iter().enumerate() {
+        let name = names.get(p).cloned().unwrap_or_else(|| format!("part {p}"));
+        if merged.unique_method_name.is_none() {
+            merged.unique_method_name = part.unique_method_name.clone();
+        }
+        for (i, rollouts) in part.scenario_rollouts.into_iter().enumerate() {
+            let id = rollouts.scenario_id().to_owned();
+            if let Some(&earlier) = seen.get(&id) {
+                return Err(WomdError::Submission {
+                    file: name,
+                    field: format!("scenario_rollouts[{i}].scenario_id"),
+                    problem: format!(
+                        "scenario {id} is already rolled out by {}",
+                        names
+                            .get(earlier)
+                            .cloned()
+                            .unwrap_or_else(|| format!("part {earlier}"))
+                    ),
+                });
+            }
+            seen.insert(id, p);
+            merged.scenario_rollouts.push(rollouts);
+        }
+    }
+    Ok(merged)
+}

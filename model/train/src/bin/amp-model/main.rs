@@ -8,6 +8,7 @@ mod calibrate;
 mod eval;
 mod inspect;
 mod interpolate;
+mod merge;
 mod metrics;
 mod rollouts;
 mod sumo;
@@ -59,6 +60,8 @@ enum Command {
     Baseline(baseline::Args),
     /// Roll every agent of scenarios forward in closed loop with a model (a Sim Agents Challenge submission).
     Rollouts(rollouts::Args),
+    /// Merge the shards of `rollouts --shard I/N` into one sim-agents submission.
+    Merge(merge::Args),
     /// Compare the traffic of two sets of scenarios feature by feature (training data against real scenes).
     Traffic(traffic::Args),
 }
@@ -101,6 +104,7 @@ fn main() -> ExitCode {
         Command::Baseline(args) => baseline::run(&args),
         Command::Traffic(args) => traffic::run(&args),
         Command::Rollouts(args) => rollouts::run(&args),
+        Command::Merge(args) => merge::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
