@@ -4,10 +4,11 @@ FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
 # One build of both binaries: burn is compiled once for the pair (~12 min on 2 cores).
-RUN cargo build --release --locked -p amp-server -p amp-client --bins
+RUN cargo build --release --locked -p amp-server -p amp-client --bins \
+    && cargo build --release --locked -p amp-train --bin amp-model
 
 FROM debian:bookworm-slim
-COPY --from=build /src/target/release/amp-server /src/target/release/amp /usr/local/bin/
+COPY --from=build /src/target/release/amp-server /src/target/release/amp /src/target/release/amp-model /usr/local/bin/
 COPY --from=build /src/model/weights/small.ampw /opt/amp/small.ampw
 ENV AMP_MODEL=/opt/amp/small.ampw \
     AMP_GRPC_ADDR=0.0.0.0:50051 \

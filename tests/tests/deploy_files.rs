@@ -39,7 +39,7 @@ fn the_manifests_validate_against_the_kubernetes_schemas() {
     let mut present: Vec<PathBuf> = std::fs::read_dir(deploy().join("k8s"))
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| !p.ends_with("kustomization.yaml"))
+        .filter(|p| p.is_file() && !p.ends_with("kustomization.yaml"))
         .collect();
     present.sort();
     let mut sorted = listed.clone();
@@ -64,6 +64,32 @@ fn the_manifests_validate_against_the_kubernetes_schemas() {
     .unwrap();
     let (passed, output) = validate(&[broken]);
     assert!(!passed && output.contains("maxUnavailabel"), "{output}");
+}
+
+#[test]
+fn the_rollout_jobs_validate_and_shard_the_split_over_every_index() {
+    let files = ["k8s/rollouts/job.yaml", "k8s/rollouts/merge-job.yaml"].map(|f| deploy().join(f));
+    let (passed, output) = validate(&files);
+    assert!(passed, "{output}");
+    assert_eq!(output.matches("passed for resource").count(), 2, "{output}");
+    let job = read("k8s/rollouts/job.yaml");
+    let field = |name: &str| -> String {
+        job.lines()
+            .find_map(|l| l.trim().strip_prefix(name))
+            .unwrap_or_else(|| panic!("job.yaml lacks {name}"))
+            .trim()
+            .to_owned()
+    };
+    assert_eq!(field("completionMode:"), "Indexed");
+    let completions = field("completions:");
+    assert!(
+        job.contains(&format!("--shard ${{JOB_COMPLETION_INDEX}}/{completions}")),
+        "every index shards the split in {completions} parts"
+    );
+    assert!(job.contains("--out /out/shard-${JOB_COMPLETION_INDEX}.binproto"));
+    let merge = read("k8s/rollouts/merge-job.yaml");
+    assert!(merge.contains("amp-model merge --inputs /out/shard-*.binproto"));
+    assert!(read("Dockerfile").contains("target/release/amp-model"));
 }
 
 #[test]
