@@ -3,7 +3,8 @@
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
-# One build of both binaries: burn is compiled once for the pair (~12 min on 2 cores).
+# The server and client, then amp-model for the rollout Jobs: the features are unified
+# (workspace-hack/), so burn is compiled once for all three (~12 min on 2 cores, then ~3).
 RUN cargo build --release --locked -p amp-server -p amp-client --bins \
     && cargo build --release --locked -p amp-train --bin amp-model
 

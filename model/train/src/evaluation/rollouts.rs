@@ -12,7 +12,7 @@ use amp_network::{
 use amp_scene::tokens::SceneTokens;
 use amp_womd::{
     pb, scenario_to_scene,
-    sim_agents::{FUTURE_STEPS, simulated_tracks},
+    sim_agents::{CURRENT_STEP, FUTURE_STEPS, simulated_tracks},
 };
 
 /// How scenarios are rolled out.
@@ -105,21 +105,23 @@ fn scenario_rollouts(
     rollouts: usize,
 ) -> pb::ScenarioRollouts {
     let decoded = state.map(SceneState::finish_rollouts).unwrap_or_default();
+    // Each simulated track once: its current pose, and where it sits among the decoded agents.
+    let tracks: Vec<(&pb::Track, Option<usize>)> = simulated_tracks(scenario)
+        .into_iter()
+        .map(|track| (track, decoded_ids.iter().position(|&id| id == track.id())))
+        .collect();
     let joint_scenes = (0..rollouts)
         .map(|r| pb::JointScene {
-            simulated_trajectories: simulated_tracks(scenario)
-                .into_iter()
-                .map(|track| {
-                    let current = &track.states[amp_womd::sim_agents::CURRENT_STEP];
-                    let z = current.center_z() as f32;
+            simulated_trajectories: tracks
+                .iter()
+                .map(|&(track, agent)| {
+                    let current = &track.states[CURRENT_STEP];
                     let held = [
                         current.center_x() as f32,
                         current.center_y() as f32,
                         current.heading(),
                     ];
-                    let poses: Vec<[f32; 3]> = decoded_ids
-                        .iter()
-                        .position(|&id| id == track.id())
+                    let poses: Vec<[f32; 3]> = agent
                         .and_then(|a| decoded.get(r).map(|agents| &agents[a].states))
                         .map(|states| {
                             states
@@ -132,7 +134,7 @@ fn scenario_rollouts(
                     pb::SimulatedTrajectory {
                         center_x: (0..FUTURE_STEPS).map(|k| pose(k)[0]).collect(),
                         center_y: (0..FUTURE_STEPS).map(|k| pose(k)[1]).collect(),
-                        center_z: vec![z; FUTURE_STEPS],
+                        center_z: vec![current.center_z() as f32; FUTURE_STEPS],
                         heading: (0..FUTURE_STEPS).map(|k| pose(k)[2]).collect(),
                         object_id: track.id,
                         ..Default::default()

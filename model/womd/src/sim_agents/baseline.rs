@@ -10,6 +10,8 @@
 
 use amp_support::seeded::{Uniform, hash_text, mix};
 
+use super::kinematics::wrap_angle;
+use super::submission::sim_agents_submission;
 use super::trajectories::{CURRENT_STEP, FUTURE_STEPS, STEP_SECONDS, simulated_tracks};
 use crate::pb;
 
@@ -99,17 +101,11 @@ impl SimBaseline {
         rollouts: usize,
         seed: u64,
     ) -> pb::SimAgentsChallengeSubmission {
-        pb::SimAgentsChallengeSubmission {
-            scenario_rollouts: scenarios
-                .iter()
-                .map(|s| self.rollouts(s, rollouts, seed))
-                .collect(),
-            submission_type: Some(
-                pb::sim_agents_challenge_submission::SubmissionType::SimAgentsSubmission as i32,
-            ),
-            unique_method_name: Some(self.name().to_owned()),
-            ..Default::default()
-        }
+        let rollouts = scenarios
+            .iter()
+            .map(|s| self.rollouts(s, rollouts, seed))
+            .collect();
+        sim_agents_submission(self.name(), rollouts)
     }
 
     fn trajectory(&self, track: &pb::Track, rng: &mut Uniform) -> pb::SimulatedTrajectory {
@@ -168,10 +164,8 @@ fn recent_yaw_rate(track: &pb::Track) -> f64 {
         .collect();
     match (valid.first(), valid.last()) {
         (Some((i, first)), Some((j, last))) if j > i => {
-            let turn = f64::from(last.heading() - first.heading());
-            let wrapped = (turn + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
-                - std::f64::consts::PI;
-            wrapped / ((j - i) as f64 * STEP_SECONDS)
+            let turn = wrap_angle(f64::from(last.heading() - first.heading()));
+            turn / ((j - i) as f64 * STEP_SECONDS)
         }
         _ => 0.0,
     }

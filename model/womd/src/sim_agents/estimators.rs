@@ -55,7 +55,11 @@ impl Histogram {
 /// The log-likelihood of every logged value of a time series: `logged[object][step]` under
 /// the distribution of `simulated[rollout][object][..]`, pooled over steps when the feature's
 /// steps are independent.
-pub(super) fn timeseries(feature: &FeatureConfig, logged: &Series, simulated: &[Series]) -> Series {
+pub(super) fn timeseries(
+    feature: &FeatureConfig,
+    logged: &Series,
+    simulated: &[&Series],
+) -> Series {
     let histogram = feature.estimator.histogram();
     logged
         .iter()

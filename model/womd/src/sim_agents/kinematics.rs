@@ -19,8 +19,8 @@ fn central_difference(values: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// Wraps an angle into `[-pi, pi)`.
-fn wrap_angle(angle: f64) -> f64 {
+/// Wraps an angle into `[-pi, pi)` (a floor modulo, as the official op does).
+pub(crate) fn wrap_angle(angle: f64) -> f64 {
     (angle + PI).rem_euclid(2.0 * PI) - PI
 }
 

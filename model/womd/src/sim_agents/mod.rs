@@ -164,7 +164,7 @@ pub fn score_scenario(
     let timeseries = |feature: &config::FeatureConfig,
                       pick: fn(&Features) -> &Series,
                       mask: &[[bool; FUTURE_STEPS]]| {
-        let simulated: Vec<Series> = sims.iter().map(|s| pick(s).clone()).collect();
+        let simulated: Vec<&Series> = sims.iter().map(pick).collect();
         series_likelihood(
             &estimators::timeseries(feature, pick(&log), &simulated),
             mask,

@@ -49,6 +49,21 @@ pub fn write_sim_agents_submission(
     std::fs::write(path, submission.encode_to_vec()).map_err(|e| WomdError::io(&name, e))
 }
 
+/// A Sim Agents Challenge submission of `rollouts` (one per scenario) by method `method`.
+pub fn sim_agents_submission(
+    method: &str,
+    rollouts: Vec<pb::ScenarioRollouts>,
+) -> pb::SimAgentsChallengeSubmission {
+    pb::SimAgentsChallengeSubmission {
+        scenario_rollouts: rollouts,
+        submission_type: Some(
+            pb::sim_agents_challenge_submission::SubmissionType::SimAgentsSubmission as i32,
+        ),
+        unique_method_name: Some(method.to_owned()),
+        ..Default::default()
+    }
+}
+
 /// One submission of every scenario of `parts` (the shards' outputs, in order); `names` name
 /// the parts in errors. A scenario rolled out by two parts is refused, naming both.
 pub fn merge_sim_agents_submissions(
@@ -56,17 +71,13 @@ pub fn merge_sim_agents_submissions(
     names: &[String],
 ) -> Result<pb::SimAgentsChallengeSubmission, WomdError> {
     let mut seen: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
-    let mut merged = pb::SimAgentsChallengeSubmission {
-        submission_type: Some(
-            pb::sim_agents_challenge_submission::SubmissionType::SimAgentsSubmission as i32,
-        ),
-        ..Default::default()
-    };
+    let method = parts
+        .first()
+        .and_then(|p| p.unique_method_name.clone())
+        .unwrap_or_default();
+    let mut merged = sim_agents_submission(&method, Vec::new());
     for (p, part) in parts.into_iter().enumerate() {
         let name = names.get(p).cloned().unwrap_or_else(|| format!("part {p}"));
-        if merged.unique_method_name.is_none() {
-            merged.unique_method_name = part.unique_method_name.clone();
-        }
         for (i, rollouts) in part.scenario_rollouts.into_iter().enumerate() {
             let id = rollouts.scenario_id().to_owned();
             if let Some(&earlier) = seen.get(&id) {

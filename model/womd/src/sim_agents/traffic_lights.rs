@@ -227,28 +227,31 @@ impl TrafficLights {
     /// Whether `agent` runs a red light at each step.
     pub(super) fn violations(&self, agent: &AgentTrack) -> Vec<bool> {
         let positions: Vec<Point> = agent.states.iter().map(|s| [s.x, s.y]).collect();
+        // The agent's lane is looked up only where it crosses a red light's stop point: the
+        // nearest-segment search is the expensive part, and most steps cross nothing.
         let mut hint = None;
-        let lane_ids: Vec<i32> = positions
-            .iter()
-            .map(|&q| {
-                let nearest = self.lanes.nearest(0..self.lanes.ids.len(), q, hint);
-                hint = Some(nearest);
-                self.lanes.ids[nearest.0]
-            })
-            .collect();
+        let mut lane_at = |q: Point| {
+            let nearest = self.lanes.nearest(0..self.lanes.ids.len(), q, hint);
+            hint = Some(nearest);
+            self.lanes.ids[nearest.0]
+        };
         (0..positions.len())
             .map(|step| {
-                step > 0
-                    && agent.states[step].valid
-                    && self.signals[step].iter().zip(&self.signals[step - 1]).any(
-                        |(now, before)| {
-                            now.stop
-                                && now.lane.is_some()
-                                && lane_ids[step] == now.lane_id
-                                && before.along(positions[step - 1]) < before.stop_along
-                                && now.along(positions[step]) > now.stop_along
-                        },
-                    )
+                if step == 0 || !agent.states[step].valid {
+                    return false;
+                }
+                let crossed: Vec<i32> = self.signals[step]
+                    .iter()
+                    .zip(&self.signals[step - 1])
+                    .filter(|(now, before)| {
+                        now.stop
+                            && now.lane.is_some()
+                            && before.along(positions[step - 1]) < before.stop_along
+                            && now.along(positions[step]) > now.stop_along
+                    })
+                    .map(|(now, _)| now.lane_id)
+                    .collect();
+                !crossed.is_empty() && crossed.contains(&lane_at(positions[step]))
             })
             .collect()
     }

@@ -17,7 +17,7 @@ use crate::{
     pb,
     sim_agents::{
         interaction::{FAR, distance_to_nearest_object},
-        kinematics::{central_validity, kinematics},
+        kinematics::{central_validity, kinematics, wrap_angle},
         road_edge::RoadEdges,
         trajectories::{AgentTrack, STEP_SECONDS},
     },
@@ -195,9 +195,7 @@ impl TrafficStats {
             .is_some_and(|i| valid_speeds[i..].iter().any(|&v| v > MOVING));
         let stops = first_above(MOVING, true)
             .is_some_and(|i| valid_speeds[i..].iter().any(|&v| v < STANDING));
-        let turn = states[last].heading - states[first].heading;
-        let turn = (turn + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
-            - std::f64::consts::PI;
+        let turn = wrap_angle(states[last].heading - states[first].heading);
         self.count(kind, "stands_throughout", stands);
         self.count(kind, "starts_from_standstill", starts);
         self.count(kind, "stops", stops);

@@ -6,7 +6,10 @@ use std::{path::PathBuf, time::Instant};
 
 use amp_network::{devices::DeviceChoice, weights};
 use amp_train::evaluation::rollouts::{RolloutSettings, rollout_scenarios};
-use amp_womd::{pb, read_scenarios, sim_agents::submission::write_sim_agents_submission};
+use amp_womd::{
+    read_scenarios,
+    sim_agents::submission::{sim_agents_submission, write_sim_agents_submission},
+};
 
 /// Which of N equal parts of the scenarios to roll out: `I/N`, `0 <= I < N`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -91,15 +94,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         args.rollouts,
         total as f64 / seconds * 60.0
     );
-    let submission = pb::SimAgentsChallengeSubmission {
-        scenario_rollouts: rollouts,
-        submission_type: Some(
-            pb::sim_agents_challenge_submission::SubmissionType::SimAgentsSubmission as i32,
-        ),
-        unique_method_name: Some("amp".to_owned()),
-        ..Default::default()
-    };
-    write_sim_agents_submission(&args.out, &submission)?;
+    write_sim_agents_submission(&args.out, &sim_agents_submission("amp", rollouts))?;
     eprintln!("written to {}", args.out.display());
     Ok(())
 }
