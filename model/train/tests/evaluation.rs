@@ -220,7 +220,7 @@ fn the_models_predictions_of_a_pair_combine_into_scored_joint_modes() {
 
 #[test]
 fn closed_loop_rollouts_are_a_valid_sim_agents_submission() {
-    use amp_train::evaluation::rollouts::{RolloutSettings, rollout_scenarios};
+    use amp_train::evaluation::rollouts::{RolloutMode, RolloutSettings, rollout_scenarios};
     use amp_womd::sim_agents::{SimAgentsConfig, compute_sim_agents_metrics, simulated_tracks};
     let (_guard, _, network, device, _) = network_and_scenarios(17);
     // The fixture's two real scenes: every agent valid now, a few of them of no model type.
@@ -231,8 +231,9 @@ fn closed_loop_rollouts_are_a_valid_sim_agents_submission() {
         rollouts: 3,
         seed: 4,
         temperature: 1.0,
+        horizon: 16,
         batch: 2,
-        independent: false,
+        mode: RolloutMode::Cached,
     };
     let mut done = Vec::new();
     let rollouts = rollout_scenarios(&network, &device, &scenarios, settings, &mut |n| {
@@ -269,4 +270,43 @@ fn closed_loop_rollouts_are_a_valid_sim_agents_submission() {
         compute_sim_agents_metrics(&SimAgentsConfig::challenge_2025(), &scenarios, &submission)
             .unwrap();
     assert!(report.aggregate.metametric > 0.0 && report.aggregate.metametric < 1.0);
+    let reencoded = rollout_scenarios(
+        &network,
+        &device,
+        &scenarios,
+        RolloutSettings {
+            mode: RolloutMode::Reencoded,
+            ..settings
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    // The first token is decoded from the same window with the same draw either way; later
+    // ones from re-encoded windows with modes drawn again.
+    let first = |s: &amp_womd::pb::ScenarioRollouts, r: usize| -> Vec<f32> {
+        s.joint_scenes[r]
+            .simulated_trajectories
+            .iter()
+            .flat_map(|t| t.center_x[..5].iter().chain(&t.center_y[..5]).copied())
+            .collect()
+    };
+    for (cached, rebuilt) in submission.scenario_rollouts.iter().zip(&reencoded) {
+        assert_eq!(rebuilt.joint_scenes.len(), 3);
+        for r in 0..3 {
+            let (a, b) = (first(cached, r), first(rebuilt, r));
+            assert_eq!(a.len(), b.len());
+            let worst = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max);
+            assert!(worst < 1e-3, "rollout {r}: first token {worst} m apart");
+        }
+        assert!(
+            rebuilt.joint_scenes[0]
+                .simulated_trajectories
+                .iter()
+                .all(|t| t.center_x.len() == 80 && t.center_x.iter().all(|x| x.is_finite()))
+        );
+    }
 }

@@ -31,6 +31,10 @@ pub struct Rollouts {
     /// Whether a rollout's agents attend to each other's future tokens (`false`: the
     /// independent ablation, each agent rolled out as if alone after the observed steps).
     pub interactive: bool,
+    /// Index of the first rollout decoded: rollout `r` of the plan draws as rollout
+    /// `first + r`, so rollouts decoded apart (one scene per rollout) draw what they would
+    /// together.
+    pub first: usize,
 }
 
 /// The lowest temperature a draw uses: below it the most likely mode is drawn anyway.
@@ -92,6 +96,7 @@ impl DecodePlan {
                 seed,
                 temperature,
                 interactive: true,
+                first: 0,
             }),
             ..self
         }
@@ -105,6 +110,15 @@ impl DecodePlan {
                 interactive: false,
                 ..r
             }),
+            ..self
+        }
+    }
+
+    /// The same rollouts numbered from `first` (no change to a plan without rollouts): see
+    /// [`Rollouts::first`].
+    pub fn from_rollout(self, first: usize) -> Self {
+        Self {
+            rollouts: self.rollouts.map(|r| Rollouts { first, ..r }),
             ..self
         }
     }

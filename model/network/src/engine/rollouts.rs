@@ -23,7 +23,8 @@ pub(super) fn draw_modes(logits: &[f32], rollouts: &Rollouts, agent: usize) -> V
     let probabilities = softmax(&scaled);
     (0..rollouts.count)
         .map(|r| {
-            let key = mix(mix(rollouts.seed) ^ mix(r as u64) ^ mix(!(agent as u64)));
+            let rollout = (rollouts.first + r) as u64;
+            let key = mix(mix(rollouts.seed) ^ mix(rollout) ^ mix(!(agent as u64)));
             let u = Uniform::new(key).next_f64();
             let mut cumulative = 0.0;
             probabilities
@@ -118,6 +119,7 @@ mod tests {
             seed,
             temperature,
             interactive: true,
+            first: 0,
         }
     }
 

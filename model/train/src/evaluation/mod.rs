@@ -5,12 +5,14 @@
 //! - [`bootstrap`]: 95% intervals by resampling the scenes.
 //! - [`calibration`]: fitting the learned confidence on the model's own rollouts.
 //! - [`predict`]: running the engine over scenarios in batches.
+//! - [`reencode`]: the re-encoding ablation of closed-loop rollouts.
 //! - [`render`]: a scene with its map, history, ground truth and predictions as SVG.
 //! - [`rollouts`]: closed-loop rollouts of whole scenarios as a sim-agents submission.
 
 pub mod bootstrap;
 pub mod calibration;
 pub mod predict;
+pub mod reencode;
 pub mod render;
 pub mod rollouts;
 

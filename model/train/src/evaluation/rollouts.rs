@@ -4,12 +4,12 @@
 
 use burn::prelude::*;
 
-use super::EvalError;
+use super::{EvalError, reencode::reencoded_rollouts};
 use amp_network::{
     AmpNetwork,
-    engine::{DecodeRequest, Engine, SceneState},
+    engine::{DecodeRequest, Engine, SceneState, Trajectory},
 };
-use amp_scene::tokens::SceneTokens;
+use amp_scene::{Scene, config::AmpConfig, tokens::SceneTokens};
 use amp_womd::{
     pb, scenario_to_scene,
     sim_agents::{CURRENT_STEP, FUTURE_STEPS, simulated_tracks},
@@ -24,10 +24,33 @@ pub struct RolloutSettings {
     pub seed: u64,
     /// Temperature of the goal-mode draws.
     pub temperature: f64,
+    /// Future tokens each rollout decodes (clamped to 1 ..= the model's; a submission needs
+    /// all of them: shorter rollouts hold their last pose to 8 s).
+    pub horizon: usize,
     /// Scenes per engine call.
     pub batch: usize,
-    /// The independent ablation: agents blind to each other's simulated tokens.
-    pub independent: bool,
+    /// How the rollouts are decoded.
+    pub mode: RolloutMode,
+}
+
+/// How closed-loop rollouts are decoded: the engine's way and its two measured ablations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum RolloutMode {
+    /// KV-cached: the observed prefix and the map encoded once, each simulated token once.
+    #[default]
+    Cached,
+    /// Agents blind to each other's simulated tokens (they still see the observed history).
+    Independent,
+    /// The history window rebuilt and the network re-run every token, as served traffic
+    /// models do ([`super::reencode`]).
+    Reencoded,
+}
+
+impl RolloutSettings {
+    /// Whether agents are blind to each other's simulated tokens.
+    pub fn independent(&self) -> bool {
+        self.mode == RolloutMode::Independent
+    }
 }
 
 /// The rollouts of every scenario; `progress` is told how many scenarios are done. Agents the
@@ -52,43 +75,20 @@ pub fn rollout_scenarios(
                     scene.agents[a].current().valid && scene.agents[a].kind.is_predictable()
                 })
                 .collect();
-            let ids: Vec<i32> = scene.focal.iter().map(|&a| scene.agents[a].id).collect();
-            scenes.push((SceneTokens::new(&scene, &scene.map, config), ids));
+            scenes.push(scene);
         }
-        let moving: Vec<usize> = (0..scenes.len())
-            .filter(|&s| !scenes[s].1.is_empty())
-            .collect();
-        let requests: Vec<DecodeRequest<'_>> = moving
-            .iter()
-            .map(|&s| {
-                let request = DecodeRequest::new(config, &scenes[s].0, config.future_tokens);
-                let plan = request.plan.with_rollouts(
-                    settings.rollouts,
-                    settings.seed,
-                    settings.temperature,
-                );
-                DecodeRequest {
-                    plan: if settings.independent {
-                        plan.independent()
-                    } else {
-                        plan
-                    },
-                    ..request
-                }
-            })
-            .collect();
-        let mut states: Vec<SceneState> = engine
-            .prefill(&requests)?
-            .into_iter()
-            .map(|(s, _)| s)
-            .collect();
-        super::decode_to_end(&engine, &mut states)?;
-        for (s, scenario) in group.iter().enumerate() {
-            let state = moving.iter().position(|&m| m == s).map(|i| &states[i]);
+        let decoded = match settings.mode {
+            RolloutMode::Reencoded => reencoded_rollouts(&engine, config, &scenes, settings)?,
+            RolloutMode::Cached | RolloutMode::Independent => {
+                cached_rollouts(&engine, config, &scenes, settings)?
+            }
+        };
+        for ((scenario, scene), decoded) in group.iter().zip(&scenes).zip(&decoded) {
+            let ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
             out.push(scenario_rollouts(
                 scenario,
-                &scenes[s].1,
-                state,
+                &ids,
+                decoded,
                 settings.rollouts,
             ));
         }
@@ -97,14 +97,58 @@ pub fn rollout_scenarios(
     Ok(out)
 }
 
+/// The engine's rollouts of `scenes` in one batch, in [`reencoded_rollouts`]' shape.
+pub fn cached_rollouts(
+    engine: &Engine<'_>,
+    config: &AmpConfig,
+    scenes: &[Scene],
+    settings: RolloutSettings,
+) -> Result<Vec<Vec<Vec<Trajectory>>>, EvalError> {
+    let tokens: Vec<SceneTokens> = scenes
+        .iter()
+        .map(|scene| SceneTokens::new(scene, &scene.map, config))
+        .collect();
+    let moving: Vec<usize> = (0..scenes.len())
+        .filter(|&s| !scenes[s].focal.is_empty())
+        .collect();
+    let requests: Vec<DecodeRequest<'_>> = moving
+        .iter()
+        .map(|&s| {
+            let request = DecodeRequest::new(config, &tokens[s], settings.horizon);
+            let plan =
+                request
+                    .plan
+                    .with_rollouts(settings.rollouts, settings.seed, settings.temperature);
+            DecodeRequest {
+                plan: if settings.independent() {
+                    plan.independent()
+                } else {
+                    plan
+                },
+                ..request
+            }
+        })
+        .collect();
+    let mut states: Vec<SceneState> = engine
+        .prefill(&requests)?
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect();
+    super::decode_to_end(engine, &mut states)?;
+    let mut out = vec![Vec::new(); scenes.len()];
+    for (&s, state) in moving.iter().zip(&states) {
+        out[s] = state.finish_rollouts();
+    }
+    Ok(out)
+}
+
 /// One scenario's rollouts: the decoded agents' states, every other agent held in place.
 fn scenario_rollouts(
     scenario: &pb::Scenario,
     decoded_ids: &[i32],
-    state: Option<&SceneState>,
+    decoded: &[Vec<Trajectory>],
     rollouts: usize,
 ) -> pb::ScenarioRollouts {
-    let decoded = state.map(SceneState::finish_rollouts).unwrap_or_default();
     // Each simulated track once: its current pose, and where it sits among the decoded agents.
     let tracks: Vec<(&pb::Track, Option<usize>)> = simulated_tracks(scenario)
         .into_iter()

@@ -4,7 +4,8 @@
 //! figure is the median of `--runs` timed repetitions after `--warmup` untimed ones, with the
 //! spread (min and max) beside it. Two shapes matter: the full WOMD task (8 focal agents, 16
 //! tokens) and the simulator tick (`--focal 1,4 --horizon 4`), where only batching across
-//! requests fills the machine.
+//! requests fills the machine. `--rollouts R` measures closed-loop rollouts instead
+//! ([`crate::rollout_bench`]): `--focal` agents, R rollouts, `--horizon` tokens.
 
 use std::time::Instant;
 
@@ -23,6 +24,8 @@ use anyhow::{Context, bail};
 use burn::{module::Module, prelude::Device};
 use serde::Serialize;
 
+use crate::rollout_bench;
+
 #[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// Model configs to measure.
@@ -34,16 +37,22 @@ pub(crate) struct Args {
     /// Float type the devices compute in: f32, f16 or bf16 (one per process: a device's type
     /// is set before its first tensor).
     #[arg(long, value_parser = Precision::parse, default_value = "f32")]
-    float: Precision,
+    pub(crate) float: Precision,
     /// Polylines per generated scene (each run of the benchmark per value).
     #[arg(long, value_delimiter = ',', default_value = "256,768")]
     polylines: Vec<usize>,
-    /// Focal agents per scene (each run of the benchmark per value; a simulator tick has 1-4).
+    /// Focal agents per scene (each run of the benchmark per value; a simulator tick has 1-4;
+    /// with `--rollouts`, the simulated agents).
     #[arg(long, value_delimiter = ',', default_value = "8")]
     focal: Vec<usize>,
     /// Future tokens decoded per scene [default: the model's whole horizon; a tick: 4].
     #[arg(long)]
-    horizon: Option<usize>,
+    pub(crate) horizon: Option<usize>,
+    /// Measure closed-loop rollouts of every focal agent instead, this many per scene: the
+    /// KV-cached engine against the re-encoding mode, back to back (`--batches` and
+    /// `--decode-modes` do not apply).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
+    rollouts: Option<u16>,
     /// Goal modes decoded per focal agent (each run of the benchmark per value) [default: all].
     #[arg(long, value_delimiter = ',')]
     decode_modes: Vec<usize>,
@@ -58,10 +67,10 @@ pub(crate) struct Args {
     map_token_cache: usize,
     /// Timed repetitions per figure.
     #[arg(long, default_value_t = 5)]
-    runs: usize,
+    pub(crate) runs: usize,
     /// Untimed repetitions before them.
     #[arg(long, default_value_t = 1)]
-    warmup: usize,
+    pub(crate) warmup: usize,
     /// Print one JSON document instead of text.
     #[arg(long)]
     json: bool,
@@ -69,13 +78,13 @@ pub(crate) struct Args {
 
 /// Median and spread of repeated timings, milliseconds.
 #[derive(Clone, Copy, Debug, Serialize)]
-struct Timing {
-    median_ms: f64,
-    min_ms: f64,
-    max_ms: f64,
+pub(crate) struct Timing {
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub max_ms: f64,
 }
 
-fn time(
+pub(crate) fn time(
     warmup: usize,
     runs: usize,
     mut f: impl FnMut() -> anyhow::Result<()>,
@@ -135,13 +144,13 @@ struct Report {
     map_cache_misses: u64,
 }
 
-fn device(name: &str, float: Precision) -> anyhow::Result<Device> {
+pub(crate) fn device(name: &str, float: Precision) -> anyhow::Result<Device> {
     let choice = DeviceChoice::parse(name).map_err(anyhow::Error::msg)?;
     float.device(choice).map_err(anyhow::Error::msg)
 }
 
 /// Peak resident memory of this process so far (VmHWM), MiB.
-fn peak_rss_mib() -> f64 {
+pub(crate) fn peak_rss_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
@@ -274,6 +283,9 @@ fn measure(args: &Args, shape: Shape<'_>) -> anyhow::Result<Report> {
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    if let Some(rollouts) = args.rollouts {
+        return run_rollouts(args, usize::from(rollouts));
+    }
     let mut reports = Vec::new();
     for name in &args.configs {
         let config = AmpConfig::preset(name)
@@ -306,6 +318,43 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                         }
                         reports.push(report);
                     }
+                }
+            }
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&reports)?);
+    }
+    Ok(())
+}
+
+/// Every rollout shape of `args`, `rollouts` per scene.
+fn run_rollouts(args: &Args, rollouts: usize) -> anyhow::Result<()> {
+    let mut reports = Vec::new();
+    for name in &args.configs {
+        let config = AmpConfig::preset(name)
+            .with_context(|| format!("unknown config {name:?}: expected tiny, small or paper"))?;
+        for device in &args.devices {
+            for &polylines in &args.polylines {
+                for &agents in &args.focal {
+                    if !(1..=rollout_bench::MAX_AGENTS).contains(&agents) {
+                        bail!(
+                            "--focal with --rollouts must be in 1..={}, got {agents}",
+                            rollout_bench::MAX_AGENTS
+                        );
+                    }
+                    let shape = rollout_bench::RolloutShape {
+                        config: &config,
+                        device,
+                        polylines,
+                        agents,
+                        rollouts,
+                    };
+                    let report = rollout_bench::measure(args, shape)?;
+                    if !args.json {
+                        rollout_bench::print_text(&report);
+                    }
+                    reports.push(report);
                 }
             }
         }

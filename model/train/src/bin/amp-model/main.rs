@@ -10,6 +10,7 @@ mod inspect;
 mod interpolate;
 mod merge;
 mod metrics;
+mod rollout_bench;
 mod rollouts;
 mod sumo;
 mod traffic;

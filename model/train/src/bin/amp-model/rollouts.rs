@@ -1,11 +1,11 @@
 //! `amp-model rollouts --model M --scenarios F... --out P [--rollouts 32] [--seed S]
-//! [--temperature T] [--shard I/N]`: closed-loop rollouts of every agent by the model, as a
+//! [--temperature T] [--mode cached|independent|reencoded] [--shard I/N]`: closed-loop rollouts of every agent by the model, as a
 //! Sim Agents Challenge submission.
 
 use std::{path::PathBuf, time::Instant};
 
 use amp_network::{devices::DeviceChoice, weights};
-use amp_train::evaluation::rollouts::{RolloutSettings, rollout_scenarios};
+use amp_train::evaluation::rollouts::{RolloutMode, RolloutSettings, rollout_scenarios};
 use amp_womd::{
     read_scenarios,
     sim_agents::submission::{sim_agents_submission, write_sim_agents_submission},
@@ -50,10 +50,12 @@ pub(crate) struct Args {
     /// `p % N == I`: the part of one worker of N.
     #[arg(long, value_parser = shard)]
     shard: Option<Shard>,
-    /// The independent ablation: each agent blind to the others' simulated tokens (they still
-    /// see each other's observed history).
-    #[arg(long)]
-    independent: bool,
+    /// How the rollouts are decoded: cached (the engine's KV-cached rollouts), independent
+    /// (each agent blind to the others' simulated tokens; they still see each other's observed
+    /// history) or reencoded (the history window rebuilt and the network re-run every 0.5 s,
+    /// as served traffic models do).
+    #[arg(long, value_enum, default_value_t = RolloutMode::Cached)]
+    mode: RolloutMode,
     /// Scenes per engine call.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
     batch: u16,
@@ -80,8 +82,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         rollouts: usize::from(args.rollouts),
         seed: args.seed,
         temperature: args.temperature,
+        horizon: network.config().future_tokens,
         batch: usize::from(args.batch),
-        independent: args.independent,
+        mode: args.mode,
     };
     let started = Instant::now();
     let total = scenarios.len();
@@ -90,9 +93,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     })?;
     let seconds = started.elapsed().as_secs_f64();
     eprintln!(
-        "\r{total} scenarios x {} rollouts in {seconds:.1} s ({:.2} scenarios/min)",
+        "\r{total} scenarios x {} rollouts ({:?}) in {seconds:.1} s ({:.2} scenarios/min), peak RSS {:.0} MiB",
         args.rollouts,
-        total as f64 / seconds * 60.0
+        args.mode,
+        total as f64 / seconds * 60.0,
+        crate::bench::peak_rss_mib()
     );
     write_sim_agents_submission(&args.out, &sim_agents_submission("amp", rollouts))?;
     eprintln!("written to {}", args.out.display());
