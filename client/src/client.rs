@@ -7,7 +7,7 @@ use std::{
     sync::{Arc, Mutex},
 };
 
-use amp_proto::amp::v1::{self as pb, predict_stream_response::Event};
+use amp_proto::amp::v1::{self as pb, predict_stream_response, rollout_stream_response};
 use futures::{StreamExt, stream::BoxStream};
 use tonic::{
     Code, Status,
@@ -34,6 +34,18 @@ pub enum StreamEvent {
 
 /// The steps of one prediction, then the prediction.
 pub type PredictionStream = BoxStream<'static, Result<StreamEvent, ClientError>>;
+
+/// One item of a rollout stream.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RolloutEvent {
+    /// One decoded future token of every rollout (0.5 s more of every simulated agent).
+    Step(pb::RolloutStep),
+    /// Every rollout whole; always the last item of a stream that did not fail.
+    Result(pb::RolloutResult),
+}
+
+/// The steps of one rollout call, then its rollouts.
+pub type RolloutStream = BoxStream<'static, Result<RolloutEvent, ClientError>>;
 
 /// A handle on one or more AMP servers; cheap to clone and share between tasks.
 #[derive(Clone, Debug)]
@@ -120,39 +132,56 @@ impl Client {
                 encoded::predict_stream(channel, self.request(request.bytes()))
             })
             .await?;
-        let state = (streaming, endpoint, false);
-        Ok(
-            futures::stream::unfold(state, |(mut streaming, endpoint, done)| async move {
-                if done {
-                    return None;
+        Ok(events(streaming, endpoint, |message| {
+            match message.event? {
+                predict_stream_response::Event::Step(step) => {
+                    Some((StreamEvent::Step(step), false))
                 }
-                let item = match streaming.message().await {
-                    Ok(Some(pb::PredictStreamResponse {
-                        event: Some(Event::Step(step)),
-                    })) => Ok(StreamEvent::Step(step)),
-                    Ok(Some(pb::PredictStreamResponse {
-                        event: Some(Event::Prediction(prediction)),
-                    })) => {
-                        return Some((
-                            Ok(StreamEvent::Prediction(prediction)),
-                            (streaming, endpoint, true),
-                        ));
-                    }
-                    Ok(Some(pb::PredictStreamResponse { event: None })) | Ok(None) => {
-                        Err(ClientError::Truncated {
-                            endpoint: endpoint.clone(),
-                        })
-                    }
-                    Err(status) => Err(ClientError::Status {
-                        endpoint: endpoint.clone(),
-                        status: Box::new(status),
-                    }),
-                };
-                let failed = item.is_err();
-                Some((item, (streaming, endpoint, failed)))
+                predict_stream_response::Event::Prediction(prediction) => {
+                    Some((StreamEvent::Prediction(prediction), true))
+                }
+            }
+        }))
+    }
+
+    /// Rolls a scene forward in closed loop (`scene.focal_agent_ids` the simulated agents,
+    /// every drivable agent when empty); answers with every rollout.
+    pub async fn rollout(
+        &self,
+        request: pb::RolloutRequest,
+    ) -> Result<pb::RolloutResult, ClientError> {
+        let map = map_id(request.scene.as_ref());
+        self.call(map, |channel| {
+            let request = self.request(request.clone());
+            async move { predictor(channel).rollout(request).await }
+        })
+        .await
+        .map(|(_, result)| result)
+    }
+
+    /// [`Self::rollout`], streaming every decoded token of every rollout, then the rollouts.
+    /// Retries cover opening the stream, as for [`Self::predict_stream`].
+    pub async fn rollout_stream(
+        &self,
+        request: pb::RolloutRequest,
+    ) -> Result<RolloutStream, ClientError> {
+        let map = map_id(request.scene.as_ref());
+        let (endpoint, streaming) = self
+            .call(map, |channel| {
+                let request = self.request(request.clone());
+                async move { predictor(channel).rollout_stream(request).await }
             })
-            .boxed(),
-        )
+            .await?;
+        Ok(events(streaming, endpoint, |message| {
+            match message.event? {
+                rollout_stream_response::Event::Step(step) => {
+                    Some((RolloutEvent::Step(step), false))
+                }
+                rollout_stream_response::Event::Result(result) => {
+                    Some((RolloutEvent::Result(result), true))
+                }
+            }
+        }))
     }
 
     /// Uploads a map to every configured server (each keeps its own maps) and remembers it,
@@ -292,6 +321,54 @@ impl Client {
             index += 1;
         }
     }
+}
+
+/// The stored map a scene names, if it names one.
+pub(crate) fn map_id(scene: Option<&pb::Scene>) -> Option<String> {
+    match scene.and_then(|s| s.map_source.as_ref()) {
+        Some(pb::scene::MapSource::MapId(id)) => Some(id.clone()),
+        Some(pb::scene::MapSource::Map(_)) | None => None,
+    }
+}
+
+/// A server stream's messages as events: `event` reads one message (with whether it is the
+/// last); a stream that ends before its last message, or carries an empty one, is
+/// [`ClientError::Truncated`]; nothing follows an error or the last event.
+fn events<M, E>(
+    streaming: tonic::Streaming<M>,
+    endpoint: String,
+    event: fn(M) -> Option<(E, bool)>,
+) -> BoxStream<'static, Result<E, ClientError>>
+where
+    M: Send + 'static,
+    E: Send + 'static,
+{
+    let state = (streaming, endpoint, false);
+    futures::stream::unfold(state, move |(mut streaming, endpoint, done)| async move {
+        if done {
+            return None;
+        }
+        let (item, last) = match streaming.message().await {
+            Ok(Some(message)) => match event(message) {
+                Some((event, last)) => (Ok(event), last),
+                None => (
+                    Err(ClientError::Truncated {
+                        endpoint: endpoint.clone(),
+                    }),
+                    true,
+                ),
+            },
+            Ok(None) => (
+                Err(ClientError::Truncated {
+                    endpoint: endpoint.clone(),
+                }),
+                true,
+            ),
+            Err(status) => (Err(status_error(&endpoint, status)), true),
+        };
+        Some((item, (streaming, endpoint, last)))
+    })
+    .boxed()
 }
 
 fn status_error(endpoint: &str, status: Status) -> ClientError {

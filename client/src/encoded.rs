@@ -31,13 +31,9 @@ pub struct EncodedRequest {
 impl EncodedRequest {
     /// `request` encoded.
     pub fn new(request: &pb::PredictRequest) -> Self {
-        let map_id = match request.scene.as_ref().and_then(|s| s.map_source.as_ref()) {
-            Some(pb::scene::MapSource::MapId(id)) => Some(id.clone()),
-            Some(pb::scene::MapSource::Map(_)) | None => None,
-        };
         Self {
             bytes: request.encode_to_vec().into(),
-            map_id,
+            map_id: crate::client::map_id(request.scene.as_ref()),
         }
     }
 

@@ -4,6 +4,7 @@
 //!
 //! - [`Client`]: `predict`, `predict_stream` (a [`futures::Stream`] of steps, then the
 //!   prediction; both also from an [`EncodedRequest`], encoded once for many sends),
+//!   `rollout` and `rollout_stream` (closed-loop rollouts of every simulated agent),
 //!   `put_map`, `delete_map`, `model_info`; deadlines, retries with backoff on
 //!   UNAVAILABLE and RESOURCE_EXHAUSTED (honouring `retry-after`), round-robin over several
 //!   servers.
@@ -36,8 +37,10 @@ mod error;
 mod request;
 mod retry;
 
-pub use client::{Client, PredictionStream, StreamEvent};
+pub use client::{Client, PredictionStream, RolloutEvent, RolloutStream, StreamEvent};
 pub use config::{ClientConfig, RetryPolicy};
 pub use encoded::EncodedRequest;
 pub use error::ClientError;
-pub use request::{ask_joint, request_from_scenario, request_from_scene, requests_from_file};
+pub use request::{
+    ask_joint, request_from_scenario, request_from_scene, requests_from_file, rollout_from_scenario,
+};

@@ -57,3 +57,18 @@ pub fn ask_joint(request: &mut api::PredictRequest, first: i32, second: i32) {
         second_agent_id: second,
     }];
 }
+
+/// A rollout request for a WOMD scenario at its current time step: every track's 11 observed
+/// steps and the map inline, and no agent named, so the server simulates every agent valid now
+/// of a type it drives (what the Sim Agents Challenge simulates).
+pub fn rollout_from_scenario(
+    scenario: &pb::Scenario,
+    options: Option<api::RolloutOptions>,
+) -> Result<api::RolloutRequest, ClientError> {
+    let mut scene = scenario_to_scene(scenario, &PolylineChunking::default())?.to_proto();
+    scene.focal_agent_ids.clear();
+    Ok(api::RolloutRequest {
+        scene: Some(scene),
+        options,
+    })
+}

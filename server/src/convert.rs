@@ -109,11 +109,76 @@ pub(crate) fn prediction(
             })
             .into_iter()
             .collect(),
-        timing: Some(pb::Timing {
-            queue_ms: timing.queue_ms,
-            context_ms: timing.context_ms,
-            decode_ms: timing.decode_ms,
-            total_ms: timing.total_ms,
-        }),
+        timing: Some(timing_message(timing)),
+    }
+}
+
+/// One decoded token of every rollout.
+pub(crate) fn rollout_step(
+    step: &StepOutput,
+    agent_ids: &[i32],
+    seconds_per_token: f32,
+) -> pb::RolloutStep {
+    let rollouts = step
+        .rollouts
+        .iter()
+        .enumerate()
+        .map(|(r, agents)| pb::SimulatedScene {
+            rollout: r as u32,
+            agents: agents
+                .iter()
+                .zip(agent_ids)
+                .map(|(m, &agent_id)| agent_rollout(agent_id, m.mode, m.score, &m.states))
+                .collect(),
+        })
+        .collect();
+    pb::RolloutStep {
+        token_index: step.chunk as u32,
+        t_start: step.chunk as f32 * seconds_per_token,
+        t_end: (step.chunk + 1) as f32 * seconds_per_token,
+        rollouts,
+    }
+}
+
+/// Every rollout whole.
+pub(crate) fn rollout_result(
+    scene_id: &str,
+    rollouts: &[Vec<Trajectory>],
+    agent_ids: &[i32],
+    timing: Timing,
+) -> pb::RolloutResult {
+    pb::RolloutResult {
+        scene_id: scene_id.to_owned(),
+        rollouts: rollouts
+            .iter()
+            .enumerate()
+            .map(|(r, agents)| pb::SimulatedScene {
+                rollout: r as u32,
+                agents: agents
+                    .iter()
+                    .zip(agent_ids)
+                    .map(|(t, &agent_id)| agent_rollout(agent_id, t.mode, t.probability, &t.states))
+                    .collect(),
+            })
+            .collect(),
+        timing: Some(timing_message(timing)),
+    }
+}
+
+fn agent_rollout(agent_id: i32, mode: usize, score: f32, states: &[Pose]) -> pb::AgentRollout {
+    pb::AgentRollout {
+        agent_id,
+        mode: mode as u32,
+        score,
+        states: states.iter().map(pose).collect(),
+    }
+}
+
+fn timing_message(timing: Timing) -> pb::Timing {
+    pb::Timing {
+        queue_ms: timing.queue_ms,
+        context_ms: timing.context_ms,
+        decode_ms: timing.decode_ms,
+        total_ms: timing.total_ms,
     }
 }

@@ -24,6 +24,7 @@ pub mod config;
 mod connections;
 mod convert;
 mod error;
+mod events;
 mod lifecycle;
 mod maps;
 mod observability;
@@ -105,6 +106,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             decode_modes: config.decode_modes(&model),
             decode_workers: config.decode_workers(),
             compute_priority: config.compute_priority(),
+            max_active_sequences: config.max_active_sequences,
         },
         model,
         parameters,

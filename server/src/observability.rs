@@ -98,6 +98,12 @@ pub(crate) fn inter_step(previous: Instant, now: Instant) {
     histogram!("amp_inter_step_seconds").record(now.duration_since(previous).as_secs_f64());
 }
 
+/// A rollout call queued: its rollouts, and its sequences (rollouts x simulated agents).
+pub(crate) fn rollout_queued(rollouts: usize, sequences: usize) {
+    counter!("amp_rollouts_total").increment(rollouts as u64);
+    histogram!("amp_rollout_sequences").record(sequences as f64);
+}
+
 pub(crate) fn request_finished(outcome: &'static str, received: Instant) {
     histogram!("amp_request_seconds", "outcome" => outcome)
         .record(received.elapsed().as_secs_f64());

@@ -9,9 +9,9 @@ use std::{
 use amp_network::engine::{DecodePlan, JOINT_MODES_PER_RETURNED};
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
-    ParsedRequest, PolylineChunking, PredictOptions, SceneError, SceneLimits,
+    ParsedRequest, ParsedRollout, PolylineChunking, PredictOptions, Scene, SceneError, SceneLimits,
     config::AmpConfig,
-    parse_map, parse_map_id, parse_request,
+    parse_map, parse_map_id, parse_request, parse_rollout_request,
     tokens::{EncodedMap, STEP_SECONDS, SceneTokens},
 };
 use amp_womd::{WomdError, scenario_to_scene, scenarios_in, tfrecord::TfRecordReader};
@@ -20,13 +20,13 @@ use tokio::sync::{Semaphore, mpsc};
 use crate::{
     auth::Tenant,
     config::DecodeModes,
-    convert,
     error::ServeError,
+    events::{Events, PredictReply, Reply, RolloutReply},
     lifecycle::Lifecycle,
     maps::MapStore,
     observability::{self, Protocol, RequestOutcome},
     priority::ComputePriority,
-    scheduler::{Job, JobEvent, Scheduler},
+    scheduler::{Job, Scheduler},
 };
 
 /// What the serving core is set to, from the server's flags.
@@ -42,6 +42,8 @@ pub(crate) struct ServiceConfig {
     pub decode_workers: usize,
     /// Priority of those threads.
     pub compute_priority: ComputePriority,
+    /// Sequences the scheduler decodes together at most: the most one rollout call may ask.
+    pub max_active_sequences: usize,
 }
 
 /// Scenarios one [`Service::requests_from_womd`] call converts at most.
@@ -65,105 +67,19 @@ pub(crate) struct Service {
     decode_modes: DecodeModes,
     decoders: Semaphore,
     compute_priority: ComputePriority,
+    max_active_sequences: usize,
 }
 
-/// A prediction call as its front end decoded it: the request and its deadline, or why not.
-/// Run on a blocking thread, so decoding a large body costs no async worker.
-pub(crate) trait Call:
-    FnOnce() -> Result<(pb::PredictRequest, Option<Duration>), ServeError> + Send + 'static
+/// A call as its front end decoded it: the request and its deadline, or why not. Run on a
+/// blocking thread, so decoding a large body costs no async worker.
+pub(crate) trait Call<T>:
+    FnOnce() -> Result<(T, Option<Duration>), ServeError> + Send + 'static
 {
 }
 
-impl<F> Call for F where
-    F: FnOnce() -> Result<(pb::PredictRequest, Option<Duration>), ServeError> + Send + 'static
+impl<T, F> Call<T> for F where
+    F: FnOnce() -> Result<(T, Option<Duration>), ServeError> + Send + 'static
 {
-}
-
-/// What a request is told, as `amp.v1` messages.
-#[derive(Debug, Clone)]
-pub(crate) enum PredictEvent {
-    /// One decoded step.
-    Step(pb::StepEvent),
-    /// The final prediction; nothing follows.
-    Done(pb::Prediction),
-    /// The request failed; nothing follows.
-    Failed(ServeError),
-}
-
-/// A queued request's events, cut off at its deadline and turned into protobuf messages here,
-/// on the caller's task rather than on the inference thread.
-#[derive(Debug)]
-pub(crate) struct Events {
-    receiver: mpsc::UnboundedReceiver<JobEvent>,
-    outcome: RequestOutcome,
-    deadline: Option<Instant>,
-    received: Instant,
-    scene_id: String,
-    agent_ids: Vec<i32>,
-    options: PredictOptions,
-    seconds_per_token: f32,
-}
-
-impl Events {
-    /// The next event; after `Done` or `Failed`, `None`.
-    pub(crate) async fn next(&mut self) -> Option<PredictEvent> {
-        let event = match self.deadline {
-            None => self.receiver.recv().await,
-            Some(deadline) => {
-                match tokio::time::timeout_at(deadline.into(), self.receiver.recv()).await {
-                    Ok(event) => event,
-                    Err(_) => Some(JobEvent::Failed(ServeError::DeadlineExceeded {
-                        deadline_ms: deadline.duration_since(self.received).as_millis() as u64,
-                    })),
-                }
-            }
-        };
-        Some(match event? {
-            JobEvent::Step(step) => PredictEvent::Step(convert::step_event(
-                &step,
-                &self.agent_ids,
-                &self.options,
-                self.seconds_per_token,
-            )),
-            JobEvent::Done {
-                agents,
-                joint,
-                timing,
-            } => {
-                self.receiver.close();
-                self.outcome.finish("ok");
-                PredictEvent::Done(convert::prediction(
-                    &self.scene_id,
-                    &agents,
-                    &joint,
-                    &self.agent_ids,
-                    &self.options,
-                    timing,
-                ))
-            }
-            JobEvent::Failed(error) => {
-                self.receiver.close();
-                self.outcome.finish(error.kind().outcome());
-                PredictEvent::Failed(error)
-            }
-        })
-    }
-
-    /// Skips the steps and waits for the final prediction.
-    pub(crate) async fn prediction(mut self) -> Result<pb::Prediction, ServeError> {
-        loop {
-            match self.next().await {
-                Some(PredictEvent::Step(_)) => continue,
-                Some(PredictEvent::Done(prediction)) => return Ok(prediction),
-                Some(PredictEvent::Failed(error)) => return Err(error),
-                None => {
-                    return Err(ServeError::Internal(
-                        "the inference thread dropped the request".into(),
-                    ));
-                }
-            }
-        }
-    }
 }
 
 impl Service {
@@ -187,31 +103,55 @@ impl Service {
             decode_modes: config.decode_modes,
             decoders: Semaphore::new(config.decode_workers.max(1)),
             compute_priority: config.compute_priority,
+            max_active_sequences: config.max_active_sequences,
         }
     }
 
     /// Decodes, validates and queues a prediction off the async workers; errors come before
-    /// any event. Every prediction call passes through here, so each is counted exactly once
-    /// (here if refused, else by its events).
+    /// any event.
     pub(crate) async fn predict(
         self: &Arc<Self>,
         tenant: Tenant,
-        call: impl Call,
+        call: impl Call<pb::PredictRequest>,
         protocol: Protocol,
-    ) -> Result<Events, ServeError> {
+    ) -> Result<Events<PredictReply>, ServeError> {
+        self.accept(protocol, move |service| {
+            let (request, timeout) = call()?;
+            service.queue(&tenant, &request, timeout)
+        })
+        .await
+    }
+
+    /// Decodes, validates and queues a closed-loop rollout off the async workers; errors come
+    /// before any event.
+    pub(crate) async fn rollout(
+        self: &Arc<Self>,
+        tenant: Tenant,
+        call: impl Call<pb::RolloutRequest>,
+        protocol: Protocol,
+    ) -> Result<Events<RolloutReply>, ServeError> {
+        self.accept(protocol, move |service| {
+            let (request, timeout) = call()?;
+            service.queue_rollout(&tenant, &request, timeout)
+        })
+        .await
+    }
+
+    /// Runs `queue` off the async workers if there is room. Every prediction and rollout call
+    /// passes through here, so each is counted exactly once (here if refused, else by its
+    /// events).
+    async fn accept<R: Reply>(
+        self: &Arc<Self>,
+        protocol: Protocol,
+        queue: impl FnOnce(&Service) -> Result<Events<R>, ServeError> + Send + 'static,
+    ) -> Result<Events<R>, ServeError> {
         let mut outcome = RequestOutcome::new(protocol);
         let service = self.clone();
         // Checked again before any decoding (the front ends check before reading the body): a
         // draining or full server spends nothing on new calls.
         let queued = match self.room() {
             Err(refused) => Err(refused),
-            Ok(()) => {
-                self.off_the_workers(move || {
-                    let (request, timeout) = call()?;
-                    service.queue(&tenant, &request, timeout)
-                })
-                .await
-            }
+            Ok(()) => self.off_the_workers(move || queue(&service)).await,
         };
         match queued {
             Ok(events) => Ok(Events { outcome, ..events }),
@@ -275,7 +215,7 @@ impl Service {
             options: None,
         };
         self.queue(&Tenant::anonymous(), &request, None)?
-            .prediction()
+            .answer()
             .await
             .map(|_| ())
     }
@@ -285,15 +225,77 @@ impl Service {
         tenant: &Tenant,
         request: &pb::PredictRequest,
         timeout: Option<Duration>,
-    ) -> Result<Events, ServeError> {
+    ) -> Result<Events<PredictReply>, ServeError> {
         let received = Instant::now();
         let ParsedRequest {
             scene,
             map_id,
             options,
         } = parse_request(request, &self.limits)?;
-        let tokens = match &map_id {
-            None => SceneTokens::new(&scene, &scene.map, &self.model),
+        let tokens = self.tokens(tenant, &scene, map_id.as_deref())?;
+        let plan = self.plan(&tokens, &options)?;
+        let reply = PredictReply {
+            agent_ids: scene.focal_agents().map(|a| a.id).collect(),
+            scene_id: scene.id,
+            options,
+            seconds_per_token: self.seconds_per_token(),
+        };
+        self.submit(tokens, options, plan, (received, timeout), reply)
+    }
+
+    fn queue_rollout(
+        &self,
+        tenant: &Tenant,
+        request: &pb::RolloutRequest,
+        timeout: Option<Duration>,
+    ) -> Result<Events<RolloutReply>, ServeError> {
+        let received = Instant::now();
+        let ParsedRollout {
+            scene,
+            map_id,
+            options,
+        } = parse_rollout_request(request, &self.limits)?;
+        let tokens = self.tokens(tenant, &scene, map_id.as_deref())?;
+        let plan = DecodePlan::new(&self.model, &tokens, options.horizon_tokens).with_rollouts(
+            options.rollouts,
+            options.seed,
+            options.temperature,
+        );
+        if plan.sequences() > self.max_active_sequences {
+            return Err(ServeError::Invalid(SceneError::new(
+                "options.rollouts",
+                format!(
+                    "{} rollouts x {} simulated agents = {} sequences, more than the server \
+                     decodes at once (--max-active-sequences {})",
+                    options.rollouts,
+                    tokens.focal.len(),
+                    plan.sequences(),
+                    self.max_active_sequences
+                ),
+            )));
+        }
+        observability::rollout_queued(options.rollouts, plan.sequences());
+        let reply = RolloutReply {
+            agent_ids: scene.focal_agents().map(|a| a.id).collect(),
+            scene_id: scene.id,
+            seconds_per_token: self.seconds_per_token(),
+        };
+        let options = PredictOptions {
+            horizon_tokens: options.horizon_tokens,
+            ..PredictOptions::default()
+        };
+        self.submit(tokens, options, plan, (received, timeout), reply)
+    }
+
+    /// The tokens of `scene`, with its map or the stored map `map_id` of `tenant`.
+    fn tokens(
+        &self,
+        tenant: &Tenant,
+        scene: &Scene,
+        map_id: Option<&str>,
+    ) -> Result<SceneTokens, ServeError> {
+        Ok(match map_id {
+            None => SceneTokens::new(scene, &scene.map, &self.model),
             Some(id) => {
                 let found = self
                     .maps
@@ -301,17 +303,32 @@ impl Service {
                     .ok()
                     .and_then(|mut maps| maps.get(tenant, id));
                 observability::map_cache(found.is_some());
-                let map = found.ok_or_else(|| ServeError::UnknownMap(id.clone()))?;
-                SceneTokens::with_encoded_map(&scene, &map, &self.model)
+                let map = found.ok_or_else(|| ServeError::UnknownMap(id.to_owned()))?;
+                SceneTokens::with_encoded_map(scene, &map, &self.model)
             }
-        };
-        let plan = self.plan(&tokens, &options)?;
-        let agent_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
+        })
+    }
+
+    fn seconds_per_token(&self) -> f32 {
+        (STEP_SECONDS * self.model.steps_per_token as f64) as f32
+    }
+
+    /// Queues a job decoding `plan` of `tokens`, received at `arrival.0` with the timeout
+    /// `arrival.1`, whose events `reply` spells.
+    fn submit<R: Reply>(
+        &self,
+        tokens: SceneTokens,
+        options: PredictOptions,
+        plan: DecodePlan,
+        arrival: (Instant, Option<Duration>),
+        reply: R,
+    ) -> Result<Events<R>, ServeError> {
+        let (received, timeout) = arrival;
         let (events, receiver) = mpsc::unbounded_channel();
         let deadline = timeout.or(self.default_timeout).map(|t| received + t);
-        let span = tracing::info_span!("predict", scene_id = %scene.id);
+        let span = tracing::info_span!("predict", scene_id = %reply.scene_id());
         self.scheduler.submit(Job {
-            scene_id: scene.id.clone(),
+            scene_id: reply.scene_id().to_owned(),
             tokens,
             options,
             plan,
@@ -322,14 +339,11 @@ impl Service {
         })?;
         Ok(Events {
             receiver,
-            // Replaced by the call's own in `predict`; the warm-up is not a call.
+            // Replaced by the call's own in `accept`; the warm-up is not a call.
             outcome: RequestOutcome::uncounted(),
             deadline,
             received,
-            scene_id: scene.id,
-            agent_ids,
-            options,
-            seconds_per_token: (STEP_SECONDS * self.model.steps_per_token as f64) as f32,
+            reply,
         })
     }
 
@@ -466,6 +480,7 @@ impl Service {
                 max_abs_coordinate: l.max_abs_coordinate,
                 max_speed: l.max_speed,
                 max_agent_size: l.max_agent_size,
+                max_simulated_agents: l.max_simulated_agents as u32,
             }),
         }
     }

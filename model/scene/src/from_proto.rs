@@ -25,7 +25,7 @@ pub fn parse_request(
         .scene
         .as_ref()
         .ok_or_else(|| SceneError::new("scene", "is required"))?;
-    let (scene, map_id) = parse_scene(scene, limits)?;
+    let (scene, map_id) = parse_scene(scene, limits, Focal::Predicted)?;
     let focal_ids: Vec<i32> = scene.focal_agents().map(|a| a.id).collect();
     let options = PredictOptions::from_proto(request.options.as_ref(), &focal_ids)?;
     Ok(ParsedRequest {
@@ -51,7 +51,7 @@ impl Scene {
     /// scene naming a stored map is refused: only a server holds stored maps, and
     /// [`parse_request`] hands their ids to it.
     pub fn from_proto(scene: &pb::Scene, limits: &SceneLimits) -> Result<Self, SceneError> {
-        match parse_scene(scene, limits)? {
+        match parse_scene(scene, limits, Focal::Predicted)? {
             (scene, None) => Ok(scene),
             (_, Some(_)) => Err(SceneError::new(
                 "scene.map_id",
@@ -61,10 +61,21 @@ impl Scene {
     }
 }
 
+/// What a scene's `focal_agent_ids` name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Focal {
+    /// The agents to predict: 1 to `max_focal_agents`.
+    Predicted,
+    /// The agents a rollout simulates: up to `max_simulated_agents`, none meaning every agent
+    /// the model can drive.
+    Simulated,
+}
+
 /// Validates a scene, and the stored map id it names instead of a map.
-fn parse_scene(
+pub(crate) fn parse_scene(
     scene: &pb::Scene,
     limits: &SceneLimits,
+    focal: Focal,
 ) -> Result<(Scene, Option<String>), SceneError> {
     if scene.scene_id.len() > limits.max_scene_id_bytes {
         return Err(SceneError::new(
@@ -84,7 +95,17 @@ fn parse_scene(
         }
     };
     let agents = parse_agents(&scene.agents, limits)?;
-    let focal = parse_focal(&scene.focal_agent_ids, &agents, limits)?;
+    let focal = match focal {
+        Focal::Predicted => parse_focal(
+            &scene.focal_agent_ids,
+            &agents,
+            limits.max_focal_agents.min(MAX_FOCAL_AGENTS),
+        )?,
+        Focal::Simulated if scene.focal_agent_ids.is_empty() => drivable(&agents)?,
+        Focal::Simulated => {
+            parse_focal(&scene.focal_agent_ids, &agents, limits.max_simulated_agents)?
+        }
+    };
     let scene = Scene {
         id: scene.scene_id.clone(),
         agents,
@@ -275,12 +296,23 @@ fn parse_state(
     })
 }
 
-fn parse_focal(
-    ids: &[i32],
-    agents: &[Agent],
-    limits: &SceneLimits,
-) -> Result<Vec<usize>, SceneError> {
-    let max = limits.max_focal_agents.min(MAX_FOCAL_AGENTS);
+/// Every agent valid now of a type the model drives, in scene order; none is an error.
+fn drivable(agents: &[Agent]) -> Result<Vec<usize>, SceneError> {
+    let all: Vec<usize> = (0..agents.len())
+        .filter(|&a| agents[a].current().valid && agents[a].kind.is_predictable())
+        .collect();
+    if all.is_empty() {
+        return Err(SceneError::new(
+            "scene.agents",
+            "no agent is valid at the current step with a vehicle, pedestrian or cyclist type: \
+             nothing to simulate",
+        ));
+    }
+    Ok(all)
+}
+
+/// The focal agents `ids` name, 1 to `max` of them.
+fn parse_focal(ids: &[i32], agents: &[Agent], max: usize) -> Result<Vec<usize>, SceneError> {
     if ids.is_empty() || ids.len() > max {
         return Err(SceneError::new(
             "scene.focal_agent_ids",

@@ -23,6 +23,7 @@ mod kinds;
 mod limits;
 mod options;
 mod polyline;
+mod rollout;
 pub mod synthetic;
 mod to_proto;
 pub mod tokens;
@@ -31,11 +32,15 @@ pub mod trajectory;
 pub use error::SceneError;
 pub use from_proto::{ParsedRequest, parse_map, parse_map_id, parse_request};
 pub use kinds::{AgentType, PolylineType};
-pub use limits::SceneLimits;
+pub use limits::{MAX_SIMULATED_AGENTS, SceneLimits};
 pub use options::{
     MAX_DECODE_MODES, MAX_HORIZON_TOKENS, MAX_TRAJECTORIES, PredictOptions, StepModes,
 };
 pub use polyline::{PolylineChunking, chunk_polyline, close_polygon};
+pub use rollout::{
+    DEFAULT_ROLLOUTS, MAX_ROLLOUTS, MAX_TEMPERATURE, ParsedRollout, RolloutOptions,
+    parse_rollout_request,
+};
 
 /// Observed states per agent: 1.1 s at 10 Hz, the last one being "now".
 pub const HISTORY_STEPS: usize = 11;

@@ -3,6 +3,9 @@
 
 use super::MAX_FOCAL_AGENTS;
 
+/// The most agents a rollout request may simulate by default.
+pub const MAX_SIMULATED_AGENTS: usize = 128;
+
 /// The bounds every incoming scene must respect.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneLimits {
@@ -10,6 +13,8 @@ pub struct SceneLimits {
     pub max_agents: usize,
     /// Focal agents per scene; at most [`MAX_FOCAL_AGENTS`].
     pub max_focal_agents: usize,
+    /// Agents one rollout request may simulate.
+    pub max_simulated_agents: usize,
     /// Polylines per map.
     pub max_polylines: usize,
     /// Points in one polyline.
@@ -31,6 +36,7 @@ impl Default for SceneLimits {
         Self {
             max_agents: 1024,
             max_focal_agents: MAX_FOCAL_AGENTS,
+            max_simulated_agents: MAX_SIMULATED_AGENTS,
             max_polylines: 16_384,
             max_points_per_polyline: 10_000,
             max_total_points: 500_000,

@@ -15,8 +15,9 @@ use tonic::{Request, Response, Status};
 use crate::{
     auth::Tenant,
     error::{ErrorKind, ServeError},
+    events::{CallEvent, Events, PredictReply, Reply, RolloutReply},
     observability::{self, Protocol},
-    service::{Events, PredictEvent, Service},
+    service::{Call, Service},
 };
 
 /// The gRPC service.
@@ -32,13 +33,52 @@ impl GrpcApi {
     }
 
     /// Queues a prediction under the call's deadline.
-    async fn submit(&self, request: Request<pb::PredictRequest>) -> Result<Events, Status> {
-        let tenant = tenant(&request)?;
-        let timeout = grpc_timeout(&request);
-        let request = request.into_inner();
-        let call = move || Ok((request, timeout?));
+    async fn submit(
+        &self,
+        request: Request<pb::PredictRequest>,
+    ) -> Result<Events<PredictReply>, Status> {
+        let (tenant, call) = decoded(request)?;
         Ok(self.service.predict(tenant, call, Protocol::Grpc).await?)
     }
+
+    /// Queues a rollout under the call's deadline.
+    async fn submit_rollout(
+        &self,
+        request: Request<pb::RolloutRequest>,
+    ) -> Result<Events<RolloutReply>, Status> {
+        let (tenant, call) = decoded(request)?;
+        Ok(self.service.rollout(tenant, call, Protocol::Grpc).await?)
+    }
+}
+
+/// A call's tenant, and its message with its deadline.
+fn decoded<T: Send + 'static>(request: Request<T>) -> Result<(Tenant, impl Call<T>), ServeError> {
+    let tenant = tenant(&request)?;
+    let timeout = grpc_timeout(&request);
+    let request = request.into_inner();
+    Ok((tenant, move || Ok((request, timeout?))))
+}
+
+/// A queued call's events as a gRPC response stream: each step wrapped by `step`, then the
+/// answer by `done`; a failure ends it with its status.
+fn stream<R, M>(events: Events<R>, step: fn(R::Step) -> M, done: fn(R::Done) -> M) -> EventStream<M>
+where
+    R: Reply,
+    R::Step: Send,
+    R::Done: Send,
+    M: Send + 'static,
+{
+    Box::pin(futures::stream::unfold(
+        events,
+        move |mut events| async move {
+            let item = match events.next().await? {
+                CallEvent::Step(s) => Ok(step(s)),
+                CallEvent::Done(d) => Ok(done(d)),
+                CallEvent::Failed(error) => Err(error.into()),
+            };
+            Some((item, events))
+        },
+    ))
 }
 
 fn tenant<T>(request: &Request<T>) -> Result<Tenant, ServeError> {
@@ -135,10 +175,12 @@ where
     }
 }
 
-/// The paths of the prediction calls (what `amp_requests_total` counts).
+/// The paths of the prediction and rollout calls (what `amp_requests_total` counts).
 pub(crate) const PREDICTIONS: &[&str] = &[
     "/amp.v1.MotionPredictor/Predict",
     "/amp.v1.MotionPredictor/PredictStream",
+    "/amp.v1.MotionPredictor/Rollout",
+    "/amp.v1.MotionPredictor/RolloutStream",
 ];
 
 /// Rewrites tonic's refusal in `headers` to the client error it is, if it is one.
@@ -189,7 +231,7 @@ impl From<ServeError> for Status {
     }
 }
 
-type EventStream = Pin<Box<dyn Stream<Item = Result<pb::PredictStreamResponse, Status>> + Send>>;
+type EventStream<M> = Pin<Box<dyn Stream<Item = Result<M, Status>> + Send>>;
 
 #[tonic::async_trait]
 impl MotionPredictor for GrpcApi {
@@ -197,11 +239,11 @@ impl MotionPredictor for GrpcApi {
         &self,
         request: Request<pb::PredictRequest>,
     ) -> Result<Response<pb::Prediction>, Status> {
-        let prediction = self.submit(request).await?.prediction().await?;
+        let prediction = self.submit(request).await?.answer().await?;
         Ok(Response::new(prediction))
     }
 
-    type PredictStreamStream = EventStream;
+    type PredictStreamStream = EventStream<pb::PredictStreamResponse>;
 
     async fn predict_stream(
         &self,
@@ -209,19 +251,42 @@ impl MotionPredictor for GrpcApi {
     ) -> Result<Response<Self::PredictStreamStream>, Status> {
         use pb::predict_stream_response::Event;
         let events = self.submit(request).await?;
-        let stream = futures::stream::unfold(events, |mut events| async move {
-            let item = match events.next().await? {
-                PredictEvent::Step(step) => Ok(pb::PredictStreamResponse {
-                    event: Some(Event::Step(step)),
-                }),
-                PredictEvent::Done(prediction) => Ok(pb::PredictStreamResponse {
-                    event: Some(Event::Prediction(prediction)),
-                }),
-                PredictEvent::Failed(error) => Err(error.into()),
-            };
-            Some((item, events))
-        });
-        Ok(Response::new(Box::pin(stream)))
+        Ok(Response::new(stream(
+            events,
+            |step| pb::PredictStreamResponse {
+                event: Some(Event::Step(step)),
+            },
+            |prediction| pb::PredictStreamResponse {
+                event: Some(Event::Prediction(prediction)),
+            },
+        )))
+    }
+
+    async fn rollout(
+        &self,
+        request: Request<pb::RolloutRequest>,
+    ) -> Result<Response<pb::RolloutResult>, Status> {
+        let result = self.submit_rollout(request).await?.answer().await?;
+        Ok(Response::new(result))
+    }
+
+    type RolloutStreamStream = EventStream<pb::RolloutStreamResponse>;
+
+    async fn rollout_stream(
+        &self,
+        request: Request<pb::RolloutRequest>,
+    ) -> Result<Response<Self::RolloutStreamStream>, Status> {
+        use pb::rollout_stream_response::Event;
+        let events = self.submit_rollout(request).await?;
+        Ok(Response::new(stream(
+            events,
+            |step| pb::RolloutStreamResponse {
+                event: Some(Event::Step(step)),
+            },
+            |result| pb::RolloutStreamResponse {
+                event: Some(Event::Result(result)),
+            },
+        )))
     }
 
     async fn put_map(

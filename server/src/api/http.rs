@@ -1,7 +1,8 @@
 //! The HTTP API: the same messages as gRPC, as proto3 JSON (or binary protobuf with
 //! `Content-Type: application/x-protobuf`), with SSE for streams.
 //!
-//! Routes: `POST /v1/predict`, `POST /v1/predict/stream`, `PUT`/`DELETE /v1/maps/{id}`,
+//! Routes: `POST /v1/predict`, `POST /v1/predict/stream`, `POST /v1/rollout`,
+//! `POST /v1/rollout/stream`, `PUT`/`DELETE /v1/maps/{id}`,
 //! `GET /v1/model`, `GET /health`, `GET /ready`, `GET /metrics`, `GET /openapi.json`,
 //! `GET /docs`, and the viewer's (`api/viewer.rs`): `GET /`, `GET /v1/examples`,
 //! `GET /v1/examples/{name}`, `POST /v1/scenes/from-womd`. A deadline comes as `X-Timeout-Ms`. Errors are
@@ -33,8 +34,9 @@ use super::{
 use crate::{
     auth::Tenant,
     error::{ErrorKind, ServeError},
+    events::{CallEvent, Events, Reply},
     observability::Protocol,
-    service::{Events, PredictEvent, Service},
+    service::{Call, Service},
 };
 
 #[derive(Clone)]
@@ -44,8 +46,13 @@ struct AppState {
     bodies: Arc<Bodies>,
 }
 
-/// The paths of the prediction calls: unary, then server-sent events.
-pub(crate) const PREDICTIONS: &[&str] = &["/v1/predict", "/v1/predict/stream"];
+/// The paths of the prediction and rollout calls: each unary, then server-sent events.
+pub(crate) const PREDICTIONS: &[&str] = &[
+    "/v1/predict",
+    "/v1/predict/stream",
+    "/v1/rollout",
+    "/v1/rollout/stream",
+];
 
 /// The router, with bodies of at most `max_body_bytes` each and `body_budget_bytes` held at
 /// once.
@@ -59,6 +66,8 @@ pub(crate) fn router(
     Router::new()
         .route(PREDICTIONS[0], post(predict))
         .route(PREDICTIONS[1], post(predict_stream))
+        .route(PREDICTIONS[2], post(rollout))
+        .route(PREDICTIONS[3], post(rollout_stream))
         .route("/v1/maps/{id}", put(put_map).delete(delete_map))
         .route("/v1/model", get(model))
         .route("/health", get(|| async { "ok" }))
@@ -117,9 +126,12 @@ fn timeout(headers: &HeaderMap) -> Result<Option<Duration>, ServeError> {
     }
 }
 
-/// Reads a prediction call's body and hands its decoding to the service (which counts the
-/// call, refused or not).
-async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> {
+/// Reads a call's body into the call that decodes it as a `T` (the service runs it, and
+/// counts the call, refused or not).
+async fn read<T>(app: &AppState, request: Request) -> Result<(Tenant, impl Call<T>), ServeError>
+where
+    T: prost::Message + serde::de::DeserializeOwned + Default + Send + 'static,
+{
     let (parts, body) = request.into_parts();
     let tenant = Tenant::required(parts.extensions.get())?;
     let body = async {
@@ -130,10 +142,10 @@ async fn submit(app: &AppState, request: Request) -> Result<Events, ServeError> 
     let headers = parts.headers;
     let call = move || {
         let (format, body) = body?;
-        let request = decode::<pb::PredictRequest>(format, &body.bytes)?;
+        let request = decode::<T>(format, &body.bytes)?;
         Ok((request, timeout(&headers)?))
     };
-    app.service.predict(tenant, call, Protocol::Http).await
+    Ok((tenant, call))
 }
 
 /// The answer to a call without a valid token.
@@ -161,24 +173,52 @@ async fn predict(
     State(app): State<AppState>,
     request: Request,
 ) -> Result<Json<pb::Prediction>, ServeError> {
-    let prediction = submit(&app, request).await?.prediction().await?;
-    Ok(Json(prediction))
+    let (tenant, call) = read(&app, request).await?;
+    let events = app.service.predict(tenant, call, Protocol::Http).await?;
+    Ok(Json(events.answer().await?))
 }
 
 async fn predict_stream(
     State(app): State<AppState>,
     request: Request,
 ) -> Result<Response, ServeError> {
-    let events = submit(&app, request).await?;
-    let stream = futures::stream::unfold(Some(events), |events| async move {
+    let (tenant, call) = read(&app, request).await?;
+    let events = app.service.predict(tenant, call, Protocol::Http).await?;
+    Ok(sse(events, "prediction"))
+}
+
+async fn rollout(
+    State(app): State<AppState>,
+    request: Request,
+) -> Result<Json<pb::RolloutResult>, ServeError> {
+    let (tenant, call) = read(&app, request).await?;
+    let events = app.service.rollout(tenant, call, Protocol::Http).await?;
+    Ok(Json(events.answer().await?))
+}
+
+async fn rollout_stream(
+    State(app): State<AppState>,
+    request: Request,
+) -> Result<Response, ServeError> {
+    let (tenant, call) = read(&app, request).await?;
+    let events = app.service.rollout(tenant, call, Protocol::Http).await?;
+    Ok(sse(events, "rollout"))
+}
+
+/// A queued call's events as server-sent events: `step` per decoded token, then `done` (the
+/// answer's event name) or `error`.
+fn sse<R>(events: Events<R>, done: &'static str) -> Response
+where
+    R: Reply,
+    R::Step: serde::Serialize + Send,
+    R::Done: serde::Serialize + Send,
+{
+    let stream = futures::stream::unfold(Some(events), move |events| async move {
         let mut events = events?;
         let (event, more) = match events.next().await? {
-            PredictEvent::Step(step) => (Event::default().event("step").json_data(step), true),
-            PredictEvent::Done(prediction) => (
-                Event::default().event("prediction").json_data(prediction),
-                false,
-            ),
-            PredictEvent::Failed(error) => (
+            CallEvent::Step(step) => (Event::default().event("step").json_data(step), true),
+            CallEvent::Done(answer) => (Event::default().event(done).json_data(answer), false),
+            CallEvent::Failed(error) => (
                 Event::default()
                     .event("error")
                     .json_data(error_body(&error)),
@@ -188,7 +228,7 @@ async fn predict_stream(
         let event = event.unwrap_or_else(|e| Event::default().event("error").data(e.to_string()));
         Some((Ok::<_, Infallible>(event), more.then_some(events)))
     });
-    Ok(Sse::new(stream).into_response())
+    Sse::new(stream).into_response()
 }
 
 async fn put_map(

@@ -58,6 +58,24 @@ fn events() -> Body {
     )
 }
 
+/// The SSE stream of `/v1/rollout/stream`.
+fn rollout_events() -> Body {
+    Body::Other(
+        "text/event-stream",
+        "Server-Sent Events: `event: step` with `data:` an amp.v1.RolloutStep per decoded token (every rollout's 5 new states of every simulated agent), then one `event: rollout` (amp.v1.RolloutResult), or `event: error` (Error) instead. The event schemas are under x-events.",
+    )
+}
+
+/// A streaming route's description of its events: `step`, then `done` (of message `answer`).
+fn with_events(mut op: Value, step: &str, done: &str, answer: &str) -> Value {
+    op["x-events"] = json!({
+        "step": schemas::reference(step),
+        done: schemas::reference(answer),
+        "error": {"$ref": "#/components/schemas/Error"}
+    });
+    op
+}
+
 fn operation(
     summary: &str,
     request: Option<Body>,
@@ -79,14 +97,14 @@ fn operation(
     op
 }
 
-/// A prediction route: its deadline header and its body.
-fn prediction(summary: &str, response: Body, errors: &[(u16, &str)]) -> Value {
-    let mut op = operation(
-        summary,
-        Some(Body::Message("amp.v1.PredictRequest")),
-        response,
-        errors,
-    );
+/// A prediction or rollout route: its deadline header and its body, a `request` message.
+fn prediction(
+    summary: &str,
+    request: &'static str,
+    response: Body,
+    errors: &[(u16, &str)],
+) -> Value {
+    let mut op = operation(summary, Some(Body::Message(request)), response, errors);
     op["parameters"] = json!([{
         "name": "X-Timeout-Ms", "in": "header", "required": false,
         "description": "Deadline of the call, milliseconds (the server's --default-timeout-ms when absent): a call that cannot finish by then is not started, one that runs past it ends 504.",
@@ -123,16 +141,30 @@ fn make_document() -> Value {
     let ready_errors = errors(&[ErrorKind::Unavailable], false);
     let text = |what| Body::Other("text/plain", what);
     let json = |what| Body::Other("application/json", what);
-    let mut stream = prediction(
-        "Predict a scene, streaming each decoded token",
-        events(),
-        &predict_errors,
+    let predict = "amp.v1.PredictRequest";
+    let stream = with_events(
+        prediction(
+            "Predict a scene, streaming each decoded token",
+            predict,
+            events(),
+            &predict_errors,
+        ),
+        "amp.v1.StepEvent",
+        "prediction",
+        "amp.v1.Prediction",
     );
-    stream["x-events"] = json!({
-        "step": schemas::reference("amp.v1.StepEvent"),
-        "prediction": schemas::reference("amp.v1.Prediction"),
-        "error": {"$ref": "#/components/schemas/Error"}
-    });
+    let rollout = "amp.v1.RolloutRequest";
+    let rollout_stream = with_events(
+        prediction(
+            "Roll a scene forward in closed loop, streaming each decoded token of every rollout",
+            rollout,
+            rollout_events(),
+            &predict_errors,
+        ),
+        "amp.v1.RolloutStep",
+        "rollout",
+        "amp.v1.RolloutResult",
+    );
     let mut components = schemas::all();
     components.insert("Error".into(), error_schema());
     json!({
@@ -143,8 +175,10 @@ fn make_document() -> Value {
             "description": "Autoregressive motion prediction. Messages are the amp.v1 protos in the proto3 JSON mapping (the one grpcurl prints); the same service is on gRPC as amp.v1.MotionPredictor. With --api-keys every route but /, /health and /ready takes a bearer token. An unknown route answers 404 and a method a route does not take 405, both with the Error body."
         },
         "paths": {
-            "/v1/predict": {"post": prediction("Predict a scene", Body::Message("amp.v1.Prediction"), &predict_errors)},
+            "/v1/predict": {"post": prediction("Predict a scene", predict, Body::Message("amp.v1.Prediction"), &predict_errors)},
             "/v1/predict/stream": {"post": stream},
+            "/v1/rollout": {"post": prediction("Roll a scene forward in closed loop: every simulated agent driven by the model, reacting to the others, in each rollout", rollout, Body::Message("amp.v1.RolloutResult"), &predict_errors)},
+            "/v1/rollout/stream": {"post": rollout_stream},
             "/v1/maps/{id}": {
                 "parameters": [{"name": "id", "in": "path", "required": true, "schema": {"type": "string"}, "description": "The map's id; scenes name it with mapId"}],
                 "put": operation("Upload a map once; scenes then name it with mapId", Some(Body::Message("amp.v1.Map")), Body::Message("amp.v1.PutMapResponse"), &put_map_errors),

@@ -11,7 +11,7 @@ use amp_network::{
 use burn::prelude::Device;
 
 use super::{
-    Job, JobEvent, SchedulerConfig, Timing,
+    Finished, Job, JobEvent, SchedulerConfig, Timing,
     admission::{Budget, Pace, admit},
     queue::JobQueue,
     retirement::{Active, Outcome, retire, settle},
@@ -87,26 +87,34 @@ impl Drop for Stopped<'_> {
     }
 }
 
-/// Sends a finished scene its kept trajectories.
+/// Sends a finished scene its kept trajectories, or its rollouts.
 fn answer(scene: &Scene, selection: &Selection, now: Instant) {
     let job = &scene.job;
-    let agents = scene.state.finish(job.options.num_trajectories, selection);
-    let joint = scene
-        .state
-        .finish_joint(job.options.num_trajectories, selection.nms_distance);
+    let state = &scene.state;
+    let (agents, joint, rollouts) = if job.plan.rollouts().is_some() {
+        (Vec::new(), Vec::new(), state.finish_rollouts())
+    } else {
+        let kept = job.options.num_trajectories;
+        (
+            state.finish(kept, selection),
+            state.finish_joint(kept, selection.nms_distance),
+            Vec::new(),
+        )
+    };
     let ms = |from: Instant, to: Instant| to.duration_since(from).as_secs_f64() * 1000.0;
     let total_ms = ms(job.received, now);
     let queue_ms = ms(job.received, scene.admitted);
-    job.send(JobEvent::Done {
+    job.send(JobEvent::Done(Finished {
         agents,
         joint,
+        rollouts,
         timing: Timing {
             queue_ms,
             context_ms: scene.prefill_ms,
             decode_ms: total_ms - queue_ms - scene.prefill_ms,
             total_ms,
         },
-    });
+    }));
 }
 
 fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &mut Pace) {

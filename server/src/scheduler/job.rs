@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use amp_network::engine::{AgentTrajectories, DecodePlan, JointTrajectory, StepOutput};
+use amp_network::engine::{AgentTrajectories, DecodePlan, JointTrajectory, StepOutput, Trajectory};
 use amp_scene::{PredictOptions, tokens::SceneTokens};
 use tokio::sync::mpsc;
 
@@ -14,17 +14,23 @@ use crate::error::ServeError;
 pub(crate) enum JobEvent {
     /// One decoded step, as soon as it exists.
     Step(StepOutput),
-    /// The kept trajectories per focal agent; nothing follows.
-    Done {
-        /// Per focal agent, in the tokens' focal order.
-        agents: Vec<AgentTrajectories>,
-        /// The joint rollout's kept joint futures (none without a pair).
-        joint: Vec<JointTrajectory>,
-        /// Where the request's time went.
-        timing: Timing,
-    },
+    /// What the finished job decoded; nothing follows.
+    Done(Finished),
     /// The request failed; nothing follows.
     Failed(ServeError),
+}
+
+/// What a finished job decoded, as its plan asked.
+#[derive(Debug)]
+pub(crate) struct Finished {
+    /// The kept trajectories per focal agent, in the tokens' focal order (none for rollouts).
+    pub agents: Vec<AgentTrajectories>,
+    /// The joint rollout's kept joint futures (none without a pair).
+    pub joint: Vec<JointTrajectory>,
+    /// Per closed-loop rollout, every focal agent's trajectory (none without rollouts).
+    pub rollouts: Vec<Vec<Trajectory>>,
+    /// Where the request's time went.
+    pub timing: Timing,
 }
 
 /// Where a request's time went, milliseconds.

@@ -11,7 +11,7 @@
 //! The decisions are plain functions over plain data, tested without a model or a thread:
 //! `admission` (which waiting jobs join the batch) and `retirement` (which scenes leave it,
 //! and how every request's outcome is recorded). The thread sends engine types; the protobuf
-//! messages are made at the edge, in [`crate::service::Events`].
+//! messages are made at the edge, in [`crate::events::Events`].
 
 mod admission;
 mod inference;
@@ -25,7 +25,7 @@ use amp_network::AmpNetwork;
 use burn::prelude::Device;
 
 use crate::{error::ServeError, lifecycle::Lifecycle, priority::ComputePriority};
-pub(crate) use job::{Job, JobEvent, Timing};
+pub(crate) use job::{Finished, Job, JobEvent, Timing};
 use queue::JobQueue;
 use retirement::Outcome;
 
