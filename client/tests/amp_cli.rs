@@ -1,5 +1,5 @@
 //! The `amp` binary against a real server on loopback: `info`, `predict` (unary and stream,
-//! JSON), `put-map`, a short `amp load` run whose counts add up, and precise errors.
+//! JSON), `rollout`, `put-map`, a short `amp load` run whose counts add up, and precise errors.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -205,6 +205,73 @@ async fn predict_info_and_put_map_work_and_errors_are_precise() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rollouts_stream_every_token_and_bad_options_are_named() {
+    let (server, _dir) = kit::server(&[]).await;
+    let endpoint = kit::grpc_endpoint(&server);
+    let file = scenarios().display().to_string();
+    let flags = [
+        "--stream",
+        "--json",
+        "--rollouts",
+        "2",
+        "--horizon-tokens",
+        "3",
+        "--seed",
+        "9",
+    ];
+    let (ok, out, err) = blocking(&endpoint, &third("rollout", &file, &flags)).await;
+    assert!(ok, "{err}");
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 4, "3 steps, then the rollouts");
+    let step: pb::RolloutStep = serde_json::from_str(lines[0]).unwrap();
+    assert_eq!(step.rollouts.len(), 2);
+    let result: pb::RolloutResult = serde_json::from_str(lines[3]).unwrap();
+    assert_eq!(result.rollouts.len(), 2);
+    assert!(result.rollouts[0].agents.len() > 1, "every drivable agent");
+    assert!(
+        result.rollouts[1]
+            .agents
+            .iter()
+            .all(|a| a.states.len() == 15)
+    );
+    let (ok, out, err) = blocking(&endpoint, &third("rollout", &file, &flags[1..])).await;
+    assert!(ok, "{err}");
+    let unary: pb::RolloutResult = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(
+        unary.rollouts[1].agents[0].states, result.rollouts[1].agents[0].states,
+        "the seed decides the rollouts"
+    );
+    let first = result.rollouts[0].agents[0].agent_id.to_string();
+    let (ok, out, err) = blocking(
+        &endpoint,
+        &third("rollout", &file, &["--rollouts", "1", "--agents", &first]),
+    )
+    .await;
+    assert!(ok && out.contains("1 agents x 80 states"), "{out}{err}");
+    for (flags, needles) in [
+        (
+            vec!["--rollouts", "0"],
+            vec!["InvalidArgument", "options.rollouts"],
+        ),
+        (
+            vec!["--temperature", "0"],
+            vec!["InvalidArgument", "options.temperature"],
+        ),
+        (
+            vec!["--agents=-5"],
+            vec!["InvalidArgument", "scene.focal_agent_ids[0]"],
+        ),
+    ] {
+        let (ok, _, err) = blocking(&endpoint, &third("rollout", &file, &flags)).await;
+        assert!(
+            !ok && needles.iter().all(|n| err.contains(n)),
+            "{flags:?}: {err}"
+        );
+    }
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
     let (server, _dir) = kit::server(&[]).await;
     let endpoint = kit::grpc_endpoint(&server);
@@ -262,6 +329,29 @@ async fn a_short_load_run_has_no_errors_and_its_counts_add_up() {
         (report["sent"].as_u64(), report["ok"].as_u64()),
         (Some(6), Some(6))
     );
+
+    // Rollout calls, timed the same way: 3 tokens, so 2 gaps each.
+    let flags = [
+        "--rollouts",
+        "2",
+        "--horizon-tokens",
+        "3",
+        "--concurrency",
+        "2",
+        "--requests",
+        "4",
+        "--json",
+    ];
+    let (ok, out, err) =
+        blocking(&endpoint, &with_file("load", "--scenarios", &file, &flags)).await;
+    assert!(ok, "{err}");
+    let report: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(
+        (report["sent"].as_u64(), report["ok"].as_u64()),
+        (Some(4), Some(4)),
+        "{report}"
+    );
+    assert_eq!(report["inter_step_ms"]["count"].as_u64(), Some(8));
 
     // Two simulators ticking at 4 Hz for 2 s send a tick each per period, no more.
     let flags = [

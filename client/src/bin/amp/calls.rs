@@ -1,8 +1,11 @@
-//! `amp predict`, `amp put-map` and `amp info`: one call each, printed for people or as JSON.
+//! `amp predict`, `amp rollout`, `amp put-map` and `amp info`: one call each, printed for
+//! people or as JSON.
 
 use std::path::PathBuf;
 
-use amp_client::{Client, StreamEvent, ask_joint, request_from_scenario};
+use amp_client::{
+    Client, RolloutEvent, StreamEvent, ask_joint, request_from_scenario, rollout_from_scenario,
+};
 use amp_proto::amp::v1 as api;
 use amp_womd::{pb, read_scenarios};
 use anyhow::{Context, bail};
@@ -141,6 +144,98 @@ fn print_prediction(prediction: &api::Prediction, json: bool) -> anyhow::Result<
             let modes: Vec<String> = t.agents.iter().map(|a| a.mode.to_string()).collect();
             outln!("    p={:.3} modes {}", t.probability, modes.join(" + "));
         }
+    }
+    Ok(())
+}
+
+#[derive(Debug, clap::Args)]
+pub(crate) struct RolloutArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Stream: print every decoded step of every rollout as it arrives, then the rollouts.
+    #[arg(long)]
+    stream: bool,
+    /// Print proto3 JSON (one document per line when streaming) instead of a summary.
+    #[arg(long)]
+    json: bool,
+    /// Send the scene with `mapId` instead of its map (put it first with `amp put-map`).
+    #[arg(long)]
+    map_id: Option<String>,
+    /// Rollouts, 1 to 64; the server's default (32) when absent.
+    #[arg(long)]
+    rollouts: Option<u32>,
+    /// Future tokens to decode (0.5 s each), 1 to 16; 16 when absent.
+    #[arg(long)]
+    horizon_tokens: Option<u32>,
+    /// Seed of the goal-mode draws: the same seed gives the same rollouts.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Temperature of the draws (1: the model's probabilities).
+    #[arg(long)]
+    temperature: Option<f64>,
+    /// The agents the model drives (ids, comma-separated); every agent valid now of a
+    /// vehicle, pedestrian or cyclist type when absent.
+    #[arg(long, value_delimiter = ',')]
+    agents: Vec<i32>,
+}
+
+pub(crate) async fn rollout(client: &Client, args: &RolloutArgs) -> anyhow::Result<()> {
+    let options = api::RolloutOptions {
+        rollouts: args.rollouts,
+        horizon_tokens: args.horizon_tokens,
+        seed: args.seed,
+        temperature: args.temperature,
+    };
+    let mut request = rollout_from_scenario(&args.scenario.read()?, Some(options))?;
+    if let Some(scene) = request.scene.as_mut() {
+        scene.focal_agent_ids = args.agents.clone();
+        if let Some(id) = &args.map_id {
+            scene.map_source = Some(api::scene::MapSource::MapId(id.clone()));
+        }
+    }
+    if !args.stream {
+        let result = client.rollout(request).await?;
+        return print_rollouts(&result, args.json);
+    }
+    let mut stream = client.rollout_stream(request).await?;
+    while let Some(event) = stream.next().await {
+        match event? {
+            RolloutEvent::Step(step) if args.json => outln!("{}", serde_json::to_string(&step)?),
+            RolloutEvent::Step(step) => outln!(
+                "step {:2} ({:.1}-{:.1} s): {} rollouts of {} agents",
+                step.token_index,
+                step.t_start,
+                step.t_end,
+                step.rollouts.len(),
+                step.rollouts.first().map_or(0, |r| r.agents.len())
+            ),
+            RolloutEvent::Result(result) => print_rollouts(&result, args.json)?,
+        }
+    }
+    Ok(())
+}
+
+fn print_rollouts(result: &api::RolloutResult, json: bool) -> anyhow::Result<()> {
+    if json {
+        outln!("{}", serde_json::to_string(result)?);
+        return Ok(());
+    }
+    let timing = result.timing.unwrap_or_default();
+    outln!(
+        "scene {}: {} rollouts in {:.0} ms",
+        result.scene_id,
+        result.rollouts.len(),
+        timing.total_ms
+    );
+    for rollout in &result.rollouts {
+        let states = rollout.agents.first().map_or(0, |a| a.states.len());
+        let modes: Vec<String> = rollout.agents.iter().map(|a| a.mode.to_string()).collect();
+        outln!(
+            "  rollout {:2}: {} agents x {states} states, modes {}",
+            rollout.rollout,
+            rollout.agents.len(),
+            modes.join(" ")
+        );
     }
     Ok(())
 }

@@ -14,7 +14,7 @@ use clap::{Parser, Subcommand};
 #[command(
     name = "amp",
     version,
-    about = "Call an AMP Serve server: predict, upload maps, inspect the model, load-test"
+    about = "Call an AMP Serve server: predict, roll out, upload maps, inspect the model, load-test"
 )]
 struct Cli {
     #[command(flatten)]
@@ -93,6 +93,8 @@ impl Connection {
 enum Command {
     /// Predict one scenario of a WOMD TFRecord file.
     Predict(calls::PredictArgs),
+    /// Roll one scenario of a WOMD TFRecord file forward in closed loop, every agent driven.
+    Rollout(calls::RolloutArgs),
     /// Upload a scenario's map under an id (to every endpoint).
     PutMap(calls::PutMapArgs),
     /// Print the served model and its request limits.
@@ -124,6 +126,7 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
     let client = cli.connection.client(retries).await?;
     match &cli.command {
         Command::Predict(args) => calls::predict(&client, args).await,
+        Command::Rollout(args) => calls::rollout(&client, args).await,
         Command::PutMap(args) => calls::put_map(&client, args).await,
         Command::Info(args) => calls::info(&client, args).await,
         Command::Load(args) => load::run(&client, args, retries).await,

@@ -12,11 +12,11 @@ use std::{
     time::{Duration, Instant},
 };
 
-use amp_client::{Client, EncodedRequest, StreamEvent};
+use amp_client::{Client, ClientError, EncodedRequest, RolloutEvent, StreamEvent};
 use amp_proto::amp::v1 as api;
 use amp_scene::MAX_HORIZON_TOKENS;
 use amp_support::seeded::{Uniform, mix};
-use futures::StreamExt;
+use futures::{StreamExt, stream::BoxStream};
 use tokio::task::JoinSet;
 
 use super::report::Outcome;
@@ -51,31 +51,65 @@ pub(crate) struct Faults {
     pub(crate) resends: u32,
 }
 
-/// What every run shares: the client, the requests (taken in turn, each encoded once, with
-/// its number of steps), and the finished outcomes.
+/// One call a run sends: a prediction (encoded once) or a closed-loop rollout.
+#[derive(Clone, Debug)]
+pub(crate) enum Call {
+    Predict(EncodedRequest),
+    Rollout(api::RolloutRequest),
+}
+
+impl Call {
+    /// A prediction call.
+    pub(crate) fn predict(request: &api::PredictRequest) -> (Self, usize) {
+        let steps = request.options.as_ref().and_then(|o| o.horizon_tokens);
+        (Self::Predict(EncodedRequest::new(request)), horizon(steps))
+    }
+
+    /// A rollout call.
+    pub(crate) fn rollout(request: api::RolloutRequest) -> (Self, usize) {
+        let steps = request.options.as_ref().and_then(|o| o.horizon_tokens);
+        (Self::Rollout(request), horizon(steps))
+    }
+
+    /// Opens the call's stream: each item says whether it is the final answer.
+    async fn open(
+        &self,
+        client: &Client,
+    ) -> Result<BoxStream<'static, Result<bool, ClientError>>, ClientError> {
+        Ok(match self {
+            Self::Predict(request) => client
+                .predict_stream_encoded(request)
+                .await?
+                .map(|e| e.map(|e| matches!(e, StreamEvent::Prediction(_))))
+                .boxed(),
+            Self::Rollout(request) => client
+                .rollout_stream(request.clone())
+                .await?
+                .map(|e| e.map(|e| matches!(e, RolloutEvent::Result(_))))
+                .boxed(),
+        })
+    }
+}
+
+/// Tokens a call decodes: its own horizon, or the whole one.
+fn horizon(tokens: Option<u32>) -> usize {
+    tokens.map_or(MAX_HORIZON_TOKENS, |t| t as usize)
+}
+
+/// What every run shares: the client, the calls (taken in turn, with their numbers of
+/// steps), and the finished outcomes.
 #[derive(Clone, Debug)]
 pub(crate) struct Load {
     client: Client,
     faults: Faults,
-    requests: Arc<Vec<(EncodedRequest, usize)>>,
+    requests: Arc<Vec<(Call, usize)>>,
     outcomes: Arc<Mutex<Vec<Outcome>>>,
     /// Requests claimed: sent, or waiting for their send time.
     claimed: Arc<AtomicUsize>,
 }
 
 impl Load {
-    pub(crate) fn new(client: Client, requests: &[api::PredictRequest], faults: Faults) -> Self {
-        let requests = requests
-            .iter()
-            .map(|request| {
-                let steps = request
-                    .options
-                    .as_ref()
-                    .and_then(|o| o.horizon_tokens)
-                    .map_or(MAX_HORIZON_TOKENS, |t| t as usize);
-                (EncodedRequest::new(request), steps)
-            })
-            .collect();
+    pub(crate) fn new(client: Client, requests: Vec<(Call, usize)>, faults: Faults) -> Self {
         Self {
             client,
             faults,
@@ -231,15 +265,15 @@ enum Attempt {
     Broken(Outcome),
 }
 
-/// One streamed prediction, timed from `start`: first step, gaps between steps, the
-/// prediction; dropped after `drop_after` steps when that is set.
+/// One streamed call, timed from `start`: first step, gaps between steps, the answer;
+/// dropped after `drop_after` steps when that is set.
 async fn streamed(
     client: &Client,
-    request: &EncodedRequest,
+    request: &Call,
     drop_after: Option<usize>,
     start: Instant,
 ) -> Attempt {
-    let failed = |error: amp_client::ClientError, accepted: bool| {
+    let failed = |error: ClientError, accepted: bool| {
         let outcome = Outcome::Failed {
             code: error
                 .code()
@@ -253,7 +287,7 @@ async fn streamed(
             Attempt::Finished(outcome)
         }
     };
-    let mut stream = match client.predict_stream_encoded(request).await {
+    let mut stream = match request.open(client).await {
         Ok(stream) => stream,
         Err(error) => return failed(error, false),
     };
@@ -266,7 +300,7 @@ async fn streamed(
             break;
         };
         match event {
-            Ok(StreamEvent::Step(_)) => {
+            Ok(false) => {
                 let now = Instant::now();
                 first_step.get_or_insert(now - start);
                 if let Some(previous) = last {
@@ -274,7 +308,7 @@ async fn streamed(
                 }
                 last = Some(now);
             }
-            Ok(StreamEvent::Prediction(_)) => {
+            Ok(true) => {
                 let latency = start.elapsed();
                 return Attempt::Finished(Outcome::Ok {
                     first_step: first_step.unwrap_or(latency),

@@ -10,13 +10,13 @@ mod sweep;
 
 use std::{path::PathBuf, time::Duration};
 
-use amp_client::{Client, request_from_scenario};
+use amp_client::{Client, request_from_scenario, rollout_from_scenario};
 use amp_proto::amp::v1 as api;
 use amp_womd::{pb, read_scenarios};
 use anyhow::{Context, bail};
 
 use crate::out::{out, outln};
-use drive::{Faults, Load, Stop};
+use drive::{Call, Faults, Load, Stop};
 use report::{Report, Shape};
 
 #[derive(Debug, clap::Args)]
@@ -72,6 +72,10 @@ pub(crate) struct LoadArgs {
     /// Goal modes decoded per focal agent; the server's default when absent.
     #[arg(long)]
     decode_modes: Option<u32>,
+    /// Send closed-loop rollout calls (`RolloutStream`) instead, this many rollouts each, of
+    /// every agent of the scene the model drives; the step times are then the rollouts'.
+    #[arg(long, conflicts_with_all = ["focal", "decode_modes"])]
+    rollouts: Option<u32>,
     /// Fraction of requests (0 to 1) whose stream is dropped after a random number of its
     /// steps, chosen by --seed: a reliability run's client disconnects.
     #[arg(long, default_value_t = 0.0)]
@@ -102,15 +106,27 @@ impl LoadArgs {
         })
     }
 
-    /// The request for one scenario, its focal agents cut to `--focal`.
-    fn request(&self, scenario: &pb::Scenario) -> anyhow::Result<api::PredictRequest> {
+    /// The call for one scenario: a prediction, its focal agents cut to `--focal`, or with
+    /// `--rollouts` a rollout of every agent the model drives (seed 0).
+    fn request(&self, scenario: &pb::Scenario) -> anyhow::Result<(Call, usize)> {
+        if let Some(rollouts) = self.rollouts {
+            let options = api::RolloutOptions {
+                rollouts: Some(rollouts),
+                horizon_tokens: self.horizon_tokens,
+                ..Default::default()
+            };
+            return Ok(Call::rollout(rollout_from_scenario(
+                scenario,
+                Some(options),
+            )?));
+        }
         let mut request = request_from_scenario(scenario, self.options())?;
         if let (Some(focal), Some(scene)) = (self.focal, request.scene.as_mut()) {
             scene
                 .focal_agent_ids
                 .truncate(usize::try_from(focal).unwrap_or(usize::MAX));
         }
-        Ok(request)
+        Ok(Call::predict(&request))
     }
 
     fn latency_target(&self) -> anyhow::Result<Duration> {
@@ -162,7 +178,7 @@ pub(crate) async fn run(client: &Client, args: &LoadArgs, retries: u32) -> anyho
         seed: args.seed,
         resends: retries,
     };
-    let load = Load::new(client.clone(), &requests, faults);
+    let load = Load::new(client.clone(), requests, faults);
     if let (Some(fractions), Some(out)) = (&args.sweep, &args.out) {
         let callers = args.concurrency.unwrap_or(32);
         let reports =
