@@ -99,6 +99,35 @@ def check_drawn(page):
           f"{worst:.2f} px or less from its agent's box")
 
 
+def check_rollout(page):
+    """Rolls the scene out: one path per rollout and simulated agent, played by the slider."""
+    page.fill("#rollouts", "3")
+    page.evaluate("document.body.dataset.state = 'asked'")
+    page.click("#rollout")
+    wait_for(page, "done")
+    drawn = page.evaluate("""() => {
+      const result = window.viewer.rollout;
+      const lines = [...document.querySelectorAll('#layer-paths polyline.rollout')];
+      return {
+        rollouts: result.rollouts.length,
+        agents: result.rollouts[0].agents.length,
+        lines: lines.length,
+        points: lines.map((l) => l.points.length),
+      };
+    }""")
+    if drawn["rollouts"] != 3 or drawn["lines"] != 3 * drawn["agents"]:
+        sys.exit(f"rollout: {drawn['lines']} paths for {drawn['rollouts']} rollouts "
+                 f"of {drawn['agents']} agents")
+    if min(drawn["points"]) != 1 + 5 * 16:
+        sys.exit(f"rollout paths of {set(drawn['points'])} points, not the current one + 80")
+    page.eval_on_selector("#step", "s => { s.value = 2; s.dispatchEvent(new Event('input')); }")
+    shown = page.eval_on_selector_all("polyline.rollout", "ls => ls.map(l => l.points.length)")
+    if set(shown) != {1 + 5 * 2}:
+        sys.exit(f"at 1.0 s the rollouts show {set(shown)} points, not 11")
+    print(f"rollout: {drawn['lines']} paths = 3 rollouts x {drawn['agents']} agents, "
+          f"replayed to 1.0 s by the slider")
+
+
 def check_docs(page, base):
     """`/docs` renders every operation and schema of the document, with no network."""
     with urllib.request.urlopen(base + "/openapi.json", timeout=30) as answer:
@@ -179,6 +208,7 @@ def main():
         check_drawn(page)
         check_hover_and_replay(page)
         page.screenshot(path=args.screenshot)
+        check_rollout(page)
         print(f"screenshot: {args.screenshot}")
         if args.invalid:
             expected = server_error(args.base, args.invalid)

@@ -1,7 +1,8 @@
 //! The viewer in a real browser: headless Chromium (Debian's, driven by Playwright from
 //! `requirements.txt`) opens `GET /` on a real server, runs an example scene and a real WOMD
 //! file through the stream to the end, and checks what a person sees (see
-//! `tests/scripts/viewer_check.py`); an invalid request shows the server's field-naming error;
+//! `tests/scripts/viewer_check.py`), and rolls the example out (a path per rollout and agent,
+//! replayed by the slider); an invalid request shows the server's field-naming error;
 //! `/docs` renders the whole OpenAPI document and tries a call.
 //! The screenshots land in `target/viewer/` (CI keeps them as artefacts).
 
@@ -47,6 +48,10 @@ async fn the_viewer_draws_streamed_predictions_and_the_servers_errors() {
         ],
     );
     assert!(seen.contains("6 x "), "{seen}");
+    assert!(
+        seen.contains("3 rollouts x") && seen.contains("replayed to 1.0 s by the slider"),
+        "{seen}"
+    );
     assert!(
         seen.contains("the page shows the server's error naming options."),
         "{seen}"
