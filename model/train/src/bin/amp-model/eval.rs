@@ -3,6 +3,10 @@
 //! exponent, NMS distance, score temperature), and pictures of chosen scenes; with
 //! `--joint`, all of it scored jointly on interacting pairs. Every mean at 8 s comes with its 95%
 //! bootstrap interval over scenes, and the served output's paired differences with the others.
+//! With `--sim-agents`, closed-loop rollouts scored by the sim-agents metrics instead
+//! ([`sim_agents`]).
+
+mod sim_agents;
 
 use std::{collections::BTreeMap, io::Write as _, path::PathBuf, time::Instant};
 
@@ -84,6 +88,28 @@ pub(crate) struct Args {
     /// Bootstrap resamples of the scenes for the 95% intervals (0: none).
     #[arg(long, default_value_t = 1000)]
     bootstrap: usize,
+    /// Evaluate as sim agents instead: closed-loop rollouts of every agent valid now, scored
+    /// by the official sim-agents metrics next to simple sim agents' (constant velocity and
+    /// turn rate with noise, the logged future with noise).
+    #[arg(long, conflicts_with = "joint")]
+    sim_agents: bool,
+    /// With --sim-agents: rollouts per scenario (the challenge asks for 32).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u16).range(1..=256))]
+    rollouts: u16,
+    /// With --sim-agents: seed of the rollouts' draws (the model's and the baselines').
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// With --sim-agents: temperature of the model's goal-mode draws.
+    #[arg(long, default_value_t = 1.0, value_parser = crate::positive)]
+    temperature: f64,
+    /// With --sim-agents: also the independent ablation (agents blind to each other's
+    /// simulated tokens), as `amp_independent`.
+    #[arg(long)]
+    independent: bool,
+    /// With --sim-agents: fit the kinematic baselines' noise on these scenarios (a tuning
+    /// split) instead of taking 1 m/s² and 0.05 rad/s.
+    #[arg(long)]
+    tune_noise: Option<PathBuf>,
 }
 
 /// Seed of the bootstrap's resamples (fixed: the same scenes give the same intervals).
@@ -95,6 +121,11 @@ const MAP_8S: Statistic = |r| r.mean_over_types(15, |b| b.map);
 const MIN_FDE_8S: Statistic = |r| r.mean_over_types(15, |b| b.min_fde);
 
 impl Args {
+    /// Rollouts per scenario with --sim-agents.
+    fn rollouts(&self) -> usize {
+        usize::from(self.rollouts)
+    }
+
     /// `submission` as it is scored: itself, or with `--joint` its joint combination by
     /// `rule`.
     fn scored(
@@ -184,6 +215,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         .collect();
     if let Some(limit) = args.limit {
         scenarios.truncate(limit);
+    }
+    if args.sim_agents {
+        return sim_agents::run(args, &network, &device, &scenarios);
     }
     let config = MetricsConfig::challenge();
     let mut scores: BTreeMap<String, ScenarioScores> = BTreeMap::new();
