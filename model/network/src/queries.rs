@@ -90,7 +90,14 @@ impl QueryLists {
         }
         if let Some(spatial) = spatial {
             self.spatial_rows.push(self.tokens.len());
-            self.spatial.push_listed(&pose, spatial);
+            // The list has the slots of the most focal agents the model learned with; a
+            // larger group (a rollout of more agents) keeps each query's nearest peers, itself
+            // (at distance 0) among them, instead of the group's first ones.
+            if spatial.len() > self.spatial.k {
+                self.spatial.push_nearest(&pose, spatial);
+            } else {
+                self.spatial.push_listed(&pose, spatial);
+            }
         }
         self.tokens.push(token);
     }

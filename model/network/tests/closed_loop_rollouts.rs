@@ -199,3 +199,51 @@ fn alone_and_in_a_mixed_batch() {
         }
     }
 }
+
+#[test]
+fn a_rollout_of_more_agents_than_the_model_learned_with_does_not_depend_on_their_order() {
+    // 12 agents: each attends spatially to its nearest 8 of the rollout (itself among them),
+    // whatever order the request lists them in. Near-zero temperature: the most likely mode
+    // of each agent, whatever its position.
+    let config = AmpConfig::tiny();
+    let (net, device) = network(&config, 43);
+    let engine = Engine::new(&net, device);
+    let mut scene = womd_like_scene(
+        5,
+        SceneSize {
+            focal: 12,
+            others: 4,
+            polylines: 20,
+        },
+    );
+    scene.focal = (0..12).collect();
+    let forward = tokens_of(&scene, &config);
+    scene.focal.reverse();
+    let backward = tokens_of(&scene, &config);
+    let rolled = |tokens: &SceneTokens| {
+        let request = DecodeRequest::new(config_of(&engine), tokens, HORIZON);
+        let plan = request.plan.with_rollouts(1, 0, 1e-3);
+        let (state, _) = engine
+            .prefill(&[DecodeRequest { plan, ..request }])
+            .unwrap()
+            .remove(0);
+        let mut states = vec![state];
+        run_to_end(&engine, &mut states);
+        states[0].finish_rollouts().remove(0)
+    };
+    let (a, b) = (rolled(&forward), rolled(&backward));
+    assert_eq!(a.len(), 12);
+    let mut worst = 0.0f64;
+    for (p, trajectory) in a.iter().enumerate() {
+        let other = &b[11 - p];
+        assert_eq!(trajectory.mode, other.mode, "agent {p}");
+        for (s, t) in trajectory.states.iter().zip(&other.states) {
+            worst = worst.max((s.x - t.x).abs()).max((s.y - t.y).abs());
+        }
+    }
+    assert!(worst < 1e-4, "the order moved an agent {worst} m");
+}
+
+fn config_of<'a>(engine: &'a Engine<'_>) -> &'a AmpConfig {
+    engine.network().config()
+}
