@@ -60,7 +60,8 @@ pub fn ask_joint(request: &mut api::PredictRequest, first: i32, second: i32) {
 
 /// A rollout request for a WOMD scenario at its current time step: every track's 11 observed
 /// steps and the map inline, and no agent named, so the server simulates every agent valid now
-/// of a type it drives (what the Sim Agents Challenge simulates).
+/// of a type it drives. (The Sim Agents Challenge also scores agents of other types, which
+/// `amp-model rollouts` holds at their current pose.)
 pub fn rollout_from_scenario(
     scenario: &pb::Scenario,
     options: Option<api::RolloutOptions>,

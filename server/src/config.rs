@@ -103,7 +103,8 @@ pub struct ServerConfig {
     /// RESOURCE_EXHAUSTED).
     #[arg(long, env = "AMP_QUEUE_CAPACITY", default_value_t = 64)]
     pub queue_capacity: usize,
-    /// Sequences (focal agents x goal modes) decoded together at most; one scene of 8 focal
+    /// Sequences (focal agents x goal modes, or rollouts x simulated agents) decoded together
+    /// at most, and the most one rollout call may ask; one scene of 8 focal
     /// agents is 8 x 64 = 512.
     #[arg(long, env = "AMP_MAX_ACTIVE_SEQUENCES", default_value_t = 4096)]
     pub max_active_sequences: usize,

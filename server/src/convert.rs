@@ -119,19 +119,7 @@ pub(crate) fn rollout_step(
     agent_ids: &[i32],
     seconds_per_token: f32,
 ) -> pb::RolloutStep {
-    let rollouts = step
-        .rollouts
-        .iter()
-        .enumerate()
-        .map(|(r, agents)| pb::SimulatedScene {
-            rollout: r as u32,
-            agents: agents
-                .iter()
-                .zip(agent_ids)
-                .map(|(m, &agent_id)| agent_rollout(agent_id, m.mode, m.score, &m.states))
-                .collect(),
-        })
-        .collect();
+    let rollouts = simulated_scenes(&step.rollouts, agent_ids, |m| (m.mode, m.score, &m.states));
     pb::RolloutStep {
         token_index: step.chunk as u32,
         t_start: step.chunk as f32 * seconds_per_token,
@@ -149,29 +137,38 @@ pub(crate) fn rollout_result(
 ) -> pb::RolloutResult {
     pb::RolloutResult {
         scene_id: scene_id.to_owned(),
-        rollouts: rollouts
-            .iter()
-            .enumerate()
-            .map(|(r, agents)| pb::SimulatedScene {
-                rollout: r as u32,
-                agents: agents
-                    .iter()
-                    .zip(agent_ids)
-                    .map(|(t, &agent_id)| agent_rollout(agent_id, t.mode, t.probability, &t.states))
-                    .collect(),
-            })
-            .collect(),
+        rollouts: simulated_scenes(rollouts, agent_ids, |t| (t.mode, t.probability, &t.states)),
         timing: Some(timing_message(timing)),
     }
 }
 
-fn agent_rollout(agent_id: i32, mode: usize, score: f32, states: &[Pose]) -> pb::AgentRollout {
-    pb::AgentRollout {
-        agent_id,
-        mode: mode as u32,
-        score,
-        states: states.iter().map(pose).collect(),
-    }
+/// Per rollout, each simulated agent (in `agent_ids` order) as `agent` reads its mode, score
+/// and states.
+fn simulated_scenes<T>(
+    rollouts: &[Vec<T>],
+    agent_ids: &[i32],
+    agent: fn(&T) -> (usize, f32, &[Pose]),
+) -> Vec<pb::SimulatedScene> {
+    rollouts
+        .iter()
+        .enumerate()
+        .map(|(r, agents)| pb::SimulatedScene {
+            rollout: r as u32,
+            agents: agents
+                .iter()
+                .zip(agent_ids)
+                .map(|(a, &agent_id)| {
+                    let (mode, score, states) = agent(a);
+                    pb::AgentRollout {
+                        agent_id,
+                        mode: mode as u32,
+                        score,
+                        states: states.iter().map(pose).collect(),
+                    }
+                })
+                .collect(),
+        })
+        .collect()
 }
 
 fn timing_message(timing: Timing) -> pb::Timing {

@@ -274,7 +274,7 @@ impl Service {
                 ),
             )));
         }
-        observability::rollout_queued(options.rollouts, plan.sequences());
+        let (rollouts, sequences) = (options.rollouts, plan.sequences());
         let reply = RolloutReply {
             agent_ids: scene.focal_agents().map(|a| a.id).collect(),
             scene_id: scene.id,
@@ -284,7 +284,9 @@ impl Service {
             horizon_tokens: options.horizon_tokens,
             ..PredictOptions::default()
         };
-        self.submit(tokens, options, plan, (received, timeout), reply)
+        let events = self.submit(tokens, options, plan, (received, timeout), reply)?;
+        observability::rollout_queued(rollouts, sequences);
+        Ok(events)
     }
 
     /// The tokens of `scene`, with its map or the stored map `map_id` of `tenant`.
@@ -326,7 +328,7 @@ impl Service {
         let (received, timeout) = arrival;
         let (events, receiver) = mpsc::unbounded_channel();
         let deadline = timeout.or(self.default_timeout).map(|t| received + t);
-        let span = tracing::info_span!("predict", scene_id = %reply.scene_id());
+        let span = tracing::info_span!("call", scene_id = %reply.scene_id());
         self.scheduler.submit(Job {
             scene_id: reply.scene_id().to_owned(),
             tokens,

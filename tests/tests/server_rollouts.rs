@@ -179,6 +179,24 @@ async fn rollouts_over_http_and_their_refusals_name_the_field_and_the_limit() {
         .await
         .unwrap();
     assert!(difference(&unary, &result) < 1e-4);
+    // The documented example: the README's three agents, 4 rollouts.
+    let example = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../server/examples/rollout.json"
+    ))
+    .unwrap();
+    let example: pb::RolloutResult = http
+        .post(http_url(&server, "/v1/rollout"))
+        .header("content-type", "application/json")
+        .body(example)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(example.rollouts.len(), 4);
+    assert!(example.rollouts.iter().all(|r| r.agents.len() == 3));
 
     let refused = |body: serde_json::Value| {
         let http = http.clone();

@@ -101,7 +101,9 @@ pub(crate) fn parse_scene(
             &agents,
             limits.max_focal_agents.min(MAX_FOCAL_AGENTS),
         )?,
-        Focal::Simulated if scene.focal_agent_ids.is_empty() => drivable(&agents)?,
+        Focal::Simulated if scene.focal_agent_ids.is_empty() => {
+            drivable(&agents, limits.max_simulated_agents)?
+        }
         Focal::Simulated => {
             parse_focal(&scene.focal_agent_ids, &agents, limits.max_simulated_agents)?
         }
@@ -296,8 +298,8 @@ fn parse_state(
     })
 }
 
-/// Every agent valid now of a type the model drives, in scene order; none is an error.
-fn drivable(agents: &[Agent]) -> Result<Vec<usize>, SceneError> {
+/// Every agent valid now of a type the model drives, in scene order: 1 to `max` of them.
+fn drivable(agents: &[Agent], max: usize) -> Result<Vec<usize>, SceneError> {
     let all: Vec<usize> = (0..agents.len())
         .filter(|&a| agents[a].current().valid && agents[a].kind.is_predictable())
         .collect();
@@ -306,6 +308,16 @@ fn drivable(agents: &[Agent]) -> Result<Vec<usize>, SceneError> {
             "scene.agents",
             "no agent is valid at the current step with a vehicle, pedestrian or cyclist type: \
              nothing to simulate",
+        ));
+    }
+    if all.len() > max {
+        return Err(SceneError::new(
+            "scene.focal_agent_ids",
+            format!(
+                "is empty, so every drivable agent would be simulated: {} of them, more than \
+                 {max}; name at most {max}",
+                all.len()
+            ),
         ));
     }
     Ok(all)

@@ -154,6 +154,9 @@ mod tests {
         let error = parse_rollout_request(&named, &limits).unwrap_err();
         assert_eq!(error.field, "scene.focal_agent_ids");
         assert!(error.problem.contains("1 to 1 agents, got 2"), "{error}");
+        let error = parse_rollout_request(&request(&scene, None), &limits).unwrap_err();
+        assert_eq!(error.field, "scene.focal_agent_ids");
+        assert!(error.problem.contains("21 of them, more than 1"), "{error}");
     }
 
     #[test]

@@ -43,7 +43,7 @@ fn eval_sim_agents_scores_the_model_next_to_the_baselines() {
     assert!(status.status.success(), "{stderr}");
     assert_eq!(
         stderr.matches("noise fit:").count(),
-        9,
+        25,
         "the whole grid is tried: {stderr}"
     );
 

@@ -67,18 +67,11 @@ pub fn reencoded_rollouts(
         let requests: Vec<DecodeRequest<'_>> = windows
             .iter()
             .zip(&tokens)
-            .map(|((_, r, _), t)| {
-                let plan = DecodePlan::new(config, t, 1)
-                    .with_rollouts(1, settings.seed, settings.temperature)
-                    .from_rollout(*r);
-                DecodeRequest {
-                    plan: if settings.independent() {
-                        plan.independent()
-                    } else {
-                        plan
-                    },
-                    ..DecodeRequest::new(config, t, 1)
-                }
+            .map(|((_, r, _), t)| DecodeRequest {
+                plan: settings
+                    .plan(DecodePlan::new(config, t, 1), 1)
+                    .from_rollout(*r),
+                tokens: t,
             })
             .collect();
         let mut states: Vec<SceneState> = engine

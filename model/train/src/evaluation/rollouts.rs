@@ -7,7 +7,7 @@ use burn::prelude::*;
 use super::{EvalError, reencode::reencoded_rollouts};
 use amp_network::{
     AmpNetwork,
-    engine::{DecodeRequest, Engine, SceneState, Trajectory},
+    engine::{DecodePlan, DecodeRequest, Engine, SceneState, Trajectory},
 };
 use amp_scene::{Scene, config::AmpConfig, tokens::SceneTokens};
 use amp_womd::{
@@ -47,9 +47,14 @@ pub enum RolloutMode {
 }
 
 impl RolloutSettings {
-    /// Whether agents are blind to each other's simulated tokens.
-    pub fn independent(&self) -> bool {
-        self.mode == RolloutMode::Independent
+    /// `plan` decoding `count` of these rollouts (independent ones in that mode).
+    pub fn plan(&self, plan: DecodePlan, count: usize) -> DecodePlan {
+        let plan = plan.with_rollouts(count, self.seed, self.temperature);
+        if self.mode == RolloutMode::Independent {
+            plan.independent()
+        } else {
+            plan
+        }
     }
 }
 
@@ -115,16 +120,8 @@ pub fn cached_rollouts(
         .iter()
         .map(|&s| {
             let request = DecodeRequest::new(config, &tokens[s], settings.horizon);
-            let plan =
-                request
-                    .plan
-                    .with_rollouts(settings.rollouts, settings.seed, settings.temperature);
             DecodeRequest {
-                plan: if settings.independent() {
-                    plan.independent()
-                } else {
-                    plan
-                },
+                plan: settings.plan(request.plan, settings.rollouts),
                 ..request
             }
         })

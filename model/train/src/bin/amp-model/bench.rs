@@ -337,10 +337,10 @@ fn run_rollouts(args: &Args, rollouts: usize) -> anyhow::Result<()> {
         for device in &args.devices {
             for &polylines in &args.polylines {
                 for &agents in &args.focal {
-                    if !(1..=rollout_bench::MAX_AGENTS).contains(&agents) {
+                    if !(1..=amp_scene::MAX_SIMULATED_AGENTS).contains(&agents) {
                         bail!(
                             "--focal with --rollouts must be in 1..={}, got {agents}",
-                            rollout_bench::MAX_AGENTS
+                            amp_scene::MAX_SIMULATED_AGENTS
                         );
                     }
                     let shape = rollout_bench::RolloutShape {

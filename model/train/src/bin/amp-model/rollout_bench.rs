@@ -16,9 +16,6 @@ use serde::Serialize;
 
 use crate::bench::{Args, Timing, device, peak_rss_mib, time};
 
-/// Agents one generated rollout scene may simulate.
-pub(crate) const MAX_AGENTS: usize = 128;
-
 /// The figures of one rollout shape.
 #[derive(Debug, Serialize)]
 pub(crate) struct RolloutReport {

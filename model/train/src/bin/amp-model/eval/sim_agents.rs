@@ -29,8 +29,8 @@ use serde::Serialize;
 use super::{Args, BOOTSTRAP_SEED};
 
 /// Acceleration sigmas (m/s²) and yaw-rate sigmas (rad/s) the noise fit tries.
-const ACCELERATION_SIGMAS: [f64; 3] = [0.5, 1.0, 2.0];
-const YAW_RATE_SIGMAS: [f64; 3] = [0.02, 0.05, 0.1];
+const ACCELERATION_SIGMAS: [f64; 5] = [0.1, 0.25, 0.5, 1.0, 2.0];
+const YAW_RATE_SIGMAS: [f64; 5] = [0.005, 0.01, 0.02, 0.05, 0.1];
 /// The logged future's random walk, metres per step: the upper reference.
 const POSITION_SIGMA: f64 = 0.02;
 
@@ -91,9 +91,12 @@ fn per_scene(
         .collect())
 }
 
+/// The mean of the values that are numbers (a scene without a value for a statistic is left
+/// out, as the intervals leave it out).
 fn mean(values: impl IntoIterator<Item = f64>) -> f64 {
     let (sum, n) = values
         .into_iter()
+        .filter(|v| !v.is_nan())
         .fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
     sum / n.max(1) as f64
 }
@@ -267,6 +270,8 @@ fn table(report: &Report) -> String {
         ));
     }
     out.push_str("\npaired differences from the model (method - amp), 95% intervals:\n\n");
+    out.push_str(&format!("| method | {} |\n", header.join(" | ")));
+    out.push_str(&format!("|---|{}\n", "---|".repeat(header.len())));
     for m in report.methods.iter().skip(1) {
         let cells: Vec<String> = m.figures.iter().map(|f| interval(&f.minus_model)).collect();
         out.push_str(&format!("| {} |{} |\n", m.name, cells.join(" |")));
