@@ -18,7 +18,7 @@ use tonic::{
 use crate::{
     balance::{Endpoints, predictor},
     config::ClientConfig,
-    encoded::{self, EncodedRequest},
+    encoded::{self, Encoded, EncodedRequest, EncodedRollout},
     error::ClientError,
     retry::retryable,
 };
@@ -102,12 +102,7 @@ impl Client {
         &self,
         request: &EncodedRequest,
     ) -> Result<pb::Prediction, ClientError> {
-        let map = request.map_id().map(str::to_owned);
-        self.call(map, |channel| {
-            encoded::predict(channel, self.request(request.bytes()))
-        })
-        .await
-        .map(|(_, prediction)| prediction)
+        self.unary(request, "/amp.v1.MotionPredictor/Predict").await
     }
 
     /// Predicts a scene, streaming every decoded step and then the final trajectories. Retries
@@ -126,22 +121,20 @@ impl Client {
         &self,
         request: &EncodedRequest,
     ) -> Result<PredictionStream, ClientError> {
-        let map = request.map_id().map(str::to_owned);
-        let (endpoint, streaming) = self
-            .call(map, |channel| {
-                encoded::predict_stream(channel, self.request(request.bytes()))
-            })
-            .await?;
-        Ok(events(streaming, endpoint, |message| {
-            match message.event? {
+        let path = "/amp.v1.MotionPredictor/PredictStream";
+        self.streaming(
+            request,
+            path,
+            |message: pb::PredictStreamResponse| match message.event? {
                 predict_stream_response::Event::Step(step) => {
                     Some((StreamEvent::Step(step), false))
                 }
                 predict_stream_response::Event::Prediction(prediction) => {
                     Some((StreamEvent::Prediction(prediction), true))
                 }
-            }
-        }))
+            },
+        )
+        .await
     }
 
     /// Rolls a scene forward in closed loop (`scene.focal_agent_ids` the simulated agents,
@@ -150,13 +143,15 @@ impl Client {
         &self,
         request: pb::RolloutRequest,
     ) -> Result<pb::RolloutResult, ClientError> {
-        let map = map_id(request.scene.as_ref());
-        self.call(map, |channel| {
-            let request = self.request(request.clone());
-            async move { predictor(channel).rollout(request).await }
-        })
-        .await
-        .map(|(_, result)| result)
+        self.rollout_encoded(&EncodedRollout::new(&request)).await
+    }
+
+    /// [`Self::rollout`] with a request encoded beforehand.
+    pub async fn rollout_encoded(
+        &self,
+        request: &EncodedRollout,
+    ) -> Result<pb::RolloutResult, ClientError> {
+        self.unary(request, "/amp.v1.MotionPredictor/Rollout").await
     }
 
     /// [`Self::rollout`], streaming every decoded token of every rollout, then the rollouts.
@@ -165,23 +160,64 @@ impl Client {
         &self,
         request: pb::RolloutRequest,
     ) -> Result<RolloutStream, ClientError> {
-        let map = map_id(request.scene.as_ref());
-        let (endpoint, streaming) = self
-            .call(map, |channel| {
-                let request = self.request(request.clone());
-                async move { predictor(channel).rollout_stream(request).await }
-            })
-            .await?;
-        Ok(events(streaming, endpoint, |message| {
-            match message.event? {
+        self.rollout_stream_encoded(&EncodedRollout::new(&request))
+            .await
+    }
+
+    /// [`Self::rollout_stream`] with a request encoded beforehand (what `amp load --rollouts`
+    /// sends).
+    pub async fn rollout_stream_encoded(
+        &self,
+        request: &EncodedRollout,
+    ) -> Result<RolloutStream, ClientError> {
+        let path = "/amp.v1.MotionPredictor/RolloutStream";
+        self.streaming(
+            request,
+            path,
+            |message: pb::RolloutStreamResponse| match message.event? {
                 rollout_stream_response::Event::Step(step) => {
                     Some((RolloutEvent::Step(step), false))
                 }
                 rollout_stream_response::Event::Result(result) => {
                     Some((RolloutEvent::Result(result), true))
                 }
-            }
-        }))
+            },
+        )
+        .await
+    }
+
+    /// The unary call of `path` with an encoded request, retried as [`Self::call`] retries.
+    async fn unary<T, U>(&self, request: &Encoded<T>, path: &'static str) -> Result<U, ClientError>
+    where
+        U: prost::Message + Default + Send + 'static,
+    {
+        let map = request.map_id().map(str::to_owned);
+        self.call(map, |channel| {
+            encoded::unary(channel, self.request(request.bytes()), path)
+        })
+        .await
+        .map(|(_, answer)| answer)
+    }
+
+    /// The server-streaming call of `path` with an encoded request (opening it retried), its
+    /// messages read by `event` (see [`events`]).
+    async fn streaming<T, M, E>(
+        &self,
+        request: &Encoded<T>,
+        path: &'static str,
+        event: fn(M) -> Option<(E, bool)>,
+    ) -> Result<BoxStream<'static, Result<E, ClientError>>, ClientError>
+    where
+        M: prost::Message + Default + Send + 'static,
+        E: Send + 'static,
+    {
+        let map = request.map_id().map(str::to_owned);
+        let (endpoint, streaming) = self
+            .call(map, |channel| {
+                encoded::server_streaming(channel, self.request(request.bytes()), path)
+            })
+            .await?;
+        Ok(events(streaming, endpoint, event))
     }
 
     /// Uploads a map to every configured server (each keeps its own maps) and remembers it,

@@ -1,4 +1,4 @@
-//! Prediction requests encoded once. A scene is hundreds of kilobytes of protobuf in thousands
+//! Prediction and rollout requests encoded once. A scene is hundreds of kilobytes of protobuf in thousands
 //! of small vectors: cloning and encoding it again for every attempt, or for every time a load
 //! test sends the same scene, was most of the client's CPU (about 0.4 ms a request, on the
 //! cores a server on the same machine needs). The bytes go out as they are, through a codec
@@ -20,23 +20,70 @@ use tonic::{
 };
 use tonic_prost::ProstDecoder;
 
-/// A [`pb::PredictRequest`] encoded once, for [`crate::Client::predict_encoded`] and
-/// [`crate::Client::predict_stream_encoded`]; cheap to clone (the bytes are shared).
-#[derive(Clone, Debug, PartialEq)]
-pub struct EncodedRequest {
+/// A request message encoded once, for the `*_encoded` calls of [`crate::Client`]; cheap to
+/// clone (the bytes are shared). The type parameter keeps a prediction's bytes out of a
+/// rollout call and the other way round.
+#[derive(Debug)]
+pub struct Encoded<T> {
     bytes: Bytes,
     map_id: Option<String>,
+    message: PhantomData<fn() -> T>,
 }
 
-impl EncodedRequest {
-    /// `request` encoded.
-    pub fn new(request: &pb::PredictRequest) -> Self {
+/// A [`pb::PredictRequest`] encoded once, for [`crate::Client::predict_encoded`] and
+/// [`crate::Client::predict_stream_encoded`].
+pub type EncodedRequest = Encoded<pb::PredictRequest>;
+
+/// A [`pb::RolloutRequest`] encoded once, for [`crate::Client::rollout_encoded`] and
+/// [`crate::Client::rollout_stream_encoded`].
+pub type EncodedRollout = Encoded<pb::RolloutRequest>;
+
+/// A request whose scene may name a stored map.
+pub trait SceneRequest: Message {
+    /// Its scene.
+    fn scene(&self) -> Option<&pb::Scene>;
+}
+
+impl SceneRequest for pb::PredictRequest {
+    fn scene(&self) -> Option<&pb::Scene> {
+        self.scene.as_ref()
+    }
+}
+
+impl SceneRequest for pb::RolloutRequest {
+    fn scene(&self) -> Option<&pb::Scene> {
+        self.scene.as_ref()
+    }
+}
+
+impl<T> Clone for Encoded<T> {
+    fn clone(&self) -> Self {
         Self {
-            bytes: request.encode_to_vec().into(),
-            map_id: crate::client::map_id(request.scene.as_ref()),
+            bytes: self.bytes.clone(),
+            map_id: self.map_id.clone(),
+            message: PhantomData,
         }
     }
+}
 
+impl<T> PartialEq for Encoded<T> {
+    fn eq(&self, other: &Self) -> bool {
+        (&self.bytes, &self.map_id) == (&other.bytes, &other.map_id)
+    }
+}
+
+impl<T: SceneRequest> Encoded<T> {
+    /// `request` encoded.
+    pub fn new(request: &T) -> Self {
+        Self {
+            bytes: request.encode_to_vec().into(),
+            map_id: crate::client::map_id(request.scene()),
+            message: PhantomData,
+        }
+    }
+}
+
+impl<T> Encoded<T> {
     /// The stored map the request names, if it names one.
     pub(crate) fn map_id(&self) -> Option<&str> {
         self.map_id.as_deref()
@@ -48,25 +95,34 @@ impl EncodedRequest {
     }
 }
 
-/// The unary prediction call with an encoded request.
-pub(crate) async fn predict(
+/// A unary call of `path` (`/amp.v1.MotionPredictor/...`) with an encoded request.
+pub(crate) async fn unary<U: Message + Default + Send + 'static>(
     channel: Channel,
     request: tonic::Request<Bytes>,
-) -> Result<tonic::Response<pb::Prediction>, Status> {
+    path: &'static str,
+) -> Result<tonic::Response<U>, Status> {
     let mut grpc = ready(channel).await?;
-    let path = PathAndQuery::from_static("/amp.v1.MotionPredictor/Predict");
-    grpc.unary(request, path, PreEncoded::default()).await
+    grpc.unary(
+        request,
+        PathAndQuery::from_static(path),
+        PreEncoded::default(),
+    )
+    .await
 }
 
-/// The streamed prediction call with an encoded request.
-pub(crate) async fn predict_stream(
+/// A server-streaming call of `path` with an encoded request.
+pub(crate) async fn server_streaming<U: Message + Default + Send + 'static>(
     channel: Channel,
     request: tonic::Request<Bytes>,
-) -> Result<tonic::Response<tonic::Streaming<pb::PredictStreamResponse>>, Status> {
+    path: &'static str,
+) -> Result<tonic::Response<tonic::Streaming<U>>, Status> {
     let mut grpc = ready(channel).await?;
-    let path = PathAndQuery::from_static("/amp.v1.MotionPredictor/PredictStream");
-    grpc.server_streaming(request, path, PreEncoded::default())
-        .await
+    grpc.server_streaming(
+        request,
+        PathAndQuery::from_static(path),
+        PreEncoded::default(),
+    )
+    .await
 }
 
 /// A gRPC client on `channel` once it can take a call, with no message size limits (the

@@ -39,7 +39,7 @@ mod retry;
 
 pub use client::{Client, PredictionStream, RolloutEvent, RolloutStream, StreamEvent};
 pub use config::{ClientConfig, RetryPolicy};
-pub use encoded::EncodedRequest;
+pub use encoded::{Encoded, EncodedRequest, EncodedRollout, SceneRequest};
 pub use error::ClientError;
 pub use request::{
     ask_joint, request_from_scenario, request_from_scene, requests_from_file, rollout_from_scenario,

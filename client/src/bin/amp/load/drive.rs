@@ -12,7 +12,7 @@ use std::{
     time::{Duration, Instant},
 };
 
-use amp_client::{Client, ClientError, EncodedRequest, RolloutEvent, StreamEvent};
+use amp_client::{Client, ClientError, EncodedRequest, EncodedRollout, RolloutEvent, StreamEvent};
 use amp_proto::amp::v1 as api;
 use amp_scene::MAX_HORIZON_TOKENS;
 use amp_support::seeded::{Uniform, mix};
@@ -51,11 +51,11 @@ pub(crate) struct Faults {
     pub(crate) resends: u32,
 }
 
-/// One call a run sends: a prediction (encoded once) or a closed-loop rollout.
+/// One call a run sends, encoded once: a prediction or a closed-loop rollout.
 #[derive(Clone, Debug)]
 pub(crate) enum Call {
     Predict(EncodedRequest),
-    Rollout(api::RolloutRequest),
+    Rollout(EncodedRollout),
 }
 
 impl Call {
@@ -66,9 +66,9 @@ impl Call {
     }
 
     /// A rollout call.
-    pub(crate) fn rollout(request: api::RolloutRequest) -> (Self, usize) {
+    pub(crate) fn rollout(request: &api::RolloutRequest) -> (Self, usize) {
         let steps = request.options.as_ref().and_then(|o| o.horizon_tokens);
-        (Self::Rollout(request), horizon(steps))
+        (Self::Rollout(EncodedRollout::new(request)), horizon(steps))
     }
 
     /// Opens the call's stream: each item says whether it is the final answer.
@@ -83,7 +83,7 @@ impl Call {
                 .map(|e| e.map(|e| matches!(e, StreamEvent::Prediction(_))))
                 .boxed(),
             Self::Rollout(request) => client
-                .rollout_stream(request.clone())
+                .rollout_stream_encoded(request)
                 .await?
                 .map(|e| e.map(|e| matches!(e, RolloutEvent::Result(_))))
                 .boxed(),

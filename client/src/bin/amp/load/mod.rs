@@ -115,7 +115,7 @@ impl LoadArgs {
                 horizon_tokens: self.horizon_tokens,
                 ..Default::default()
             };
-            return Ok(Call::rollout(rollout_from_scenario(
+            return Ok(Call::rollout(&rollout_from_scenario(
                 scenario,
                 Some(options),
             )?));
