@@ -93,15 +93,9 @@ pub(crate) struct Args {
     /// turn rate with noise, the logged future with noise).
     #[arg(long, conflicts_with = "joint")]
     sim_agents: bool,
-    /// With --sim-agents: rollouts per scenario (the challenge asks for 32).
-    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u16).range(1..=256))]
-    rollouts: u16,
-    /// With --sim-agents: seed of the rollouts' draws (the model's and the baselines').
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// With --sim-agents: temperature of the model's goal-mode draws.
-    #[arg(long, default_value_t = 1.0, value_parser = crate::positive)]
-    temperature: f64,
+    /// With --sim-agents: the rollouts (the seed draws the baselines' too).
+    #[command(flatten)]
+    draws: crate::rollouts::Draws,
     /// With --sim-agents: also the independent ablation (agents blind to each other's
     /// simulated tokens), as `amp_independent`.
     #[arg(long)]
@@ -121,11 +115,6 @@ const MAP_8S: Statistic = |r| r.mean_over_types(15, |b| b.map);
 const MIN_FDE_8S: Statistic = |r| r.mean_over_types(15, |b| b.min_fde);
 
 impl Args {
-    /// Rollouts per scenario with --sim-agents.
-    fn rollouts(&self) -> usize {
-        usize::from(self.rollouts)
-    }
-
     /// `submission` as it is scored: itself, or with `--joint` its joint combination by
     /// `rule`.
     fn scored(

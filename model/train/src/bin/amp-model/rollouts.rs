@@ -26,6 +26,27 @@ fn shard(value: &str) -> Result<Shard, String> {
     parsed.ok_or_else(|| format!("expected I/N with 0 <= I < N, got {value:?}"))
 }
 
+/// How many rollouts, and how their goal modes are drawn (shared with `eval --sim-agents`).
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub(crate) struct Draws {
+    /// Rollouts per scenario (the challenge asks for 32).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub rollouts: u16,
+    /// Seed of the goal-mode draws: the same seed gives the same rollouts.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Temperature of the goal-mode draws (1: the model's probabilities).
+    #[arg(long, default_value_t = 1.0, value_parser = crate::positive)]
+    pub temperature: f64,
+}
+
+impl Draws {
+    /// Rollouts per scenario.
+    pub(crate) fn count(&self) -> usize {
+        usize::from(self.rollouts)
+    }
+}
+
 #[derive(Debug, clap::Args)]
 pub(crate) struct Args {
     /// Weights file.
@@ -37,15 +58,8 @@ pub(crate) struct Args {
     /// Where to write the `SimAgentsChallengeSubmission`.
     #[arg(long)]
     out: PathBuf,
-    /// Rollouts per scenario (the challenge asks for 32).
-    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u16).range(1..=256))]
-    rollouts: u16,
-    /// Seed of the goal-mode draws: the same seed gives the same rollouts.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Temperature of the goal-mode draws (1: the model's probabilities).
-    #[arg(long, default_value_t = 1.0, value_parser = crate::positive)]
-    temperature: f64,
+    #[command(flatten)]
+    draws: Draws,
     /// Roll out only every scenario whose position `p` (over all files, in order) has
     /// `p % N == I`: the part of one worker of N.
     #[arg(long, value_parser = shard)]
@@ -79,9 +93,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }
     }
     let settings = RolloutSettings {
-        rollouts: usize::from(args.rollouts),
-        seed: args.seed,
-        temperature: args.temperature,
+        rollouts: args.draws.count(),
+        seed: args.draws.seed,
+        temperature: args.draws.temperature,
         horizon: network.config().future_tokens,
         batch: usize::from(args.batch),
         mode: args.mode,
@@ -94,7 +108,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let seconds = started.elapsed().as_secs_f64();
     eprintln!(
         "\r{total} scenarios x {} rollouts ({:?}) in {seconds:.1} s ({:.2} scenarios/min), peak RSS {:.0} MiB",
-        args.rollouts,
+        args.draws.rollouts,
         args.mode,
         total as f64 / seconds * 60.0,
         crate::bench::peak_rss_mib()

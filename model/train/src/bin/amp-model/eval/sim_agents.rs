@@ -135,7 +135,7 @@ fn fit_noise(config: &SimAgentsConfig, tuning: &Path, args: &Args) -> anyhow::Re
                 acceleration_sigma,
                 yaw_rate_sigma,
             };
-            let submission = baseline.submission(&scenarios, args.rollouts(), args.seed);
+            let submission = baseline.submission(&scenarios, args.draws.count(), args.draws.seed);
             let realism = mean(
                 per_scene(config, &scenarios, &submission)?
                     .iter()
@@ -165,11 +165,11 @@ pub(super) fn run(
     };
     let (acceleration_sigma, yaw_rate_sigma) = noise;
     let draws = resamples(scenarios.len(), args.bootstrap, BOOTSTRAP_SEED);
-    let rollouts = args.rollouts();
+    let rollouts = args.draws.count();
     let settings = |mode| RolloutSettings {
         rollouts,
-        seed: args.seed,
-        temperature: args.temperature,
+        seed: args.draws.seed,
+        temperature: args.draws.temperature,
         horizon: network.config().future_tokens,
         batch: args.batch,
         mode,
@@ -205,7 +205,7 @@ pub(super) fn run(
         },
     ] {
         let started = Instant::now();
-        let submission = baseline.submission(scenarios, rollouts, args.seed);
+        let submission = baseline.submission(scenarios, rollouts, args.draws.seed);
         submissions.push((baseline.name().to_owned(), submission, started.elapsed()));
     }
     let mut scored = Vec::with_capacity(submissions.len());
@@ -225,7 +225,7 @@ pub(super) fn run(
     let report = Report {
         scenarios: scenarios.len(),
         rollouts,
-        seed: args.seed,
+        seed: args.draws.seed,
         noise,
         methods,
     };
