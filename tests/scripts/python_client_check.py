@@ -1,0 +1,85 @@
+#!/usr/bin/env python3
+"""The Python client (`pip install ./client/python`) against a running server: a prediction and
+its stream, a rollout and its stream on the same seed (equal), the model's limits, a stored map,
+and a refused rollout whose error names the field.
+
+    python3 tests/scripts/python_client_check.py HOST:PORT
+"""
+
+import pathlib
+import sys
+
+from amp.v1 import prediction_pb2, scene_pb2, service_pb2
+from amp_serve import AmpError, Client, from_json, rollout_request
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def example(name, message):
+    return from_json((ROOT / "server/examples" / name).read_text(), message)
+
+
+def fail(what):
+    sys.exit(f"python client: {what}")
+
+
+def main():
+    with Client(sys.argv[1]) as client:
+        info = client.model_info()
+        print(f"model {info.name}: at most {info.limits.max_simulated_agents} simulated agents")
+
+        predict = example("predict.json", service_pb2.PredictRequest)
+        prediction = client.predict(predict)
+        if [len(a.trajectories) for a in prediction.agents] != [6, 6]:
+            fail(f"the prediction holds {[len(a.trajectories) for a in prediction.agents]}")
+        events = list(client.predict_stream(predict))
+        steps = [e for e in events if isinstance(e, prediction_pb2.StepEvent)]
+        if len(steps) != 16 or not isinstance(events[-1], prediction_pb2.Prediction):
+            fail(f"the prediction stream: {len(steps)} steps, then {type(events[-1]).__name__}")
+        print(f"predict: 2 agents x 6 trajectories; the stream: {len(steps)} steps, then the prediction")
+
+        rollout = example("rollout.json", service_pb2.RolloutRequest)
+        result = client.rollout(rollout)
+        shape = [(len(r.agents), {len(a.states) for a in r.agents}) for r in result.rollouts]
+        if shape != [(3, {80})] * 4:
+            fail(f"the rollouts' shape is {shape}")
+        events = list(client.rollout_stream(rollout))
+        steps = events[:-1]
+        streamed = events[-1]
+        if len(steps) != 16 or not isinstance(streamed, prediction_pb2.RolloutResult):
+            fail(f"the rollout stream: {len(steps)} steps, then {type(streamed).__name__}")
+        for r, (whole, again) in enumerate(zip(result.rollouts, streamed.rollouts)):
+            for a, b in zip(whole.agents, again.agents):
+                worst = max(abs(p.x - q.x) + abs(p.y - q.y) for p, q in zip(a.states, b.states))
+                if a.mode != b.mode or worst > 1e-4:
+                    fail(f"rollout {r} agent {a.agent_id}: the same seed moved it {worst} m")
+        first = steps[0].rollouts[0].agents[0].states[0].x
+        if abs(first - result.rollouts[0].agents[0].states[0].x) > 1e-4:
+            fail("the first streamed step is not the rollout's first state")
+        print(f"rollout: 4 rollouts x 3 agents x 80 states; the stream: {len(steps)} steps, "
+              "then the same rollouts")
+
+        scene = rollout.scene
+        stored = client.put_map("python-check", scene.map)
+        by_id = scene_pb2.Scene()
+        by_id.CopyFrom(scene)
+        by_id.map_id = "python-check"
+        again = client.rollout(rollout_request(by_id, rollouts=4, seed=rollout.options.seed))
+        if [r.agents[0].states[-1].x for r in again.rollouts] != [
+            r.agents[0].states[-1].x for r in result.rollouts
+        ]:
+            fail("a stored map rolls out differently from the inline one")
+        print(f"map: stored ({stored.tokens} tokens), the same rollouts by its id")
+
+        try:
+            client.rollout(rollout_request(scene, rollouts=65))
+        except AmpError as error:
+            if error.code.name != "INVALID_ARGUMENT" or "options.rollouts" not in error.message:
+                fail(f"the refusal says {error}")
+            print(f"refused: {error}")
+        else:
+            fail("65 rollouts were accepted")
+
+
+if __name__ == "__main__":
+    main()
