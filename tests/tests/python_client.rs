@@ -15,7 +15,10 @@ async fn the_python_client_predicts_rolls_out_and_reports_refusals() {
     let script = repository_root().join("tests/scripts/python_client_check.py");
     let target = server.grpc_addr.to_string();
     let (ok, text) = tokio::task::spawn_blocking(move || {
-        tools::python3([script.display().to_string(), target], "the Python client (amp-serve)")
+        tools::python3(
+            [script.display().to_string(), target],
+            "the Python client (amp-serve)",
+        )
     })
     .await
     .unwrap();
