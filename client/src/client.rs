@@ -359,14 +359,6 @@ impl Client {
     }
 }
 
-/// The stored map a scene names, if it names one.
-pub(crate) fn map_id(scene: Option<&pb::Scene>) -> Option<String> {
-    match scene.and_then(|s| s.map_source.as_ref()) {
-        Some(pb::scene::MapSource::MapId(id)) => Some(id.clone()),
-        Some(pb::scene::MapSource::Map(_)) | None => None,
-    }
-}
-
 /// A server stream's messages as events: `event` reads one message (with whether it is the
 /// last); a stream that ends before its last message, or carries an empty one, is
 /// [`ClientError::Truncated`]; nothing follows an error or the last event.

@@ -77,7 +77,7 @@ impl<T: SceneRequest> Encoded<T> {
     pub fn new(request: &T) -> Self {
         Self {
             bytes: request.encode_to_vec().into(),
-            map_id: crate::client::map_id(request.scene()),
+            map_id: map_id(request.scene()),
             message: PhantomData,
         }
     }
@@ -92,6 +92,14 @@ impl<T> Encoded<T> {
     /// The encoded bytes, shared.
     pub(crate) fn bytes(&self) -> Bytes {
         self.bytes.clone()
+    }
+}
+
+/// The stored map a scene names, if it names one.
+fn map_id(scene: Option<&pb::Scene>) -> Option<String> {
+    match scene.and_then(|s| s.map_source.as_ref()) {
+        Some(pb::scene::MapSource::MapId(id)) => Some(id.clone()),
+        Some(pb::scene::MapSource::Map(_)) | None => None,
     }
 }
 

@@ -280,11 +280,14 @@ impl Service {
             scene_id: scene.id,
             seconds_per_token: self.seconds_per_token(),
         };
-        let options = PredictOptions {
-            horizon_tokens: options.horizon_tokens,
-            ..PredictOptions::default()
-        };
-        let events = self.submit(tokens, options, plan, (received, timeout), reply)?;
+        // A rollout keeps no trajectories: the prediction options are the defaults, unread.
+        let events = self.submit(
+            tokens,
+            PredictOptions::default(),
+            plan,
+            (received, timeout),
+            reply,
+        )?;
         observability::rollout_queued(rollouts, sequences);
         Ok(events)
     }

@@ -26,6 +26,8 @@ def fail(what):
 def main():
     with Client(sys.argv[1]) as client:
         info = client.model_info()
+        if info.limits.max_simulated_agents != 128:
+            fail(f"the limits say {info.limits.max_simulated_agents} simulated agents, not 128")
         print(f"model {info.name}: at most {info.limits.max_simulated_agents} simulated agents")
 
         predict = example("predict.json", service_pb2.PredictRequest)
@@ -48,6 +50,8 @@ def main():
         streamed = events[-1]
         if len(steps) != 16 or not isinstance(streamed, prediction_pb2.RolloutResult):
             fail(f"the rollout stream: {len(steps)} steps, then {type(streamed).__name__}")
+        if [len(r.agents) for r in streamed.rollouts] != [len(r.agents) for r in result.rollouts]:
+            fail("the streamed rollouts are not the unary ones' shape")
         for r, (whole, again) in enumerate(zip(result.rollouts, streamed.rollouts)):
             for a, b in zip(whole.agents, again.agents):
                 worst = max(abs(p.x - q.x) + abs(p.y - q.y) for p, q in zip(a.states, b.states))
@@ -65,7 +69,7 @@ def main():
         by_id.CopyFrom(scene)
         by_id.map_id = "python-check"
         again = client.rollout(rollout_request(by_id, rollouts=4, seed=rollout.options.seed))
-        if [r.agents[0].states[-1].x for r in again.rollouts] != [
+        if len(again.rollouts) != 4 or [r.agents[0].states[-1].x for r in again.rollouts] != [
             r.agents[0].states[-1].x for r in result.rollouts
         ]:
             fail("a stored map rolls out differently from the inline one")

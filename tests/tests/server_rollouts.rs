@@ -7,12 +7,13 @@
 use amp_client::{Client, ClientConfig, RolloutEvent, rollout_from_scenario};
 use amp_network::weights;
 use amp_proto::amp::v1 as pb;
+use amp_scene::PolylineChunking;
 use amp_test_kit::{
     data::data,
     server::{grpc_endpoint, http_url, metric, request, server, sse_events},
 };
 use amp_train::evaluation::rollouts::{RolloutMode, RolloutSettings, rollout_scenarios};
-use amp_womd::read_scenarios;
+use amp_womd::{read_scenarios, scenario_to_scene};
 use burn::prelude::*;
 use futures::StreamExt;
 
@@ -78,7 +79,18 @@ async fn served_rollouts_stream_each_token_and_equal_the_offline_rollouts() {
     assert_eq!(steps.len(), 16, "one step per token");
     assert_eq!(result.rollouts.len(), ROLLOUTS as usize);
     let agents = result.rollouts[0].agents.len();
-    assert!(agents > 1, "every drivable agent is simulated");
+    // Every drivable agent of the scene is simulated, in scene order, and no other.
+    let scene = scenario_to_scene(&scenario(), &PolylineChunking::default()).unwrap();
+    let drivable: Vec<i32> = scene
+        .agents
+        .iter()
+        .filter(|a| a.is_drivable())
+        .map(|a| a.id)
+        .collect();
+    for rollout in &result.rollouts {
+        let ids: Vec<i32> = rollout.agents.iter().map(|a| a.agent_id).collect();
+        assert_eq!(ids, drivable);
+    }
     for (k, step) in steps.iter().enumerate() {
         assert_eq!(step.token_index as usize, k);
         assert!((step.t_end - 0.5 * (k + 1) as f32).abs() < 1e-6);
@@ -125,21 +137,31 @@ async fn served_rollouts_stream_each_token_and_equal_the_offline_rollouts() {
     }
     assert_eq!(compared, ROLLOUTS as usize * agents * 80);
 
-    // Alone and among predictions: the same rollouts.
+    // Alone and among predictions: the same rollouts. The predictions are sent once the
+    // rollout has streamed its first step, and each streams 16 steps, so they decode in the
+    // same batch as the rollout's remaining 15.
     let alone = client.rollout(rollout_request()).await.unwrap();
     assert!(difference(&alone, &result) < 1e-4);
+    let mut stream = client.rollout_stream(rollout_request()).await.unwrap();
+    let first = stream.next().await.unwrap().unwrap();
+    assert!(matches!(first, RolloutEvent::Step(_)));
     let others: Vec<_> = (0..4)
         .map(|seed| {
             let client = client.clone();
             tokio::spawn(async move { client.predict(request(seed, 3)).await.unwrap() })
         })
         .collect();
-    let mixed = client.rollout(rollout_request()).await.unwrap();
+    let mut mixed = None;
+    while let Some(event) = stream.next().await {
+        if let RolloutEvent::Result(r) = event.unwrap() {
+            mixed = Some(r);
+        }
+    }
     for other in others {
         other.await.unwrap();
     }
     assert!(
-        difference(&mixed, &result) < 1e-4,
+        difference(&mixed.unwrap(), &result) < 1e-4,
         "the batch changes nothing"
     );
 }
@@ -256,9 +278,11 @@ async fn rollouts_over_http_and_their_refusals_name_the_field_and_the_limit() {
         .text()
         .await
         .unwrap();
+    // This test's three queued calls, 2 + 2 + 4 rollouts (the other test of this binary may
+    // add its own to the process's recorder, never take any away).
     assert!(
-        metric(&metrics, "amp_rollouts_total", "").unwrap_or(0.0) >= 4.0,
-        "the two calls' rollouts are counted"
+        metric(&metrics, "amp_rollouts_total", "").unwrap_or(0.0) >= 8.0,
+        "the three calls' rollouts are counted"
     );
-    assert!(metric(&metrics, "amp_rollout_sequences_count", "").unwrap_or(0.0) >= 2.0);
+    assert!(metric(&metrics, "amp_rollout_sequences_count", "").unwrap_or(0.0) >= 3.0);
 }

@@ -31,13 +31,6 @@ fn scene(seed: u64, config: &AmpConfig) -> SceneTokens {
     tokens_of(&womd_like_scene(seed, size), config)
 }
 
-fn run_to_end(engine: &Engine<'_>, states: &mut [SceneState]) {
-    while states.iter().any(|s| !s.is_finished()) {
-        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
-        engine.step(&mut refs).unwrap();
-    }
-}
-
 /// Admits `tokens`, each with rollouts of its seed (`None`: all marginal modes).
 fn admit(
     engine: &Engine<'_>,
@@ -65,7 +58,7 @@ fn admit(
 fn rolled_out(engine: &Engine<'_>, tokens: &SceneTokens, seed: u64) -> Vec<Vec<Trajectory>> {
     let (state, _) = admit(engine, &[tokens], &[Some(seed)]).remove(0);
     let mut states = vec![state];
-    run_to_end(engine, &mut states);
+    engine.decode_to_end(&mut states).unwrap();
     states[0].finish_rollouts()
 }
 
@@ -86,7 +79,7 @@ fn rollouts_draw_their_modes_and_their_agents_see_each_other() {
     );
 
     let mut states = vec![marginal, state];
-    run_to_end(&engine, &mut states);
+    engine.decode_to_end(&mut states).unwrap();
     let [marginal, state] = <[SceneState; 2]>::try_from(states).unwrap();
     let every = Selection {
         nms_distance: 0.0,
@@ -131,7 +124,7 @@ fn rollouts_draw_their_modes_and_their_agents_see_each_other() {
         plan.with_rollouts(ROLLOUTS, 9, 1.0).independent()
     });
     let mut states = vec![blind];
-    run_to_end(&engine, &mut states);
+    engine.decode_to_end(&mut states).unwrap();
     let independent = states[0].finish_rollouts();
     assert_eq!(modes(&independent), modes(&rollouts));
     for rollout in &independent {
@@ -187,7 +180,7 @@ fn alone_and_in_a_mixed_batch() {
         .into_iter()
         .map(|(s, _)| s)
         .collect();
-    run_to_end(&engine, &mut batch);
+    engine.decode_to_end(&mut batch).unwrap();
     let batched = batch[1].finish_rollouts();
     assert_eq!(batched.len(), reference.len());
     for (a, b) in batched.iter().flatten().zip(reference.iter().flatten()) {
@@ -228,7 +221,7 @@ fn a_rollout_of_more_agents_than_the_model_learned_with_does_not_depend_on_their
             .unwrap()
             .remove(0);
         let mut states = vec![state];
-        run_to_end(&engine, &mut states);
+        engine.decode_to_end(&mut states).unwrap();
         states[0].finish_rollouts().remove(0)
     };
     let (a, b) = (rolled(&forward), rolled(&backward));

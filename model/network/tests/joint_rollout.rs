@@ -13,13 +13,6 @@ mod common;
 
 const HORIZON: usize = 6;
 
-fn run_to_end(engine: &Engine<'_>, states: &mut [SceneState]) {
-    while states.iter().any(|s| !s.is_finished()) {
-        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
-        engine.step(&mut refs).unwrap();
-    }
-}
-
 /// Admits `tokens`, scene `joint` (if any) with a joint rollout of `pair` decoding `decode`.
 fn admit(
     engine: &Engine<'_>,
@@ -69,7 +62,7 @@ fn joint_modes_start_from_the_pairs_own_chunks_then_see_each_other() {
         assert!((step.score - step.agents[0].score * step.agents[1].score).abs() < 1e-9);
     }
     let mut states = vec![marginal, state];
-    run_to_end(&engine, &mut states);
+    engine.decode_to_end(&mut states).unwrap();
     let [marginal, state] = <[SceneState; 2]>::try_from(states).unwrap();
     let every_end = Selection {
         nms_distance: 0.0,
@@ -161,7 +154,7 @@ fn alone_and_in_a_split_batch() {
 
     let (alone, _) = admit(&engine, &refs[2..3], config.modes, Some((0, [2, 5], 7))).remove(0);
     let mut states = vec![alone];
-    run_to_end(&engine, &mut states);
+    engine.decode_to_end(&mut states).unwrap();
     let reference = states[0].finish_joint(6, nms);
 
     // Six scenes of 8 x 16 marginal sequences, the third with 7 joint pairs after its own: a
@@ -171,7 +164,7 @@ fn alone_and_in_a_split_batch() {
         .into_iter()
         .map(|(s, _)| s)
         .collect();
-    run_to_end(&engine, &mut batch);
+    engine.decode_to_end(&mut batch).unwrap();
     let batched = batch[2].finish_joint(6, nms);
     assert_eq!(batched.len(), reference.len());
     for (a, b) in batched.iter().zip(&reference) {

@@ -123,10 +123,7 @@ fn decode_to_end(
         .into_iter()
         .map(|(s, _)| s)
         .collect();
-    while states.iter().any(|s| !s.is_finished()) {
-        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
-        engine.step(&mut refs).unwrap();
-    }
+    engine.decode_to_end(&mut states).unwrap();
     states
         .into_iter()
         .map(|s| {
@@ -245,10 +242,7 @@ fn a_scene_predicts_the_same_alone_and_in_a_mixed_batch() {
         .map(|(s, _)| s)
         .collect();
     states.extend(ahead);
-    while states.iter().any(|s| !s.is_finished()) {
-        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
-        engine.step(&mut refs).unwrap();
-    }
+    engine.decode_to_end(&mut states).unwrap();
     assert_eq!(states.len(), 8);
     let batched = states[1].finish(6, &Selection::of(&config));
     let difference = max_difference(&flatten(&alone[0].1), &flatten(&batched));

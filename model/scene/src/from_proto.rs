@@ -301,7 +301,7 @@ fn parse_state(
 /// Every agent valid now of a type the model drives, in scene order: 1 to `max` of them.
 fn drivable(agents: &[Agent], max: usize) -> Result<Vec<usize>, SceneError> {
     let all: Vec<usize> = (0..agents.len())
-        .filter(|&a| agents[a].current().valid && agents[a].kind.is_predictable())
+        .filter(|&a| agents[a].is_drivable())
         .collect();
     if all.is_empty() {
         return Err(SceneError::new(

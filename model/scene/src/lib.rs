@@ -86,6 +86,12 @@ impl Agent {
     pub fn current(&self) -> &AgentState {
         &self.history[CURRENT_STEP]
     }
+
+    /// Whether the model can predict or drive it: observed now, and a vehicle, pedestrian or
+    /// cyclist.
+    pub fn is_drivable(&self) -> bool {
+        self.current().valid && self.kind.is_predictable()
+    }
 }
 
 /// A map element: an ordered list of at least two points.

@@ -147,7 +147,7 @@ fn joint_pair(
     Ok(Some([first, second]))
 }
 
-fn in_range(
+pub(crate) fn in_range(
     value: Option<u32>,
     default: usize,
     max: usize,

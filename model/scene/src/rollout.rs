@@ -6,6 +6,7 @@ use amp_proto::amp::v1 as pb;
 use super::{
     MAX_HORIZON_TOKENS, Scene, SceneError, SceneLimits,
     from_proto::{Focal, parse_scene},
+    options::in_range,
 };
 
 /// Rollouts one request may ask for.
@@ -46,14 +47,6 @@ impl RolloutOptions {
             return Ok(Self::default());
         };
         let defaults = Self::default();
-        let count = |value: Option<u32>, default: usize, max: usize, field: &str| match value {
-            None => Ok(default),
-            Some(v) if (1..=max as u32).contains(&v) => Ok(v as usize),
-            Some(v) => Err(SceneError::new(
-                field,
-                format!("must be in 1..={max}, got {v}"),
-            )),
-        };
         let temperature = match options.temperature {
             None => defaults.temperature,
             Some(t) if t.is_finite() && t > 0.0 && t <= MAX_TEMPERATURE => t,
@@ -65,13 +58,13 @@ impl RolloutOptions {
             }
         };
         Ok(Self {
-            rollouts: count(
+            rollouts: in_range(
                 options.rollouts,
                 defaults.rollouts,
                 MAX_ROLLOUTS,
                 "options.rollouts",
             )?,
-            horizon_tokens: count(
+            horizon_tokens: in_range(
                 options.horizon_tokens,
                 defaults.horizon_tokens,
                 MAX_HORIZON_TOKENS,
@@ -131,7 +124,7 @@ mod tests {
 
     #[test]
     fn every_drivable_agent_is_simulated_unless_some_are_named() {
-        let scene = womd_like_scene(
+        let mut scene = womd_like_scene(
             2,
             SceneSize {
                 focal: 1,
@@ -139,12 +132,20 @@ mod tests {
                 polylines: 4,
             },
         );
+        // Ids apart from positions; agent 4 of a type the model cannot drive, agent 5 not
+        // observed now: neither is simulated by default.
+        for agent in &mut scene.agents {
+            agent.id += 100;
+        }
+        scene.agents[4].kind = crate::AgentType::Other;
+        scene.agents[5].history[crate::CURRENT_STEP] = crate::AgentState::default();
         let parsed =
             parse_rollout_request(&request(&scene, None), &SceneLimits::default()).unwrap();
-        assert_eq!(parsed.scene.focal, (0..21).collect::<Vec<_>>());
+        let drivable: Vec<usize> = (0..21).filter(|&a| a != 4 && a != 5).collect();
+        assert_eq!(parsed.scene.focal, drivable);
         assert_eq!(parsed.options, RolloutOptions::default());
         let mut named = request(&scene, None);
-        named.scene.as_mut().unwrap().focal_agent_ids = vec![7, 3];
+        named.scene.as_mut().unwrap().focal_agent_ids = vec![107, 103];
         let parsed = parse_rollout_request(&named, &SceneLimits::default()).unwrap();
         assert_eq!(parsed.scene.focal, [7, 3]);
         let limits = SceneLimits {
@@ -156,7 +157,7 @@ mod tests {
         assert!(error.problem.contains("1 to 1 agents, got 2"), "{error}");
         let error = parse_rollout_request(&request(&scene, None), &limits).unwrap_err();
         assert_eq!(error.field, "scene.focal_agent_ids");
-        assert!(error.problem.contains("21 of them, more than 1"), "{error}");
+        assert!(error.problem.contains("19 of them, more than 1"), "{error}");
     }
 
     #[test]

@@ -349,6 +349,30 @@ fn eval_sim_agents_scores_the_model_next_to_the_baselines() {
         serde_json::from_str(&std::fs::read_to_string(out.join("sim_agents.json")).unwrap())
             .unwrap();
     assert_eq!(report["scenarios"], 2);
+    // The noise kept is a tried pair of the highest realism the fit printed (4 decimals: any
+    // pair printing that value).
+    let tries: Vec<(f64, f64, f64)> = stderr
+        .lines()
+        .filter_map(|l| {
+            let l = l.strip_prefix("noise fit: acceleration ")?;
+            let (acceleration, rest) = l.split_once(", yaw rate ")?;
+            let (yaw, realism) = rest.split_once(": realism ")?;
+            Some((
+                realism.parse::<f64>().ok()?,
+                acceleration.parse::<f64>().ok()?,
+                yaw.parse::<f64>().ok()?,
+            ))
+        })
+        .collect();
+    let best = tries.iter().map(|t| t.0).fold(f64::NEG_INFINITY, f64::max);
+    let kept = (
+        report["noise"][0].as_f64().unwrap(),
+        report["noise"][1].as_f64().unwrap(),
+    );
+    assert!(
+        tries.iter().any(|t| t.0 == best && (t.1, t.2) == kept),
+        "kept {kept:?}, best printed {best}: {stderr}"
+    );
     let names: Vec<&str> = report["methods"]
         .as_array()
         .unwrap()

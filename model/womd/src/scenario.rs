@@ -100,7 +100,7 @@ pub fn scenario_to_scene(
             .ok()
             .and_then(|t| agent_of_track.get(&t))
             .copied()
-            .filter(|&a| agents[a].current().valid && agents[a].kind.is_predictable())
+            .filter(|&a| agents[a].is_drivable())
             .ok_or_else(|| {
                 fail(format!(
                     "tracks_to_predict[{k}] names track index {track}, which is not a vehicle, \

@@ -109,7 +109,7 @@ fn check_invariants(scene: &Scene, limits: &SceneLimits) {
     assert!(!scene.focal.is_empty() && scene.focal.len() <= MAX_FOCAL_AGENTS);
     assert!(scene.agents.len() <= limits.max_agents);
     for agent in scene.focal_agents() {
-        assert!(agent.current().valid && agent.kind.is_predictable());
+        assert!(agent.is_drivable());
     }
     for agent in &scene.agents {
         assert!(agent.history.iter().any(|s| s.valid));

@@ -31,7 +31,7 @@ impl Pace {
     /// The least `job` can take from admission to its last step (nothing before the engine's
     /// first calls).
     fn least(&self, job: &Job) -> Duration {
-        let steps = job.options.horizon_tokens.saturating_sub(1) as u32;
+        let steps = job.plan.horizon().saturating_sub(1) as u32;
         self.prefill.unwrap_or_default() + self.step.unwrap_or_default() * steps
     }
 }

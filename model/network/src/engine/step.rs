@@ -24,6 +24,19 @@ impl Engine<'_> {
         self.advance(scenes, None)
     }
 
+    /// Steps every unfinished scene of `states` together until all are finished, for callers
+    /// that want only the final states (the steps' outputs are dropped).
+    pub fn decode_to_end(&self, states: &mut [SceneState]) -> Result<(), EngineError> {
+        loop {
+            let mut active: Vec<&mut SceneState> =
+                states.iter_mut().filter(|s| !s.is_finished()).collect();
+            if active.is_empty() {
+                return Ok(());
+            }
+            self.step(&mut active)?;
+        }
+    }
+
     /// Like [`Engine::step`], but every sequence is fed the given chunk instead of its own
     /// prediction (`given[scene][sequence]`, `steps_per_token` poses each): teacher forcing
     /// through the incremental path, to check it against the training forward.

@@ -29,21 +29,6 @@ fn chunking(config: &amp_scene::config::AmpConfig) -> amp_scene::PolylineChunkin
     }
 }
 
-/// Steps every unfinished scene of `states` together until all are finished.
-fn decode_to_end(
-    engine: &amp_network::engine::Engine<'_>,
-    states: &mut [amp_network::engine::SceneState],
-) -> Result<(), EvalError> {
-    loop {
-        let mut active: Vec<&mut amp_network::engine::SceneState> =
-            states.iter_mut().filter(|s| !s.is_finished()).collect();
-        if active.is_empty() {
-            return Ok(());
-        }
-        engine.step(&mut active)?;
-    }
-}
-
 /// An evaluation that could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {

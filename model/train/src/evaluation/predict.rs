@@ -136,7 +136,7 @@ pub fn predict_scenarios(
             confidence: None,
             ..selection.clone()
         };
-        super::decode_to_end(&engine, &mut states)?;
+        engine.decode_to_end(&mut states)?;
         for (((id, _, ids), state), scores) in scenes.iter().zip(&states).zip(&first_scores) {
             let fused = state.finish(TRAJECTORIES, &selection);
             let first_token = match selection.confidence {

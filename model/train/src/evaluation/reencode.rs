@@ -13,13 +13,13 @@
 
 use amp_network::engine::{DecodePlan, DecodeRequest, Engine, SceneState, Trajectory};
 use amp_scene::{
-    AgentState, HISTORY_STEPS, Scene,
+    AgentState, HISTORY_STEPS, Map, Scene,
     config::AmpConfig,
-    tokens::{EncodedMap, Pose, STEP_SECONDS, SceneTokens},
+    tokens::{EncodedMap, Pose, STEP_SECONDS, SceneTokens, future_states},
     wrap_angle,
 };
 
-use super::{EvalError, decode_to_end, rollouts::RolloutSettings};
+use super::{EvalError, rollouts::RolloutSettings};
 
 /// Per scene, per rollout, every focal agent's `settings.horizon` tokens of states (request
 /// order): [`SceneState::finish_rollouts`]'s shape. Scenes without focal agents get none.
@@ -41,8 +41,10 @@ pub fn reencoded_rollouts(
             continue;
         }
         let agents_only = Scene {
-            map: Default::default(),
-            ..scene.clone()
+            id: scene.id.clone(),
+            agents: scene.agents.clone(),
+            map: Map::default(),
+            focal: scene.focal.clone(),
         };
         windows.extend((0..count).map(|r| (s, r, agents_only.clone())));
     }
@@ -79,7 +81,7 @@ pub fn reencoded_rollouts(
             .into_iter()
             .map(|(s, _)| s)
             .collect();
-        decode_to_end(engine, &mut states)?;
+        engine.decode_to_end(&mut states)?;
         for ((window, state), out) in windows.iter_mut().zip(&states).zip(&mut rolled) {
             let decoded = state
                 .finish_rollouts()
@@ -107,18 +109,18 @@ pub fn reencoded_rollouts(
 /// gains them (velocities by differences), every other agent holds its current pose if it
 /// has one.
 fn advance(scene: &mut Scene, decoded: &[Trajectory]) {
-    let focal = scene.focal.clone();
-    for (a, agent) in scene.agents.iter_mut().enumerate() {
+    let Scene { agents, focal, .. } = scene;
+    for (a, agent) in agents.iter_mut().enumerate() {
         let new: Vec<AgentState> = match focal.iter().position(|&f| f == a) {
             Some(k) => {
                 let poses = decoded.get(k).map_or(&[][..], |t| &t.states[..]);
-                let mut previous = *agent.current();
-                poses
-                    .iter()
-                    .map(|p| {
-                        let state = moved(&previous, p);
-                        previous = state;
-                        state
+                let now = agent.current();
+                let now = Pose::new(now.x, now.y, f64::from(now.heading));
+                future_states(now, poses, STEP_SECONDS)
+                    .into_iter()
+                    .map(|state| AgentState {
+                        heading: wrap_angle(state.heading),
+                        ..state
                     })
                     .collect()
             }
@@ -135,26 +137,6 @@ fn advance(scene: &mut Scene, decoded: &[Trajectory]) {
         let shift = new.len().min(HISTORY_STEPS);
         agent.history.rotate_left(shift);
         agent.history[HISTORY_STEPS - shift..].copy_from_slice(&new[new.len() - shift..]);
-    }
-}
-
-/// The state at `pose`, one step after `previous`.
-fn moved(previous: &AgentState, pose: &Pose) -> AgentState {
-    let (vx, vy) = if previous.valid {
-        (
-            ((pose.x - previous.x) / STEP_SECONDS) as f32,
-            ((pose.y - previous.y) / STEP_SECONDS) as f32,
-        )
-    } else {
-        (0.0, 0.0)
-    };
-    AgentState {
-        x: pose.x,
-        y: pose.y,
-        heading: wrap_angle(pose.heading as f32),
-        vx,
-        vy,
-        valid: true,
     }
 }
 

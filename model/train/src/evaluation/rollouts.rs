@@ -76,9 +76,7 @@ pub fn rollout_scenarios(
         for scenario in group {
             let mut scene = scenario_to_scene(scenario, &chunking)?;
             scene.focal = (0..scene.agents.len())
-                .filter(|&a| {
-                    scene.agents[a].current().valid && scene.agents[a].kind.is_predictable()
-                })
+                .filter(|&a| scene.agents[a].is_drivable())
                 .collect();
             scenes.push(scene);
         }
@@ -131,7 +129,7 @@ pub fn cached_rollouts(
         .into_iter()
         .map(|(s, _)| s)
         .collect();
-    super::decode_to_end(engine, &mut states)?;
+    engine.decode_to_end(&mut states)?;
     let mut out = vec![Vec::new(); scenes.len()];
     for (&s, state) in moving.iter().zip(&states) {
         out[s] = state.finish_rollouts();

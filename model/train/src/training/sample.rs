@@ -79,7 +79,7 @@ pub fn training_sample(
         .filter(|a| config.ablation.extra_targets && !scene.focal.contains(a))
         .filter(|&a| {
             let agent = &scene.agents[a];
-            agent.kind.is_predictable() && agent.current().valid
+            agent.is_drivable()
         })
         .filter_map(|a| {
             let future = future_of(a)?;

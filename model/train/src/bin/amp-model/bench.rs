@@ -173,10 +173,7 @@ fn run_scenes(engine: &Engine<'_>, scenes: &[DecodeRequest<'_>]) -> anyhow::Resu
         .into_iter()
         .map(|(s, _)| s)
         .collect();
-    while states.iter().any(|s| !s.is_finished()) {
-        let mut refs: Vec<&mut SceneState> = states.iter_mut().collect();
-        engine.step(&mut refs)?;
-    }
+    engine.decode_to_end(&mut states)?;
     Ok(())
 }
 

@@ -7,8 +7,9 @@ use std::{path::PathBuf, time::Instant};
 use amp_network::{devices::DeviceChoice, weights};
 use amp_train::evaluation::rollouts::{RolloutMode, RolloutSettings, rollout_scenarios};
 use amp_womd::{
-    read_scenarios,
+    decode_scenario,
     sim_agents::submission::{sim_agents_submission, write_sim_agents_submission},
+    tfrecord::TfRecordReader,
 };
 
 /// Which of N equal parts of the scenarios to roll out: `I/N`, `0 <= I < N`.
@@ -44,6 +45,24 @@ impl Draws {
     /// Rollouts per scenario.
     pub(crate) fn count(&self) -> usize {
         usize::from(self.rollouts)
+    }
+
+    /// These draws as the settings of rollouts of `horizon` tokens, `batch` scenes per engine
+    /// call, decoded in `mode`.
+    pub(crate) fn settings(
+        &self,
+        horizon: usize,
+        batch: usize,
+        mode: RolloutMode,
+    ) -> RolloutSettings {
+        RolloutSettings {
+            rollouts: self.count(),
+            seed: self.seed,
+            temperature: self.temperature,
+            horizon,
+            batch,
+            mode,
+        }
     }
 }
 
@@ -84,22 +103,23 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let shard = args.shard.unwrap_or(Shard { index: 0, count: 1 });
     let mut scenarios = Vec::new();
     let mut position = 0;
+    // Only this shard's records are decoded: each worker of N reads every record's frame but
+    // parses one in N.
     for file in &args.scenarios {
-        for scenario in read_scenarios(file)? {
+        let name = file.display().to_string();
+        for record in TfRecordReader::open(file)? {
+            let record = record?;
             if position % shard.count == shard.index {
-                scenarios.push(scenario);
+                scenarios.push(decode_scenario(&record.data, &name, record.offset)?);
             }
             position += 1;
         }
     }
-    let settings = RolloutSettings {
-        rollouts: args.draws.count(),
-        seed: args.draws.seed,
-        temperature: args.draws.temperature,
-        horizon: network.config().future_tokens,
-        batch: usize::from(args.batch),
-        mode: args.mode,
-    };
+    let settings = args.draws.settings(
+        network.config().future_tokens,
+        usize::from(args.batch),
+        args.mode,
+    );
     let started = Instant::now();
     let total = scenarios.len();
     let rollouts = rollout_scenarios(&network, &device, &scenarios, settings, &mut |done| {

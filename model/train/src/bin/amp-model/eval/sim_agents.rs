@@ -10,8 +10,8 @@ use std::{path::Path, time::Instant};
 
 use amp_network::AmpNetwork;
 use amp_train::evaluation::{
-    bootstrap::{Interval, resamples},
-    rollouts::{RolloutMode, RolloutSettings, rollout_scenarios},
+    bootstrap::{Interval, difference_of, interval_of, resamples},
+    rollouts::{RolloutMode, rollout_scenarios},
 };
 use amp_womd::{
     pb, read_scenarios,
@@ -101,25 +101,34 @@ fn mean(values: impl IntoIterator<Item = f64>) -> f64 {
     sum / n.max(1) as f64
 }
 
-/// The figures of `scenes` (and their differences from `model`'s) over `draws`.
+/// The [`STATISTICS`] of `scenes` on every resample of `draws`: `[resample][statistic]`, the
+/// table [`interval_of`] and [`difference_of`] read.
+fn resampled(scenes: &[[f64; STATISTICS.len()]], draws: &[Vec<usize>]) -> Vec<Vec<f64>> {
+    draws
+        .iter()
+        .map(|d| {
+            (0..STATISTICS.len())
+                .map(|k| mean(d.iter().map(|&i| scenes[i][k])))
+                .collect()
+        })
+        .collect()
+}
+
+/// The figures of `scenes`, with `resampled` their [`resampled`] table, and the paired
+/// differences from `model`'s table.
 fn figures(
     scenes: &[[f64; STATISTICS.len()]],
-    model: Option<&[[f64; STATISTICS.len()]]>,
-    draws: &[Vec<usize>],
+    resampled: &[Vec<f64>],
+    model: Option<&[Vec<f64>]>,
 ) -> Vec<Figure> {
     STATISTICS
         .iter()
         .enumerate()
-        .map(|(k, (name, _))| {
-            let resampled = |of: &dyn Fn(usize) -> f64| {
-                Interval::of(draws.iter().map(|d| mean(d.iter().map(|&i| of(i)))))
-            };
-            Figure {
-                name,
-                mean: mean(scenes.iter().map(|s| s[k])),
-                interval: resampled(&|i| scenes[i][k]),
-                minus_model: model.and_then(|m| resampled(&|i| scenes[i][k] - m[i][k])),
-            }
+        .map(|(k, (name, _))| Figure {
+            name,
+            mean: mean(scenes.iter().map(|s| s[k])),
+            interval: interval_of(resampled, k),
+            minus_model: model.and_then(|m| difference_of(resampled, m, k)),
         })
         .collect()
 }
@@ -166,13 +175,9 @@ pub(super) fn run(
     let (acceleration_sigma, yaw_rate_sigma) = noise;
     let draws = resamples(scenarios.len(), args.bootstrap, BOOTSTRAP_SEED);
     let rollouts = args.draws.count();
-    let settings = |mode| RolloutSettings {
-        rollouts,
-        seed: args.draws.seed,
-        temperature: args.draws.temperature,
-        horizon: network.config().future_tokens,
-        batch: args.batch,
-        mode,
+    let settings = |mode| {
+        args.draws
+            .settings(network.config().future_tokens, args.batch, mode)
     };
     let mut modes = vec![("amp", RolloutMode::Cached)];
     if args.independent {
@@ -212,13 +217,17 @@ pub(super) fn run(
     for (name, submission, elapsed) in &submissions {
         scored.push((name, per_scene(&config, scenarios, submission)?, elapsed));
     }
-    let model = scored[0].1.clone();
+    let tables: Vec<Vec<Vec<f64>>> = scored
+        .iter()
+        .map(|(_, scenes, _)| resampled(scenes, &draws))
+        .collect();
     let methods: Vec<Method> = scored
         .iter()
+        .zip(&tables)
         .enumerate()
-        .map(|(i, (name, scenes, elapsed))| Method {
+        .map(|(i, ((name, scenes, elapsed), table))| Method {
             name: (*name).clone(),
-            figures: figures(scenes, (i > 0).then_some(&model[..]), &draws),
+            figures: figures(scenes, table, (i > 0).then_some(&tables[0][..])),
             seconds: elapsed.as_secs_f64(),
         })
         .collect();
