@@ -46,7 +46,9 @@ const H2_PREFACE: &[u8] = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n\0\0\0\x04\0\0\0\0\0
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn connections_that_never_finish_a_request_are_closed_after_the_header_timeout() {
     let (server, _dir) = server(&["--header-timeout-s=0.5", "--idle-timeout-s=60"]).await;
-    let timeout = Duration::from_millis(500);
+    // The server's timer starts when it accepts, a little before `connect` returns here: the
+    // first 10 ms of that skew are not an early close.
+    let timeout = Duration::from_millis(500 - 10);
 
     // Silent on both ports.
     for addr in [server.grpc_addr, server.http_addr] {
