@@ -12,7 +12,7 @@ use amp_scene::{MAX_FOCAL_AGENTS, MAX_TRAJECTORIES, SceneError, config::AmpConfi
 use anyhow::Context;
 use burn::prelude::Device;
 
-use crate::{connections::ConnectionLimits, priority::ComputePriority};
+use crate::{connections::ConnectionLimits, priority::ComputePriority, sessions::SessionLimits};
 
 /// The shortest connection timeout a flag may set, seconds (below it a slow but honest client
 /// on a loaded machine would be cut off).
@@ -137,6 +137,18 @@ pub struct ServerConfig {
     /// absent (local use).
     #[arg(long, env = "AMP_API_KEYS")]
     pub api_keys: Option<PathBuf>,
+    /// Simulator sessions open at once at most; a new one beyond is refused
+    /// (RESOURCE_EXHAUSTED, HTTP 429).
+    #[arg(long, env = "AMP_MAX_SESSIONS", default_value_t = 256)]
+    pub max_sessions: usize,
+    /// Memory the open sessions' model states may hold together, MiB: a new session is
+    /// refused while they hold this much (a 32-agent session of the `small` model holds a few
+    /// MiB; GET /v1/sessions/{id} reports each one's).
+    #[arg(long, env = "AMP_SESSION_MEMORY_MIB", default_value_t = 2048)]
+    pub session_memory_mib: usize,
+    /// Seconds without a call after which a session is closed and its memory freed.
+    #[arg(long, env = "AMP_SESSION_IDLE_TIMEOUT_S", default_value_t = 60.0)]
+    pub session_idle_timeout_s: f64,
     /// Memory for each tenant's uploaded maps (pre-encoded, least recently used evicted), MiB.
     #[arg(long, env = "AMP_MAP_CACHE_MIB", default_value_t = 256)]
     pub map_cache_mib: usize,
@@ -228,6 +240,15 @@ impl ServerConfig {
         }
     }
 
+    /// The limits of simulator sessions.
+    pub(crate) fn session_limits(&self) -> SessionLimits {
+        SessionLimits {
+            max_sessions: self.max_sessions,
+            memory_bytes: self.session_memory_mib.saturating_mul(1024 * 1024),
+            idle_timeout: Duration::from_secs_f64(self.session_idle_timeout_s.clamp(0.0, 1e9)),
+        }
+    }
+
     /// Checks the flags against each other and the model; the message names the flag.
     pub fn validate(&self, model: &AmpConfig) -> Result<(), String> {
         let scene = MAX_FOCAL_AGENTS * model.modes;
@@ -310,6 +331,7 @@ impl ServerConfig {
             ("--idle-timeout-s", self.idle_timeout_s),
             ("--body-timeout-s", self.body_timeout_s),
             ("--keepalive-s", self.keepalive_s),
+            ("--session-idle-timeout-s", self.session_idle_timeout_s),
         ] {
             if !(value.is_finite() && (MIN_TIMEOUT_S..=MAX_TIMEOUT_S).contains(&value)) {
                 return Err(format!(

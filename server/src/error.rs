@@ -44,6 +44,18 @@ pub enum ServeError {
     /// The scene names a map that was never uploaded or was evicted.
     #[error("unknown map {0:?}: upload it with PutMap (PUT /v1/maps/{{id}}) first")]
     UnknownMap(String),
+    /// The session id is not open for this caller: never opened, closed, expired, or
+    /// another tenant's.
+    #[error(
+        "unknown session {0:?}: never opened, closed, or idle past the server's --session-idle-timeout-s"
+    )]
+    UnknownSession(String),
+    /// The session is busy with another call (a tick, or its opening).
+    #[error("session {0:?} is busy with another call: send its ticks one at a time")]
+    SessionBusy(String),
+    /// The server keeps no more sessions now.
+    #[error("no room for another session: {0}")]
+    SessionLimit(String),
     /// The model failed on this request's batch.
     #[error("model failure: {0}")]
     Internal(String),
@@ -66,6 +78,9 @@ impl ServeError {
             Self::QueueFull { .. } => ErrorKind::QueueFull,
             Self::DeadlineExceeded { .. } => ErrorKind::DeadlineExceeded,
             Self::UnknownMap(_) => ErrorKind::UnknownMap,
+            Self::UnknownSession(_) => ErrorKind::UnknownSession,
+            Self::SessionBusy(_) => ErrorKind::SessionBusy,
+            Self::SessionLimit(_) => ErrorKind::SessionLimit,
             Self::Internal(_) => ErrorKind::Internal,
             Self::Unavailable(_) => ErrorKind::Unavailable,
             Self::Unauthenticated => ErrorKind::Unauthenticated,
@@ -106,6 +121,12 @@ pub enum ErrorKind {
     DeadlineExceeded,
     /// The map id is not stored.
     UnknownMap,
+    /// The session is not open for this caller.
+    UnknownSession,
+    /// The session is busy with another call.
+    SessionBusy,
+    /// No room for another session.
+    SessionLimit,
     /// The model failed.
     Internal,
     /// Not ready, or draining.
@@ -116,7 +137,7 @@ pub enum ErrorKind {
 
 impl ErrorKind {
     /// Every kind, for documents generated from the mappings.
-    pub const ALL: [Self; 10] = [
+    pub const ALL: [Self; 13] = [
         Self::Invalid,
         Self::Malformed,
         Self::TooLarge,
@@ -124,6 +145,9 @@ impl ErrorKind {
         Self::QueueFull,
         Self::DeadlineExceeded,
         Self::UnknownMap,
+        Self::UnknownSession,
+        Self::SessionBusy,
+        Self::SessionLimit,
         Self::Internal,
         Self::Unavailable,
         Self::Unauthenticated,
@@ -134,9 +158,10 @@ impl ErrorKind {
     pub fn code_name(self) -> &'static str {
         match self {
             Self::Invalid | Self::Malformed | Self::UnsupportedMediaType => "INVALID_ARGUMENT",
-            Self::TooLarge | Self::QueueFull => "RESOURCE_EXHAUSTED",
+            Self::TooLarge | Self::QueueFull | Self::SessionLimit => "RESOURCE_EXHAUSTED",
             Self::DeadlineExceeded => "DEADLINE_EXCEEDED",
-            Self::UnknownMap => "NOT_FOUND",
+            Self::UnknownMap | Self::UnknownSession => "NOT_FOUND",
+            Self::SessionBusy => "ABORTED",
             Self::Internal => "INTERNAL",
             Self::Unavailable => "UNAVAILABLE",
             Self::Unauthenticated => "UNAUTHENTICATED",
@@ -152,6 +177,9 @@ impl ErrorKind {
             Self::QueueFull => "queue_full",
             Self::DeadlineExceeded => "deadline",
             Self::UnknownMap => "unknown_map",
+            Self::UnknownSession => "unknown_session",
+            Self::SessionBusy => "session_busy",
+            Self::SessionLimit => "session_limit",
             Self::Internal => "internal",
             Self::Unavailable => "unavailable",
             Self::Unauthenticated => "unauthenticated",

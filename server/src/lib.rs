@@ -31,6 +31,7 @@ mod observability;
 mod priority;
 mod scheduler;
 mod service;
+mod sessions;
 mod tls;
 
 pub use api::formats::{Format, decode};
@@ -107,6 +108,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             decode_workers: config.decode_workers(),
             compute_priority: config.compute_priority(),
             max_active_sequences: config.max_active_sequences,
+            sessions: config.session_limits(),
         },
         model,
         parameters,
@@ -188,6 +190,10 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         let stopped = stopped(lifecycle.clone());
         servers.push(tokio::spawn(observability::upkeep(handle, stopped)));
     }
+    servers.push(tokio::spawn(sessions::sweep(
+        service.clone(),
+        stopped(lifecycle.clone()),
+    )));
     let api_metrics = match admin {
         Some(admin) => {
             servers.push(tokio::spawn(connections::serve(
@@ -256,6 +262,12 @@ impl RunningServer {
             .await;
         let service = self.service.clone();
         let drained = tokio::task::spawn_blocking(move || service.join());
+        // Sessions get no tick any more; those not mid-tick close now, those mid-tick when
+        // their tick is answered (it finds its slot gone).
+        let closed = self.service.sessions().drain();
+        if closed > 0 {
+            tracing::info!(sessions = closed, "sessions closed");
+        }
         if tokio::time::timeout(self.drain_timeout, drained)
             .await
             .is_err()

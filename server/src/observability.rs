@@ -8,6 +8,10 @@
 //! internal, unavailable; each call counted exactly once), `map_cache_total` (by `result`: hit,
 //! miss), `map_tokens_total` (map tokens prefilled, by `result`: cached, encoded: the engine's map
 //! token cache), `unauthenticated_total` (calls refused for want of a valid token) (counters).
+//! Sessions: `sessions_active`, `session_cache_bytes` (gauges), `session_tick_seconds` (by
+//! `decoded`: whether the tick ran the model) (histogram), `session_ticks_total` (by
+//! `outcome`: ok or the error's), `session_evictions_total` (by `reason`: closed, idle,
+//! failed, drained) (counters).
 
 use std::{
     io::IsTerminal,
@@ -60,6 +64,28 @@ pub fn init_logging(format: LogFormat) {
 
 pub(crate) fn queue_size(queued: usize) {
     gauge!("amp_queue_size").set(queued as f64);
+}
+
+pub(crate) fn sessions(open: usize, cache_bytes: usize) {
+    gauge!("amp_sessions_active").set(open as f64);
+    gauge!("amp_session_cache_bytes").set(cache_bytes as f64);
+}
+
+/// A session tick answered (`decoded`: it ran the model), or refused with `error`'s outcome.
+pub(crate) fn session_tick(started: Instant, decoded: Result<bool, &'static str>) {
+    match decoded {
+        Ok(decoded) => {
+            let decoded = if decoded { "true" } else { "false" };
+            histogram!("amp_session_tick_seconds", "decoded" => decoded)
+                .record(started.elapsed().as_secs_f64());
+            counter!("amp_session_ticks_total", "outcome" => "ok").increment(1);
+        }
+        Err(outcome) => counter!("amp_session_ticks_total", "outcome" => outcome).increment(1),
+    }
+}
+
+pub(crate) fn session_evicted(reason: &'static str, sessions: usize) {
+    counter!("amp_session_evictions_total", "reason" => reason).increment(sessions as u64);
 }
 
 pub(crate) fn active(scenes: usize, sequences: usize) {

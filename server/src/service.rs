@@ -26,7 +26,8 @@ use crate::{
     maps::MapStore,
     observability::{self, Protocol, RequestOutcome},
     priority::ComputePriority,
-    scheduler::{Job, Scheduler},
+    scheduler::{Job, Scheduler, Work},
+    sessions::{Session, SessionLimits, SessionStore},
 };
 
 /// What the serving core is set to, from the server's flags.
@@ -44,6 +45,8 @@ pub(crate) struct ServiceConfig {
     pub compute_priority: ComputePriority,
     /// Sequences the scheduler decodes together at most: the most one rollout call may ask.
     pub max_active_sequences: usize,
+    /// The limits of simulator sessions.
+    pub sessions: SessionLimits,
 }
 
 /// Scenarios one [`Service::requests_from_womd`] call converts at most.
@@ -68,6 +71,7 @@ pub(crate) struct Service {
     decoders: Semaphore,
     compute_priority: ComputePriority,
     max_active_sequences: usize,
+    sessions: SessionStore<Session>,
 }
 
 /// A call as its front end decoded it: the request and its deadline, or why not. Run on a
@@ -104,7 +108,23 @@ impl Service {
             decoders: Semaphore::new(config.decode_workers.max(1)),
             compute_priority: config.compute_priority,
             max_active_sequences: config.max_active_sequences,
+            sessions: SessionStore::new(config.sessions),
         }
+    }
+
+    /// The open simulator sessions.
+    pub(crate) fn sessions(&self) -> &SessionStore<Session> {
+        &self.sessions
+    }
+
+    /// The served model's shape.
+    pub(crate) fn model(&self) -> &AmpConfig {
+        &self.model
+    }
+
+    /// The limits every incoming scene must respect.
+    pub(crate) fn limits(&self) -> &SceneLimits {
+        &self.limits
     }
 
     /// Decodes, validates and queues a prediction off the async workers; errors come before
@@ -170,7 +190,7 @@ impl Service {
     }
 
     /// Whether a new prediction call can be taken now.
-    fn room(&self) -> Result<(), ServeError> {
+    pub(crate) fn room(&self) -> Result<(), ServeError> {
         if !self.lifecycle.is_ready() {
             return Err(ServeError::Unavailable(
                 "the server is not ready (warming up or shutting down)",
@@ -182,7 +202,7 @@ impl Service {
     /// Runs CPU-heavy request work (decoding, validation, tokenization, map encoding) on a
     /// blocking thread, at most `decode_workers` at once: on an async worker, ten large bodies
     /// kept `/health` waiting for seconds.
-    async fn off_the_workers<T: Send + 'static>(
+    pub(crate) async fn off_the_workers<T: Send + 'static>(
         &self,
         work: impl FnOnce() -> Result<T, ServeError> + Send + 'static,
     ) -> Result<T, ServeError> {
@@ -302,16 +322,39 @@ impl Service {
         Ok(match map_id {
             None => SceneTokens::new(scene, &scene.map, &self.model),
             Some(id) => {
-                let found = self
-                    .maps
-                    .lock()
-                    .ok()
-                    .and_then(|mut maps| maps.get(tenant, id));
-                observability::map_cache(found.is_some());
-                let map = found.ok_or_else(|| ServeError::UnknownMap(id.to_owned()))?;
+                let map = self.stored_map(tenant, id)?;
                 SceneTokens::with_encoded_map(scene, &map, &self.model)
             }
         })
+    }
+
+    /// `scene`'s map encoded, or the stored map `map_id` of `tenant`: what a session keeps to
+    /// tokenize its later anchors without encoding the map again.
+    pub(crate) fn encoded_map(
+        &self,
+        tenant: &Tenant,
+        scene: &Scene,
+        map_id: Option<&str>,
+    ) -> Result<Arc<EncodedMap>, ServeError> {
+        match map_id {
+            None => Ok(Arc::new(EncodedMap::new(&scene.map, &self.model))),
+            Some(id) => self.stored_map(tenant, id),
+        }
+    }
+
+    fn stored_map(&self, tenant: &Tenant, id: &str) -> Result<Arc<EncodedMap>, ServeError> {
+        let found = self
+            .maps
+            .lock()
+            .ok()
+            .and_then(|mut maps| maps.get(tenant, id));
+        observability::map_cache(found.is_some());
+        found.ok_or_else(|| ServeError::UnknownMap(id.to_owned()))
+    }
+
+    /// Queues a job made elsewhere (a session's), or refuses it at once.
+    pub(crate) fn submit_job(&self, job: Job) -> Result<(), ServeError> {
+        self.scheduler.submit(job)
     }
 
     fn seconds_per_token(&self) -> f32 {
@@ -334,7 +377,10 @@ impl Service {
         let span = tracing::info_span!("call", scene_id = %reply.scene_id());
         self.scheduler.submit(Job {
             scene_id: reply.scene_id().to_owned(),
-            tokens,
+            work: Work::Scene {
+                tokens,
+                hold: false,
+            },
             options,
             plan,
             received,

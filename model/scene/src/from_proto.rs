@@ -331,17 +331,35 @@ fn parse_focal(ids: &[i32], agents: &[Agent], max: usize) -> Result<Vec<usize>, 
             format!("must name 1 to {max} agents, got {}", ids.len()),
         ));
     }
+    drivable_ids(ids, agents, max, "scene.focal_agent_ids")
+}
+
+/// The agents `ids` (the list at `field`) name, at most `max` of them, each once, valid at the
+/// current step and of a type the model drives: their indices in `agents`.
+pub(crate) fn drivable_ids(
+    ids: &[i32],
+    agents: &[Agent],
+    max: usize,
+    field: &str,
+) -> Result<Vec<usize>, SceneError> {
+    if ids.len() > max {
+        return Err(SceneError::new(
+            field,
+            format!("must name at most {max} agents, got {}", ids.len()),
+        ));
+    }
+    let list = field;
     let index: HashMap<i32, usize> = agents.iter().enumerate().map(|(i, a)| (a.id, i)).collect();
     let mut focal: Vec<usize> = Vec::with_capacity(ids.len());
     for (k, id) in ids.iter().enumerate() {
-        let field = format!("scene.focal_agent_ids[{k}]");
+        let field = format!("{list}[{k}]");
         let &i = index
             .get(id)
             .ok_or_else(|| SceneError::new(&field, format!("agent {id} is not in scene.agents")))?;
         if let Some(earlier) = focal.iter().position(|&f| f == i) {
             return Err(SceneError::new(
                 &field,
-                format!("agent {id} is already focal (scene.focal_agent_ids[{earlier}])"),
+                format!("agent {id} is already named ({list}[{earlier}])"),
             ));
         }
         let agent = &agents[i];

@@ -24,6 +24,7 @@ mod limits;
 mod options;
 mod polyline;
 mod rollout;
+mod session;
 pub mod synthetic;
 mod to_proto;
 pub mod tokens;
@@ -41,6 +42,7 @@ pub use rollout::{
     DEFAULT_ROLLOUTS, MAX_ROLLOUTS, MAX_TEMPERATURE, ParsedRollout, RolloutOptions,
     parse_rollout_request,
 };
+pub use session::{ParsedSession, SessionOptions, TICK_SECONDS, parse_session_request, parse_tick};
 
 /// Observed states per agent: 1.1 s at 10 Hz, the last one being "now".
 pub const HISTORY_STEPS: usize = 11;

@@ -47,16 +47,7 @@ impl RolloutOptions {
             return Ok(Self::default());
         };
         let defaults = Self::default();
-        let temperature = match options.temperature {
-            None => defaults.temperature,
-            Some(t) if t.is_finite() && t > 0.0 && t <= MAX_TEMPERATURE => t,
-            Some(t) => {
-                return Err(SceneError::new(
-                    "options.temperature",
-                    format!("must be above 0 and at most {MAX_TEMPERATURE}, got {t}"),
-                ));
-            }
-        };
+        let temperature = temperature(options.temperature, "options.temperature")?;
         Ok(Self {
             rollouts: in_range(
                 options.rollouts,
@@ -73,6 +64,19 @@ impl RolloutOptions {
             seed: options.seed,
             temperature,
         })
+    }
+}
+
+/// A temperature of goal-mode draws (the one at `field`): above 0, at most
+/// [`MAX_TEMPERATURE`]; unset means 1.
+pub(crate) fn temperature(value: Option<f64>, field: &str) -> Result<f64, SceneError> {
+    match value {
+        None => Ok(1.0),
+        Some(t) if t.is_finite() && t > 0.0 && t <= MAX_TEMPERATURE => Ok(t),
+        Some(t) => Err(SceneError::new(
+            field,
+            format!("must be above 0 and at most {MAX_TEMPERATURE}, got {t}"),
+        )),
     }
 }
 

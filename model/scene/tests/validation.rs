@@ -284,7 +284,7 @@ fn focal_agents_must_exist_be_valid_now_and_predictable() {
     rejects(
         |r| scene(r).focal_agent_ids.push(7),
         "scene.focal_agent_ids[2]",
-        "agent 7 is already focal (scene.focal_agent_ids[0])",
+        "agent 7 is already named (scene.focal_agent_ids[0])",
     );
 }
 

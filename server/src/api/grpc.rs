@@ -210,9 +210,12 @@ pub(crate) fn code(kind: ErrorKind) -> tonic::Code {
         ErrorKind::Invalid | ErrorKind::Malformed | ErrorKind::UnsupportedMediaType => {
             tonic::Code::InvalidArgument
         }
-        ErrorKind::TooLarge | ErrorKind::QueueFull => tonic::Code::ResourceExhausted,
+        ErrorKind::TooLarge | ErrorKind::QueueFull | ErrorKind::SessionLimit => {
+            tonic::Code::ResourceExhausted
+        }
         ErrorKind::DeadlineExceeded => tonic::Code::DeadlineExceeded,
-        ErrorKind::UnknownMap => tonic::Code::NotFound,
+        ErrorKind::UnknownMap | ErrorKind::UnknownSession => tonic::Code::NotFound,
+        ErrorKind::SessionBusy => tonic::Code::Aborted,
         ErrorKind::Internal => tonic::Code::Internal,
         ErrorKind::Unavailable => tonic::Code::Unavailable,
         ErrorKind::Unauthenticated => tonic::Code::Unauthenticated,
@@ -287,6 +290,46 @@ impl MotionPredictor for GrpcApi {
                 event: Some(Event::Result(result)),
             },
         )))
+    }
+
+    async fn open_session(
+        &self,
+        request: Request<pb::OpenSessionRequest>,
+    ) -> Result<Response<pb::Session>, Status> {
+        let (tenant, call) = decoded(request)?;
+        Ok(Response::new(
+            self.service.open_session(tenant, call).await?,
+        ))
+    }
+
+    async fn tick(
+        &self,
+        request: Request<pb::TickRequest>,
+    ) -> Result<Response<pb::TickResponse>, Status> {
+        let tenant = tenant(&request)?;
+        Ok(Response::new(
+            self.service.tick(tenant, request.into_inner()).await?,
+        ))
+    }
+
+    async fn get_session(
+        &self,
+        request: Request<pb::SessionRequest>,
+    ) -> Result<Response<pb::Session>, Status> {
+        Ok(Response::new(self.service.get_session(
+            &tenant(&request)?,
+            &request.get_ref().session_id,
+        )?))
+    }
+
+    async fn close_session(
+        &self,
+        request: Request<pb::SessionRequest>,
+    ) -> Result<Response<pb::Session>, Status> {
+        Ok(Response::new(self.service.close_session(
+            &tenant(&request)?,
+            &request.get_ref().session_id,
+        )?))
     }
 
     async fn put_map(

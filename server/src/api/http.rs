@@ -2,7 +2,8 @@
 //! `Content-Type: application/x-protobuf`), with SSE for streams.
 //!
 //! Routes: `POST /v1/predict`, `POST /v1/predict/stream`, `POST /v1/rollout`,
-//! `POST /v1/rollout/stream`, `PUT`/`DELETE /v1/maps/{id}`,
+//! `POST /v1/rollout/stream`, `POST /v1/sessions`, `POST /v1/sessions/{id}/ticks`,
+//! `GET`/`DELETE /v1/sessions/{id}`, `PUT`/`DELETE /v1/maps/{id}`,
 //! `GET /v1/model`, `GET /health`, `GET /ready`, `GET /metrics`, `GET /openapi.json`,
 //! `GET /docs`, and the viewer's (`api/viewer.rs`): `GET /`, `GET /v1/examples`,
 //! `GET /v1/examples/{name}`, `POST /v1/scenes/from-womd`. A deadline comes as `X-Timeout-Ms`. Errors are
@@ -68,6 +69,9 @@ pub(crate) fn router(
         .route(PREDICTIONS[1], post(predict_stream))
         .route(PREDICTIONS[2], post(rollout))
         .route(PREDICTIONS[3], post(rollout_stream))
+        .route("/v1/sessions", post(open_session))
+        .route("/v1/sessions/{id}/ticks", post(tick))
+        .route("/v1/sessions/{id}", get(get_session).delete(close_session))
         .route("/v1/maps/{id}", put(put_map).delete(delete_map))
         .route("/v1/model", get(model))
         .route("/health", get(|| async { "ok" }))
@@ -203,6 +207,54 @@ async fn rollout_stream(
     let (tenant, call) = read(&app, request).await?;
     let events = app.service.rollout(tenant, call, Protocol::Http).await?;
     Ok(sse(events, "rollout"))
+}
+
+async fn open_session(
+    State(app): State<AppState>,
+    request: Request,
+) -> Result<Json<pb::Session>, ServeError> {
+    let (tenant, call) = read(&app, request).await?;
+    Ok(Json(app.service.open_session(tenant, call).await?))
+}
+
+/// A tick of the session the path names: the body's `sessionId` may be left out, and must
+/// match the path when given.
+async fn tick(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    request: Request,
+) -> Result<Json<pb::TickResponse>, ServeError> {
+    let (tenant, call) = read::<pb::TickRequest>(&app, request).await?;
+    let (mut tick, _) = call()?;
+    if !tick.session_id.is_empty() && tick.session_id != id {
+        return Err(ServeError::Invalid(amp_scene::SceneError::new(
+            "sessionId",
+            format!(
+                "{:?} differs from the path's session {id:?}",
+                tick.session_id
+            ),
+        )));
+    }
+    tick.session_id = id;
+    Ok(Json(app.service.tick(tenant, tick).await?))
+}
+
+async fn get_session(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    request: Request,
+) -> Result<Json<pb::Session>, ServeError> {
+    let tenant = Tenant::required(request.extensions().get())?;
+    Ok(Json(app.service.get_session(&tenant, &id)?))
+}
+
+async fn close_session(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    request: Request,
+) -> Result<Json<pb::Session>, ServeError> {
+    let tenant = Tenant::required(request.extensions().get())?;
+    Ok(Json(app.service.close_session(&tenant, &id)?))
 }
 
 /// A queued call's events as server-sent events: `step` per decoded token, then `done` (the

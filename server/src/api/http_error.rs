@@ -22,7 +22,9 @@ pub(super) fn status(kind: ErrorKind) -> StatusCode {
         ErrorKind::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
         ErrorKind::QueueFull => StatusCode::TOO_MANY_REQUESTS,
         ErrorKind::DeadlineExceeded => StatusCode::GATEWAY_TIMEOUT,
-        ErrorKind::UnknownMap => StatusCode::NOT_FOUND,
+        ErrorKind::UnknownMap | ErrorKind::UnknownSession => StatusCode::NOT_FOUND,
+        ErrorKind::SessionBusy => StatusCode::CONFLICT,
+        ErrorKind::SessionLimit => StatusCode::TOO_MANY_REQUESTS,
         ErrorKind::Internal => StatusCode::INTERNAL_SERVER_ERROR,
         ErrorKind::Unavailable => StatusCode::SERVICE_UNAVAILABLE,
         ErrorKind::Unauthenticated => StatusCode::UNAUTHORIZED,
@@ -43,6 +45,13 @@ pub(super) fn meaning(kind: ErrorKind) -> &'static str {
         ErrorKind::QueueFull => "queue full; see Retry-After",
         ErrorKind::DeadlineExceeded => "deadline (X-Timeout-Ms) exceeded",
         ErrorKind::UnknownMap => "unknown map id: never uploaded, deleted or evicted",
+        ErrorKind::UnknownSession => {
+            "unknown session id: never opened, closed, idle past the timeout, or another tenant's"
+        }
+        ErrorKind::SessionBusy => "the session is busy with another tick",
+        ErrorKind::SessionLimit => {
+            "the server keeps no more sessions (--max-sessions, --session-memory-bytes)"
+        }
         ErrorKind::Internal => "the model failed on this request's batch",
         ErrorKind::Unavailable => "not ready or shutting down",
         ErrorKind::Unauthenticated => "no valid bearer token (the server checks --api-keys)",

@@ -88,6 +88,14 @@ fn operation(
         json!({"description": summary, "content": response.content()}),
     );
     for (code, why) in errors {
+        // Kinds that share a status (404: an unknown map or session) share its description.
+        let why = match responses.get(&code.to_string()) {
+            Some(earlier) => format!(
+                "{}; or {why}",
+                earlier["description"].as_str().unwrap_or("")
+            ),
+            None => why.to_string(),
+        };
         responses.insert(code.to_string(), json!({"description": why, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}));
     }
     let mut op = json!({"summary": summary, "responses": responses});
@@ -121,9 +129,47 @@ pub(super) fn document() -> &'static str {
 
 fn make_document() -> Value {
     use ErrorKind::{
-        Invalid, Malformed, TooLarge, Unauthenticated, UnknownMap, UnsupportedMediaType,
+        Internal, Invalid, Malformed, QueueFull, SessionBusy, SessionLimit, TooLarge,
+        Unauthenticated, Unavailable, UnknownMap, UnknownSession, UnsupportedMediaType,
     };
-    let predict_errors = errors(&ErrorKind::ALL, true);
+    let sessions_only = [UnknownSession, SessionBusy, SessionLimit];
+    let calls: Vec<ErrorKind> = ErrorKind::ALL
+        .into_iter()
+        .filter(|k| !sessions_only.contains(k))
+        .collect();
+    let predict_errors = errors(&calls, true);
+    let body = [
+        Invalid,
+        Malformed,
+        TooLarge,
+        UnsupportedMediaType,
+        Unauthenticated,
+    ];
+    let open_errors = errors(
+        &[
+            &body[..],
+            &[QueueFull, SessionLimit, UnknownMap, Internal, Unavailable],
+        ]
+        .concat(),
+        true,
+    );
+    let tick_errors = errors(
+        &[
+            &body[..],
+            &[
+                QueueFull,
+                UnknownSession,
+                SessionBusy,
+                Internal,
+                Unavailable,
+            ],
+        ]
+        .concat(),
+        true,
+    );
+    let get_session_errors = errors(&[UnknownSession, Unauthenticated], false);
+    let close_session_errors = errors(&[UnknownSession, SessionBusy, Unauthenticated], false);
+    let session_id = json!([{"name": "id", "in": "path", "required": true, "schema": {"type": "string"}, "description": "The session's id, as POST /v1/sessions answered it"}]);
     let put_map_errors = errors(
         &[
             Malformed,
@@ -179,6 +225,16 @@ fn make_document() -> Value {
             "/v1/predict/stream": {"post": stream},
             "/v1/rollout": {"post": prediction("Roll a scene forward in closed loop: every simulated agent driven by the model, reacting to the others, in each rollout", rollout, Body::Message("amp.v1.RolloutResult"), &predict_errors)},
             "/v1/rollout/stream": {"post": rollout_stream},
+            "/v1/sessions": {"post": operation("Open a simulator session: the model drives some agents of the scene, the caller the others, tick by tick (0.1 s)", Some(Body::Message("amp.v1.OpenSessionRequest")), Body::Message("amp.v1.Session"), &open_errors)},
+            "/v1/sessions/{id}/ticks": {
+                "parameters": session_id,
+                "post": operation("One tick: the caller's agents' states now; answers the model's agents' states (every 5th tick decodes their next 0.5 s first). The body's sessionId may be left out", Some(Body::Message("amp.v1.TickRequest")), Body::Message("amp.v1.TickResponse"), &tick_errors)
+            },
+            "/v1/sessions/{id}": {
+                "parameters": session_id,
+                "get": operation("A session as the server holds it", None, Body::Message("amp.v1.Session"), &get_session_errors),
+                "delete": operation("Close a session and free what it held", None, Body::Message("amp.v1.Session"), &close_session_errors)
+            },
             "/v1/maps/{id}": {
                 "parameters": [{"name": "id", "in": "path", "required": true, "schema": {"type": "string"}, "description": "The map's id; scenes name it with mapId"}],
                 "put": operation("Upload a map once; scenes then name it with mapId", Some(Body::Message("amp.v1.Map")), Body::Message("amp.v1.PutMapResponse"), &put_map_errors),

@@ -11,7 +11,7 @@ use amp_network::{
 use burn::prelude::Device;
 
 use super::{
-    Finished, Job, JobEvent, SchedulerConfig, Timing,
+    Finished, Job, JobEvent, SchedulerConfig, Timing, Work,
     admission::{Budget, Pace, admit},
     queue::JobQueue,
     retirement::{Active, Outcome, retire, settle},
@@ -43,10 +43,10 @@ pub(super) fn run(
     loop {
         let now = Instant::now();
         for (scene, outcome) in retire(&mut active, now) {
-            if outcome == Outcome::Finished {
-                answer(&scene, &selection, now);
-            }
             settle(&scene.job, outcome);
+            if outcome == Outcome::Finished {
+                answer(scene, &selection, now);
+            }
         }
         let sequences: usize = active.iter().map(|a| a.state.sequences()).sum();
         let idle = active.is_empty().then_some(IDLE_POLL);
@@ -56,8 +56,13 @@ pub(super) fn run(
         for (job, outcome) in &admission.dropped {
             settle(job, *outcome);
         }
-        if !admission.admitted.is_empty() {
-            prefill(&engine, admission.admitted, &mut active, &mut pace);
+        let (held, fresh): (Vec<Job>, Vec<Job>) = admission
+            .admitted
+            .into_iter()
+            .partition(|j| matches!(j.work, Work::Held(_)));
+        active.extend(held.into_iter().filter_map(resume));
+        if !fresh.is_empty() {
+            prefill(&engine, fresh, &mut active, &mut pace);
         }
         observability::active(
             active.len(),
@@ -87,31 +92,60 @@ impl Drop for Stopped<'_> {
     }
 }
 
-/// Sends a finished scene its kept trajectories, or its rollouts.
-fn answer(scene: &Scene, selection: &Selection, now: Instant) {
-    let job = &scene.job;
-    let state = &scene.state;
-    let (agents, joint, rollouts) = if job.plan.rollouts().is_some() {
-        (Vec::new(), Vec::new(), state.finish_rollouts())
+/// A session's held scene joins the running batch for one more token; `None` (the job told
+/// why) for a job that holds none.
+fn resume(mut job: Job) -> Option<Scene> {
+    let Work::Held(state) = std::mem::replace(&mut job.work, Work::Resumed) else {
+        job.send(JobEvent::Failed(ServeError::Internal(
+            "a session job without its scene".into(),
+        )));
+        return None;
+    };
+    let now = Instant::now();
+    Some(Active {
+        job,
+        until: state.produced() + 1,
+        state: *state,
+        admitted: now,
+        prefill_ms: 0.0,
+        last_step: now,
+    })
+}
+
+/// Sends a finished scene its kept trajectories, or its rollouts; a session's job, its scene.
+fn answer(scene: Scene, selection: &Selection, now: Instant) {
+    let Active {
+        job,
+        state,
+        admitted,
+        prefill_ms,
+        ..
+    } = scene;
+    let (agents, joint, rollouts, held) = if job.work.is_held() {
+        (Vec::new(), Vec::new(), Vec::new(), Some(Box::new(state)))
+    } else if job.plan.rollouts().is_some() {
+        (Vec::new(), Vec::new(), state.finish_rollouts(), None)
     } else {
         let kept = job.options.num_trajectories;
         (
             state.finish(kept, selection),
             state.finish_joint(kept, selection.nms_distance),
             Vec::new(),
+            None,
         )
     };
     let ms = |from: Instant, to: Instant| to.duration_since(from).as_secs_f64() * 1000.0;
     let total_ms = ms(job.received, now);
-    let queue_ms = ms(job.received, scene.admitted);
+    let queue_ms = ms(job.received, admitted);
     job.send(JobEvent::Done(Finished {
         agents,
         joint,
         rollouts,
+        held,
         timing: Timing {
             queue_ms,
-            context_ms: scene.prefill_ms,
-            decode_ms: total_ms - queue_ms - scene.prefill_ms,
+            context_ms: prefill_ms,
+            decode_ms: total_ms - queue_ms - prefill_ms,
             total_ms,
         },
     }));
@@ -127,9 +161,12 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
     let cache_before = engine.map_cache_stats();
     let requests: Vec<DecodeRequest<'_>> = jobs
         .iter()
-        .map(|j| DecodeRequest {
-            tokens: &j.tokens,
-            plan: j.plan,
+        .filter_map(|j| match &j.work {
+            Work::Scene { tokens, .. } => Some(DecodeRequest {
+                tokens,
+                plan: j.plan,
+            }),
+            Work::Held(_) | Work::Resumed => None,
         })
         .collect();
     let prefilled = engine.prefill(&requests);
@@ -145,9 +182,11 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
             for (job, (state, first)) in jobs.into_iter().zip(states) {
                 job.send(JobEvent::Step(first));
                 observability::first_step(job.received, now);
+                let until = if job.work.is_held() { 1 } else { usize::MAX };
                 active.push(Active {
                     job,
                     state,
+                    until,
                     admitted: started,
                     prefill_ms,
                     last_step: now,
@@ -159,10 +198,7 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
 }
 
 fn step(engine: &Engine<'_>, active: &mut Vec<Scene>, pace: &mut Pace) {
-    let mut running: Vec<&mut Scene> = active
-        .iter_mut()
-        .filter(|a| !a.state.is_finished())
-        .collect();
+    let mut running: Vec<&mut Scene> = active.iter_mut().filter(|a| !a.is_done()).collect();
     if running.is_empty() {
         return;
     }
@@ -202,7 +238,7 @@ fn step(engine: &Engine<'_>, active: &mut Vec<Scene>, pace: &mut Pace) {
             drop(jobs);
             drop(states);
             drop(running);
-            active.retain(|a| a.state.is_finished());
+            active.retain(|a| a.is_done());
         }
     }
 }

@@ -2,7 +2,9 @@
 
 use std::time::Instant;
 
-use amp_network::engine::{AgentTrajectories, DecodePlan, JointTrajectory, StepOutput, Trajectory};
+use amp_network::engine::{
+    AgentTrajectories, DecodePlan, JointTrajectory, SceneState, StepOutput, Trajectory,
+};
 use amp_scene::{PredictOptions, tokens::SceneTokens};
 use tokio::sync::mpsc;
 
@@ -27,8 +29,11 @@ pub(crate) struct Finished {
     pub agents: Vec<AgentTrajectories>,
     /// The joint rollout's kept joint futures (none without a pair).
     pub joint: Vec<JointTrajectory>,
-    /// Per closed-loop rollout, every focal agent's trajectory (none without rollouts).
+    /// Per closed-loop rollout, every focal agent's trajectory (none without rollouts, and
+    /// none for a session's job).
     pub rollouts: Vec<Vec<Trajectory>>,
+    /// A session's job: its scene, handed back to the session that holds it between ticks.
+    pub held: Option<Box<SceneState>>,
     /// Where the request's time went.
     pub timing: Timing,
 }
@@ -46,13 +51,33 @@ pub(crate) struct Timing {
     pub total_ms: f64,
 }
 
+/// What a job decodes.
+#[derive(Debug)]
+pub(crate) enum Work {
+    /// A scene to prefill, then to decode to its plan's horizon; with `hold`, a session's
+    /// (re)anchor: handed back after its prefill instead.
+    Scene { tokens: SceneTokens, hold: bool },
+    /// A session's held scene, to decode one more token of and hand back.
+    Held(Box<SceneState>),
+    /// A held scene now in the running batch (its state moved there).
+    Resumed,
+}
+
+impl Work {
+    /// Whether a session holds the scene between its jobs: the job hands it back, and is no
+    /// request of its own in the request metrics (the session's tick is counted instead).
+    pub(crate) fn is_held(&self) -> bool {
+        !matches!(self, Self::Scene { hold: false, .. })
+    }
+}
+
 /// One scene to predict.
 #[derive(Debug)]
 pub(crate) struct Job {
     /// The caller's scene id, for logs.
     pub scene_id: String,
-    /// The scene's tokens.
-    pub tokens: SceneTokens,
+    /// What it decodes.
+    pub work: Work,
     /// Validated options.
     pub options: PredictOptions,
     /// What it decodes, resolved against the model and the server's limits.
@@ -133,7 +158,10 @@ pub(crate) mod testing {
         let (events, receiver) = mpsc::unbounded_channel();
         let job = Job {
             scene_id: id.to_owned(),
-            tokens,
+            work: Work::Scene {
+                tokens,
+                hold: false,
+            },
             options: PredictOptions::default(),
             plan,
             received: Instant::now(),

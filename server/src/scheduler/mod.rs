@@ -25,7 +25,7 @@ use amp_network::AmpNetwork;
 use burn::prelude::Device;
 
 use crate::{error::ServeError, lifecycle::Lifecycle, priority::ComputePriority};
-pub(crate) use job::{Finished, Job, JobEvent, Timing};
+pub(crate) use job::{Finished, Job, JobEvent, Timing, Work};
 use queue::JobQueue;
 use retirement::Outcome;
 

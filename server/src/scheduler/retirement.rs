@@ -36,13 +36,19 @@ impl Outcome {
 
 /// What retirement needs to know of a scene's decoding.
 pub(super) trait Progress {
-    /// Whether every asked-for token is decoded.
+    /// Whether every token of its plan is decoded.
     fn is_finished(&self) -> bool;
+    /// Tokens decoded so far.
+    fn produced(&self) -> usize;
 }
 
 impl Progress for SceneState {
     fn is_finished(&self) -> bool {
         SceneState::is_finished(self)
+    }
+
+    fn produced(&self) -> usize {
+        SceneState::produced(self)
     }
 }
 
@@ -51,10 +57,20 @@ impl Progress for SceneState {
 pub(super) struct Active<S> {
     pub(super) job: Job,
     pub(super) state: S,
+    /// The job is done once this many tokens are decoded (or its plan's horizon is): a
+    /// session's job decodes one token and hands its scene back.
+    pub(super) until: usize,
     /// When its prefill started.
     pub(super) admitted: Instant,
     pub(super) prefill_ms: f64,
     pub(super) last_step: Instant,
+}
+
+impl<S: Progress> Active<S> {
+    /// Whether the job has every token it asked for.
+    pub(super) fn is_done(&self) -> bool {
+        self.state.is_finished() || self.state.produced() >= self.until
+    }
 }
 
 /// Takes out of `active` the scenes that leave now: cancelled, expired or finished, in that
@@ -71,7 +87,7 @@ pub(super) fn retire<S: Progress>(
             Some(Outcome::Cancelled)
         } else if scene.job.is_expired(now) {
             Some(Outcome::Expired)
-        } else if scene.state.is_finished() {
+        } else if scene.is_done() {
             Some(Outcome::Finished)
         } else {
             None
@@ -92,7 +108,9 @@ pub(super) fn settle(job: &Job, outcome: Outcome) {
     if outcome == Outcome::Expired {
         job.expire();
     }
-    observability::request_finished(outcome.label(), job.received);
+    if !job.work.is_held() {
+        observability::request_finished(outcome.label(), job.received);
+    }
 }
 
 #[cfg(test)]
@@ -110,6 +128,10 @@ mod tests {
         fn is_finished(&self) -> bool {
             self.0
         }
+
+        fn produced(&self) -> usize {
+            usize::from(self.0)
+        }
     }
 
     fn active(job: Job, finished: bool) -> Active<Decoded> {
@@ -117,6 +139,7 @@ mod tests {
         Active {
             job,
             state: Decoded(finished),
+            until: usize::MAX,
             admitted: now,
             prefill_ms: 0.0,
             last_step: now,

@@ -109,6 +109,11 @@ impl Arena {
         }
     }
 
+    /// Bytes it holds, reserved room included.
+    pub(crate) fn bytes(&self) -> usize {
+        (self.key.capacity() + self.value.capacity()) * std::mem::size_of::<f32>()
+    }
+
     /// Rows held.
     pub(crate) fn rows(&self) -> usize {
         self.key.len() / self.width.max(1)

@@ -179,11 +179,30 @@ impl SceneState {
     /// Replaces every sequence's latest chunk with the given one (`chunks[sequence]`,
     /// `steps_per_token` poses each): teacher forcing through the incremental path.
     pub(super) fn feed(&mut self, chunks: &[Vec<Pose>], steps_per_token: usize) {
-        let kept = (self.produced() - 1) * steps_per_token;
-        for (sequence, poses) in self.sequences.iter_mut().zip(chunks) {
+        for (sequence, poses) in chunks.iter().enumerate() {
+            self.force(sequence, poses, steps_per_token);
+        }
+    }
+
+    /// Replaces sequence `sequence`'s latest chunk with `poses` (`steps_per_token` of them,
+    /// scene frame): the next step decodes its next token from where it really went, not from
+    /// its own prediction (a simulator session's caller-driven agents). No change for a
+    /// sequence it does not have.
+    pub fn force(&mut self, sequence: usize, poses: &[Pose], steps_per_token: usize) {
+        let kept = self.produced().saturating_sub(1) * steps_per_token;
+        if let Some(sequence) = self.sequences.get_mut(sequence) {
             sequence.states.truncate(kept);
             sequence.states.extend_from_slice(poses);
         }
+    }
+
+    /// Bytes its caches hold (the projected context and the temporal keys and values,
+    /// reserved room included): what keeping it costs, beside the small per-sequence states.
+    pub fn cache_bytes(&self) -> usize {
+        self.cache
+            .iter()
+            .map(|c| c.map.bytes() + c.agents.bytes() + c.temporal.bytes())
+            .sum()
     }
 
     /// The long-term prediction (scene frame) that agent `agent`'s mode `mode` made at chunk

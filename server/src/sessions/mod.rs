@@ -1,0 +1,300 @@
+//! Simulator sessions: open a scene once, then tick it at 10 Hz, the caller driving some
+//! agents and the model the others, without resending the scene or re-encoding anything the
+//! model has seen ([`session`] has the tick model). Every session job (an opening, a step, a
+//! re-anchor) goes through the scheduler's queue and batches with every other call; between
+//! ticks the session holds its engine state in the [`store`], which owns the limits.
+//!
+//! A tick is validated whole before anything changes, so a refused tick leaves the session
+//! as it was. A tick that fails in the model closes the session (its state went with the job).
+
+mod session;
+mod store;
+
+use std::{
+    sync::Arc,
+    time::{Duration, Instant},
+};
+
+use amp_network::engine::{DecodePlan, SceneState, StepOutput};
+use amp_proto::amp::v1 as pb;
+use amp_scene::{
+    ParsedSession, parse_session_request, parse_tick,
+    tokens::{Pose, SceneTokens},
+};
+use tokio::sync::mpsc;
+
+use session::Next;
+pub(crate) use session::Session;
+use store::Closed;
+pub(crate) use store::{SessionLimits, SessionStore};
+
+use crate::{
+    auth::Tenant,
+    error::ServeError,
+    observability,
+    scheduler::{Job, JobEvent, Work},
+    service::{Call, Service},
+};
+
+impl Service {
+    /// Validates and opens a session: its scene prefilled in the continuous batch, its first
+    /// 0.5 s decoded; answers with the session.
+    pub(crate) async fn open_session(
+        self: &Arc<Self>,
+        tenant: Tenant,
+        call: impl Call<pb::OpenSessionRequest>,
+    ) -> Result<pb::Session, ServeError> {
+        self.room()?;
+        let service = self.clone();
+        let opening = self
+            .off_the_workers(move || {
+                let (request, _) = call()?;
+                let parsed = parse_session_request(&request, service.limits())?;
+                let map = service.encoded_map(&tenant, &parsed.scene, parsed.map_id.as_deref())?;
+                let tokens = SceneTokens::with_encoded_map(&parsed.scene, &map, service.model());
+                Ok((tenant, parsed, map, tokens))
+            })
+            .await?;
+        let (tenant, parsed, map, tokens) = opening;
+        let ParsedSession {
+            scene,
+            callers,
+            options,
+            ..
+        } = parsed;
+        let plan = Session::plan(self.model(), &tokens, &options, 0);
+        let id = session_id();
+        let sessions = self.sessions();
+        sessions.reserve(&tenant, &id, Instant::now())?;
+        let work = Work::Scene { tokens, hold: true };
+        let decoded = match self.run_session_job(&id, work, plan).await {
+            Ok(decoded) => decoded,
+            Err(error) => {
+                let _ = sessions.remove(&tenant, &id, Closed::Failed);
+                return Err(error);
+            }
+        };
+        let session = Session::new(scene, map, (callers, options, plan), decoded, self.model());
+        let info = self.session_info(&id, &session, true);
+        sessions.put(&id, session, info.cache_bytes as usize, Instant::now());
+        Ok(info)
+    }
+
+    /// One tick of a session: the caller's agents' states validated against the session, the
+    /// model's agents' states of the tick answered, and on every 5th tick the next 0.5 s
+    /// decoded first.
+    pub(crate) async fn tick(
+        self: &Arc<Self>,
+        tenant: Tenant,
+        request: pb::TickRequest,
+    ) -> Result<pb::TickResponse, ServeError> {
+        let started = Instant::now();
+        let answer = self.ticked(&tenant, &request).await;
+        observability::session_tick(
+            started,
+            answer
+                .as_ref()
+                .map(|a| a.decoded)
+                .map_err(|e| e.kind().outcome()),
+        );
+        answer
+    }
+
+    async fn ticked(
+        self: &Arc<Self>,
+        tenant: &Tenant,
+        request: &pb::TickRequest,
+    ) -> Result<pb::TickResponse, ServeError> {
+        self.room()?;
+        let id = &request.session_id;
+        let sessions = self.sessions();
+        let mut session = sessions.take(tenant, id, Instant::now())?;
+        let (callers, models) = session.agent_ids();
+        let states = match parse_tick(
+            request,
+            session.tick(),
+            &callers,
+            &session.caller_states(),
+            self.limits(),
+        ) {
+            Ok(states) => states,
+            Err(error) => {
+                let bytes = session.cache_bytes();
+                sessions.put(id, session, bytes, Instant::now());
+                return Err(error.into());
+            }
+        };
+        let answer = session.advance(&states);
+        let decoded = match session.next(self.model()) {
+            Next::Nothing => None,
+            Next::Step(state, plan) => Some(self.run_session_job(id, Work::Held(state), plan)),
+            Next::Anchor(tokens, plan) => {
+                let work = Work::Scene { tokens, hold: true };
+                Some(self.run_session_job(id, work, plan))
+            }
+        };
+        if let Some(decoding) = decoded {
+            match decoding.await {
+                Ok((state, step)) => session.resume(state, &step),
+                Err(error) => {
+                    let _ = sessions.remove(tenant, id, Closed::Failed);
+                    return Err(error);
+                }
+            }
+        }
+        let tick = session.tick();
+        let bytes = session.cache_bytes();
+        sessions.put(id, session, bytes, Instant::now());
+        Ok(pb::TickResponse {
+            session_id: id.clone(),
+            tick,
+            agents: models
+                .iter()
+                .zip(&answer.model_states)
+                .map(|(&agent_id, pose)| tick_state(agent_id, pose))
+                .collect(),
+            decoded: answer.boundary,
+        })
+    }
+
+    /// Session `id` of `tenant` as it stands.
+    pub(crate) fn get_session(&self, tenant: &Tenant, id: &str) -> Result<pb::Session, ServeError> {
+        self.sessions()
+            .inspect(tenant, id, |session| match session {
+                Some(session) => self.session_info(id, session, true),
+                None => pb::Session {
+                    session_id: id.to_owned(),
+                    open: true,
+                    idle_timeout_s: self.sessions().limits().idle_timeout.as_secs_f64(),
+                    ..pb::Session::default()
+                },
+            })
+    }
+
+    /// Closes session `id` of `tenant`, freeing what it held.
+    pub(crate) fn close_session(
+        &self,
+        tenant: &Tenant,
+        id: &str,
+    ) -> Result<pb::Session, ServeError> {
+        let closed = self.sessions().remove(tenant, id, Closed::ByCaller)?;
+        Ok(match closed {
+            Some(session) => pb::Session {
+                cache_bytes: 0,
+                ..self.session_info(id, &session, false)
+            },
+            None => pb::Session {
+                session_id: id.to_owned(),
+                ..pb::Session::default()
+            },
+        })
+    }
+
+    fn session_info(&self, id: &str, session: &Session, open: bool) -> pb::Session {
+        let (callers, models) = session.agent_ids();
+        pb::Session {
+            session_id: id.to_owned(),
+            tick: session.tick(),
+            caller_agent_ids: callers,
+            model_agent_ids: models,
+            idle_timeout_s: self.sessions().limits().idle_timeout.as_secs_f64(),
+            open,
+            anchors: session.anchors(),
+            cache_bytes: session.cache_bytes() as u64,
+        }
+    }
+
+    /// Runs one job of session `id` through the scheduler and waits for its scene and its one
+    /// decoded chunk.
+    async fn run_session_job(
+        &self,
+        id: &str,
+        work: Work,
+        plan: DecodePlan,
+    ) -> Result<(Box<SceneState>, StepOutput), ServeError> {
+        let (events, mut receiver) = mpsc::unbounded_channel();
+        let received = Instant::now();
+        self.submit_job(Job {
+            scene_id: id.to_owned(),
+            work,
+            options: amp_scene::PredictOptions::default(),
+            plan,
+            received,
+            deadline: None,
+            events,
+            span: tracing::info_span!("session", session_id = %id),
+        })?;
+        let mut step = None;
+        loop {
+            match receiver.recv().await {
+                Some(JobEvent::Step(output)) => step = Some(output),
+                Some(JobEvent::Done(finished)) => {
+                    return match (finished.held, step) {
+                        (Some(state), Some(step)) => Ok((state, step)),
+                        _ => Err(ServeError::Internal(
+                            "a session job came back without its scene".into(),
+                        )),
+                    };
+                }
+                Some(JobEvent::Failed(error)) => return Err(error),
+                None => {
+                    return Err(ServeError::Internal(
+                        "the inference thread dropped a session job".into(),
+                    ));
+                }
+            }
+        }
+    }
+}
+
+/// How often idle sessions are looked for: a session lives at most this much past its idle
+/// timeout, and its memory is freed without any call arriving.
+const SWEEP_INTERVAL: Duration = Duration::from_secs(1);
+
+/// Closes idle sessions every [`SWEEP_INTERVAL`] until the server stops.
+pub(crate) async fn sweep(service: Arc<Service>, stopped: impl Future<Output = ()>) {
+    let mut every = tokio::time::interval(SWEEP_INTERVAL);
+    tokio::pin!(stopped);
+    loop {
+        tokio::select! {
+            _ = every.tick() => {
+                service.sessions().sweep(Instant::now());
+            }
+            () = &mut stopped => return,
+        }
+    }
+}
+
+/// A model agent's state at a tick.
+fn tick_state(agent_id: i32, pose: &Pose) -> pb::TickState {
+    pb::TickState {
+        agent_id,
+        x: pose.x,
+        y: pose.y,
+        heading: pose.heading as f32,
+    }
+}
+
+/// A new session id: 128 bits no caller can guess (the process's random hash keys, a
+/// counter and the clock, hashed), as 32 hex digits.
+fn session_id() -> String {
+    use sha2::{Digest, Sha256};
+    use std::{
+        hash::{BuildHasher, RandomState},
+        sync::atomic::{AtomicU64, Ordering},
+        time::SystemTime,
+    };
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let count = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let nanos = SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let keyed = RandomState::new().hash_one((count, nanos));
+    let digest = Sha256::new()
+        .chain_update(keyed.to_le_bytes())
+        .chain_update(count.to_le_bytes())
+        .chain_update(nanos.to_le_bytes())
+        .chain_update(std::process::id().to_le_bytes())
+        .finalize();
+    hex::encode(&digest[..16])
+}

@@ -1,0 +1,232 @@
+//! One simulator session: a closed-loop rollout of one scene advanced tick by tick, the
+//! caller's agents teacher-forced with the states the caller reports and the model's agents
+//! following their own decoded tokens.
+//!
+//! Tick `t` is `t x 0.1 s` after the scene's current step. The model decodes 0.5 s tokens: the
+//! chunk decoded at tick `T` holds every driven agent's states of ticks `T+1 ..= T+5`. At tick
+//! `T+5` the caller has reported its agents' five real states of that chunk; they replace the
+//! model's guess of them, and the next token is decoded from them. Nothing seen is encoded
+//! again: the map and the observed prefix stay projected in the engine's state, each token is
+//! projected once. The engine's state holds at most the model's future tokens (16, 8 s); when
+//! they are used up, the session re-anchors: it tokenizes its last 1.1 s (which it keeps,
+//! caller and model states alike) as a new scene and prefills it, so the cache stays bounded
+//! however long the session runs.
+
+use std::sync::Arc;
+
+use amp_network::engine::{DecodePlan, SceneState, StepOutput};
+use amp_scene::{
+    AgentState, HISTORY_STEPS, Scene, SessionOptions, TICK_SECONDS,
+    config::AmpConfig,
+    tokens::{EncodedMap, Pose, SceneTokens},
+    wrap_angle,
+};
+
+/// What a session needs next from the engine.
+#[derive(Debug)]
+pub(crate) enum Next {
+    /// Nothing: the current chunk still covers the next tick.
+    Nothing,
+    /// One more token of the held scene (the caller's agents already forced).
+    Step(Box<SceneState>, DecodePlan),
+    /// A new anchor: the last 1.1 s as a fresh scene, to prefill.
+    Anchor(SceneTokens, DecodePlan),
+}
+
+/// An open session.
+#[derive(Debug)]
+pub(crate) struct Session {
+    /// Every agent's last [`HISTORY_STEPS`] states, as of the last tick; `focal` are the
+    /// driven agents, the caller's first. Its map is empty: `map` is kept encoded.
+    window: Scene,
+    map: Arc<EncodedMap>,
+    callers: usize,
+    options: SessionOptions,
+    /// The last tick answered.
+    tick: u32,
+    /// The tick at which the current chunk was decoded (its first state is the next tick's).
+    chunk_tick: u32,
+    /// Per driven agent, the current chunk's states.
+    chunk: Vec<Vec<Pose>>,
+    /// Per caller agent, the states it reported since `chunk_tick`.
+    reported: Vec<Vec<Pose>>,
+    /// The engine's state; `None` while a job has it.
+    state: Option<Box<SceneState>>,
+    /// What the current anchor decodes (the scheduler budgets a step by it).
+    plan: DecodePlan,
+    /// Times it re-anchored.
+    anchors: u32,
+    steps_per_token: usize,
+}
+
+/// What a tick answers.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct TickAnswer {
+    /// Every model agent's state at the tick, in the model agents' order.
+    pub model_states: Vec<Pose>,
+    /// Whether the tick closed a chunk (the model decodes the next one before answering).
+    pub boundary: bool,
+}
+
+impl Session {
+    /// A session over `window` (the opened scene; its `focal` the caller's `callers` agents,
+    /// then the model's), with its map, prefilled by `plan` into `state` whose first chunk is
+    /// `first`.
+    pub(crate) fn new(
+        window: Scene,
+        map: Arc<EncodedMap>,
+        (callers, options, plan): (usize, SessionOptions, DecodePlan),
+        (state, first): (Box<SceneState>, StepOutput),
+        config: &AmpConfig,
+    ) -> Self {
+        let mut session = Self {
+            window,
+            map,
+            callers,
+            options,
+            tick: 0,
+            chunk_tick: 0,
+            chunk: Vec::new(),
+            reported: vec![Vec::new(); callers],
+            state: None,
+            plan,
+            anchors: 0,
+            steps_per_token: config.steps_per_token,
+        };
+        session.resume(state, &first);
+        session
+    }
+
+    /// The plan of one anchor of a session: one interactive rollout of every driven agent to
+    /// the model's horizon, its draws numbered by the anchor so that each anchor draws anew.
+    pub(crate) fn plan(
+        config: &AmpConfig,
+        tokens: &SceneTokens,
+        options: &SessionOptions,
+        anchor: u32,
+    ) -> DecodePlan {
+        DecodePlan::new(config, tokens, config.future_tokens)
+            .with_rollouts(1, options.seed, options.temperature)
+            .from_rollout(anchor as usize)
+    }
+
+    /// The last tick answered.
+    pub(crate) fn tick(&self) -> u32 {
+        self.tick
+    }
+
+    /// Times it re-anchored.
+    pub(crate) fn anchors(&self) -> u32 {
+        self.anchors
+    }
+
+    /// The caller's agents' ids, then the model's.
+    pub(crate) fn agent_ids(&self) -> (Vec<i32>, Vec<i32>) {
+        let ids: Vec<i32> = self.window.focal_agents().map(|a| a.id).collect();
+        (ids[..self.callers].to_vec(), ids[self.callers..].to_vec())
+    }
+
+    /// The caller's agents' last states, in their order.
+    pub(crate) fn caller_states(&self) -> Vec<AgentState> {
+        self.window
+            .focal_agents()
+            .take(self.callers)
+            .map(|a| *a.current())
+            .collect()
+    }
+
+    /// Bytes its engine state holds (0 while a job has it).
+    pub(crate) fn cache_bytes(&self) -> usize {
+        self.state.as_ref().map_or(0, |s| s.cache_bytes())
+    }
+
+    /// Advances one tick with the caller's agents' validated new states (their order): every
+    /// agent's window slides, and the model's agents take their states of this tick.
+    pub(crate) fn advance(&mut self, caller_states: &[AgentState]) -> TickAnswer {
+        let step = (self.tick - self.chunk_tick) as usize;
+        let model_states: Vec<Pose> = self
+            .window
+            .focal_agents()
+            .zip(&self.chunk)
+            .skip(self.callers)
+            .map(|(agent, states)| {
+                let now = agent.current();
+                let held = Pose::new(now.x, now.y, f64::from(now.heading));
+                states.get(step).or(states.last()).copied().unwrap_or(held)
+            })
+            .collect();
+        for (reported, state) in self.reported.iter_mut().zip(caller_states) {
+            reported.push(Pose::new(state.x, state.y, f64::from(state.heading)));
+        }
+        let Scene { agents, focal, .. } = &mut self.window;
+        for (a, agent) in agents.iter_mut().enumerate() {
+            let now = *agent.current();
+            let held = AgentState {
+                vx: 0.0,
+                vy: 0.0,
+                ..now
+            };
+            let next = match focal.iter().position(|&f| f == a) {
+                Some(k) if k < self.callers => caller_states.get(k).copied().unwrap_or(held),
+                Some(k) => model_states
+                    .get(k - self.callers)
+                    .map_or(held, |pose| moved_to(&now, pose)),
+                None => held,
+            };
+            agent.history.rotate_left(1);
+            agent.history[HISTORY_STEPS - 1] = next;
+        }
+        self.tick += 1;
+        TickAnswer {
+            model_states,
+            boundary: (self.tick - self.chunk_tick) as usize >= self.steps_per_token,
+        }
+    }
+
+    /// After a boundary tick, what the engine must do: the held scene forced with the
+    /// caller's reported states and stepped, or, with its tokens used up, a new anchor.
+    pub(crate) fn next(&mut self, config: &AmpConfig) -> Next {
+        if ((self.tick - self.chunk_tick) as usize) < self.steps_per_token {
+            return Next::Nothing;
+        }
+        let Some(mut state) = self.state.take() else {
+            return Next::Nothing;
+        };
+        if state.is_finished() {
+            self.anchors += 1;
+            let tokens = SceneTokens::with_encoded_map(&self.window, &self.map, config);
+            self.plan = Self::plan(config, &tokens, &self.options, self.anchors);
+            return Next::Anchor(tokens, self.plan);
+        }
+        for (agent, poses) in self.reported.iter().enumerate() {
+            state.force(agent, poses, self.steps_per_token);
+        }
+        Next::Step(state, self.plan)
+    }
+
+    /// Takes the engine's state back after a step or an anchor, with the chunk it decoded.
+    pub(crate) fn resume(&mut self, state: Box<SceneState>, step: &StepOutput) {
+        self.chunk = step
+            .rollouts
+            .first()
+            .map(|agents| agents.iter().map(|a| a.states.clone()).collect())
+            .unwrap_or_default();
+        self.chunk_tick = self.tick;
+        for reported in &mut self.reported {
+            reported.clear();
+        }
+        self.state = Some(state);
+    }
+}
+
+/// An agent's state after moving from `now` to `pose` in one tick.
+fn moved_to(now: &AgentState, pose: &Pose) -> AgentState {
+    AgentState {
+        x: pose.x,
+        y: pose.y,
+        heading: wrap_angle(pose.heading as f32),
+        vx: ((pose.x - now.x) / TICK_SECONDS) as f32,
+        vy: ((pose.y - now.y) / TICK_SECONDS) as f32,
+        valid: true,
+    }
+}

@@ -1,0 +1,380 @@
+//! Simulator sessions through a real server: a session nobody drives is the served rollout
+//! tick by tick, and goes on past the model's 8 s by re-anchoring; the caller's agents are
+//! teacher-forced (their own predictions fed back change nothing, other states change the
+//! model's agents from the next token on); every hostile tick is refused with its field and
+//! leaves the session as it was; limits, idle closing, closing and the metrics, over gRPC and
+//! HTTP.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
+
+use std::time::Duration;
+
+use amp_proto::amp::v1 as pb;
+use amp_scene::synthetic::{SceneSize, womd_like_scene};
+use amp_test_kit::server::{grpc, http_url, metric, server};
+use tonic::Code;
+
+const SEED: u64 = 11;
+
+/// A generated scene of a few drivable agents, none named.
+fn scene() -> pb::Scene {
+    let mut scene = womd_like_scene(
+        3,
+        SceneSize {
+            focal: 1,
+            others: 5,
+            polylines: 24,
+        },
+    )
+    .to_proto();
+    scene.focal_agent_ids.clear();
+    scene
+}
+
+fn open(callers: &[i32]) -> pb::OpenSessionRequest {
+    pb::OpenSessionRequest {
+        scene: Some(scene()),
+        caller_agent_ids: callers.to_vec(),
+        options: Some(pb::SessionOptions {
+            seed: SEED,
+            temperature: None,
+        }),
+    }
+}
+
+/// The served rollout of the same scene and seed: one rollout, every agent's 80 states.
+async fn rollout(
+    client: &mut pb::motion_predictor_client::MotionPredictorClient<tonic::transport::Channel>,
+) -> pb::SimulatedScene {
+    let request = pb::RolloutRequest {
+        scene: Some(scene()),
+        options: Some(pb::RolloutOptions {
+            rollouts: Some(1),
+            seed: SEED,
+            ..Default::default()
+        }),
+    };
+    let mut result = client.rollout(request).await.unwrap().into_inner();
+    result.rollouts.swap_remove(0)
+}
+
+fn state(agent_id: i32, s: &pb::Pose) -> pb::TickState {
+    pb::TickState {
+        agent_id,
+        x: s.x,
+        y: s.y,
+        heading: s.heading,
+    }
+}
+
+fn tick(session: &pb::Session, tick: u32, agents: Vec<pb::TickState>) -> pb::TickRequest {
+    pb::TickRequest {
+        session_id: session.session_id.clone(),
+        tick,
+        agents,
+    }
+}
+
+/// The largest distance between a tick's model states and the rollout's states at that tick.
+fn off_rollout(answer: &pb::TickResponse, rollout: &pb::SimulatedScene) -> f64 {
+    answer
+        .agents
+        .iter()
+        .map(|a| {
+            let agent = rollout
+                .agents
+                .iter()
+                .find(|r| r.agent_id == a.agent_id)
+                .expect("the rollout simulates every model agent");
+            let s = &agent.states[answer.tick as usize - 1];
+            (s.x - a.x).hypot(s.y - a.y)
+        })
+        .fold(0.0, f64::max)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon() {
+    let (server, _dir) = server(&[]).await;
+    let mut client = grpc(&server).await;
+    let rollout = rollout(&mut client).await;
+    let session = client.open_session(open(&[])).await.unwrap().into_inner();
+    assert!(session.caller_agent_ids.is_empty());
+    let mut ids: Vec<i32> = rollout.agents.iter().map(|a| a.agent_id).collect();
+    let mut model = session.model_agent_ids.clone();
+    ids.sort();
+    model.sort();
+    assert_eq!(model, ids, "the model drives every drivable agent");
+    assert_eq!(session.session_id.len(), 32);
+    for t in 1..=80 {
+        let answer = client
+            .tick(tick(&session, t, Vec::new()))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(answer.tick, t);
+        assert_eq!(answer.decoded, t % 5 == 0, "tick {t}");
+        let off = off_rollout(&answer, &rollout);
+        assert!(off < 1e-4, "tick {t}: {off} m from the served rollout");
+    }
+    let held = client
+        .get_session(pb::SessionRequest {
+            session_id: session.session_id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        (held.tick, held.anchors, held.open),
+        (80, 1, true),
+        "its 16 tokens used up, tick 80 re-anchored for the next chunk"
+    );
+    assert!(held.cache_bytes > 0);
+    let last = rollout.agents[0].states[79];
+    let mut previous = (last.x, last.y);
+    for t in 81..=95 {
+        let answer = client
+            .tick(tick(&session, t, Vec::new()))
+            .await
+            .unwrap()
+            .into_inner();
+        let own = answer
+            .agents
+            .iter()
+            .find(|a| a.agent_id == rollout.agents[0].agent_id)
+            .unwrap();
+        let step = (own.x - previous.0).hypot(own.y - previous.1);
+        assert!(step.is_finite() && step < 5.0, "tick {t}: a {step} m jump");
+        previous = (own.x, own.y);
+    }
+    let held = client
+        .get_session(pb::SessionRequest {
+            session_id: session.session_id.clone(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        (held.tick, held.anchors),
+        (95, 1),
+        "re-anchored once, at 8 s"
+    );
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_callers_agents_are_teacher_forced() {
+    let (server, _dir) = server(&[]).await;
+    let mut client = grpc(&server).await;
+    let rollout = rollout(&mut client).await;
+    let driven = &rollout.agents[0];
+    // Its own predicted states fed back: nothing changes.
+    let echo = client
+        .open_session(open(&[driven.agent_id]))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(echo.caller_agent_ids, [driven.agent_id]);
+    assert!(!echo.model_agent_ids.contains(&driven.agent_id));
+    // Held where it stands: the others see it from the second token on.
+    let still = client
+        .open_session(open(&[driven.agent_id]))
+        .await
+        .unwrap()
+        .into_inner();
+    let start = scene()
+        .agents
+        .into_iter()
+        .find(|a| a.id == driven.agent_id)
+        .unwrap()
+        .history
+        .pop()
+        .map(|s| pb::TickState {
+            agent_id: driven.agent_id,
+            x: s.x,
+            y: s.y,
+            heading: s.heading,
+        })
+        .unwrap();
+    let mut moved = 0.0f64;
+    for t in 1..=20u32 {
+        let own = state(driven.agent_id, &driven.states[t as usize - 1]);
+        let a = client
+            .tick(tick(&echo, t, vec![own]))
+            .await
+            .unwrap()
+            .into_inner();
+        let off = off_rollout(&a, &rollout);
+        assert!(off < 1e-5, "tick {t}: {off} m from the rollout");
+        let b = client
+            .tick(tick(&still, t, vec![start]))
+            .await
+            .unwrap()
+            .into_inner();
+        let apart = off_rollout(&b, &rollout);
+        if t <= 5 {
+            assert!(
+                apart < 1e-3,
+                "tick {t}: the first chunk is decoded before any tick"
+            );
+        }
+        moved = moved.max(apart);
+    }
+    // Random tiny weights: agents move each other by millimetres, far above the echo's 10 um.
+    assert!(moved > 1e-4, "the held agent changed nothing ({moved} m)");
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() {
+    let (server, _dir) = server(&[]).await;
+    let mut client = grpc(&server).await;
+    let rollout = rollout(&mut client).await;
+    let driven = &rollout.agents[0];
+    let session = client
+        .open_session(open(&[driven.agent_id]))
+        .await
+        .unwrap()
+        .into_inner();
+    let own = |t: usize| state(driven.agent_id, &driven.states[t - 1]);
+    let good = client.tick(tick(&session, 1, vec![own(1)])).await.unwrap();
+    let mut nan = own(2);
+    nan.x = f64::NAN;
+    let mut teleport = own(2);
+    teleport.x += 1000.0;
+    let mut stranger = own(2);
+    stranger.agent_id = 987_654;
+    let hostile: Vec<(pb::TickRequest, &str)> = vec![
+        (tick(&session, 1, vec![own(1)]), "tick"),
+        (tick(&session, 3, vec![own(2)]), "tick"),
+        (tick(&session, 0, vec![own(2)]), "tick"),
+        (tick(&session, 2, Vec::new()), "agents"),
+        (
+            tick(&session, 2, vec![own(2), own(2)]),
+            "agents[1].agent_id",
+        ),
+        (tick(&session, 2, vec![stranger]), "agents[0].agent_id"),
+        (tick(&session, 2, vec![nan]), "agents[0].x"),
+        (tick(&session, 2, vec![teleport]), "agents[0]"),
+    ];
+    for (request, field) in hostile {
+        let status = client.tick(request.clone()).await.unwrap_err();
+        assert_eq!(status.code(), Code::InvalidArgument, "{request:?}");
+        assert!(
+            status.message().starts_with(field),
+            "{field}: {}",
+            status.message()
+        );
+    }
+    let unknown = client
+        .tick(pb::TickRequest {
+            session_id: "no-such-session".into(),
+            ..tick(&session, 2, vec![own(2)])
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(unknown.code(), Code::NotFound);
+    assert!(
+        unknown.message().contains("no-such-session"),
+        "{}",
+        unknown.message()
+    );
+    for t in 2..=6 {
+        let answer = client.tick(tick(&session, t, vec![own(t as usize)])).await;
+        let off = off_rollout(&answer.unwrap().into_inner(), &rollout);
+        assert!(
+            off < 1e-3,
+            "tick {t}: the refused ticks changed the session ({off} m)"
+        );
+    }
+    assert_eq!(good.into_inner().tick, 1);
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sessions_are_limited_closed_when_idle_and_served_over_http() {
+    let (server, _dir) = server(&["--max-sessions=2", "--session-idle-timeout-s=1.5"]).await;
+    let http = reqwest::Client::new();
+    let body = serde_json::to_value(open(&[])).unwrap();
+    let opened: pb::Session = http
+        .post(http_url(&server, "/v1/sessions"))
+        .json(&body)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let ticks = format!("/v1/sessions/{}/ticks", opened.session_id);
+    let answer = http
+        .post(http_url(&server, &ticks))
+        .json(&serde_json::json!({"tick": 1}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(answer.status(), 200);
+    let answer: pb::TickResponse = answer.json().await.unwrap();
+    assert_eq!(answer.agents.len(), opened.model_agent_ids.len());
+    let mismatch = http
+        .post(http_url(&server, &ticks))
+        .json(&serde_json::json!({"tick": 2, "sessionId": "other"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(mismatch.status(), 422);
+    let mut client = grpc(&server).await;
+    let second = client.open_session(open(&[])).await.unwrap().into_inner();
+    let full = client.open_session(open(&[])).await.unwrap_err();
+    assert_eq!(full.code(), Code::ResourceExhausted);
+    assert!(
+        full.message().contains("--max-sessions"),
+        "{}",
+        full.message()
+    );
+    let metrics = http
+        .get(http_url(&server, "/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(metric(&metrics, "amp_sessions_active", ""), Some(2.0));
+    let session = format!("/v1/sessions/{}", second.session_id);
+    let closed = http
+        .delete(http_url(&server, &session))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(closed.status(), 200);
+    let closed: pb::Session = closed.json().await.unwrap();
+    assert!(!closed.open);
+    let gone = http.get(http_url(&server, &session)).send().await.unwrap();
+    assert_eq!(gone.status(), 404);
+    // The first session, untouched, is closed by the idle timeout without any call.
+    tokio::time::sleep(Duration::from_millis(3000)).await;
+    let idle = http
+        .post(http_url(&server, &ticks))
+        .json(&serde_json::json!({"tick": 2}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(idle.status(), 404);
+    let metrics = http
+        .get(http_url(&server, "/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(metric(&metrics, "amp_sessions_active", ""), Some(0.0));
+    let evicted = |reason: &str| {
+        metric(
+            &metrics,
+            "amp_session_evictions_total",
+            &format!("reason=\"{reason}\""),
+        )
+    };
+    assert_eq!((evicted("idle"), evicted("closed")), (Some(1.0), Some(1.0)));
+    server.shutdown().await.unwrap();
+}
