@@ -302,8 +302,18 @@ impl Client {
             .map_err(|status| status_error(endpoint, status))
     }
 
+    /// The configured servers.
+    pub(crate) fn endpoints(&self) -> &Endpoints {
+        &self.inner.endpoints
+    }
+
+    /// How calls are retried.
+    pub(crate) fn retry(&self) -> crate::RetryPolicy {
+        self.inner.config.retry
+    }
+
     /// A message with this client's deadline and token.
-    fn request<T>(&self, message: T) -> tonic::Request<T> {
+    pub(crate) fn request<T>(&self, message: T) -> tonic::Request<T> {
         let mut request = tonic::Request::new(message);
         if let Some(timeout) = self.inner.config.request_timeout {
             request.set_timeout(timeout);
@@ -399,7 +409,7 @@ where
     .boxed()
 }
 
-fn status_error(endpoint: &str, status: Status) -> ClientError {
+pub(crate) fn status_error(endpoint: &str, status: Status) -> ClientError {
     ClientError::Status {
         endpoint: endpoint.to_owned(),
         status: Box::new(status),

@@ -34,6 +34,9 @@ pub enum ClientError {
         /// The endpoint streaming it.
         endpoint: String,
     },
+    /// A request's scene breaks a rule the client checks itself.
+    #[error("{0}")]
+    Scene(#[from] amp_scene::SceneError),
     /// A scenario could not be read or turned into a request.
     #[error(transparent)]
     Scenario(#[from] amp_womd::WomdError),

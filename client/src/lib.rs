@@ -5,7 +5,8 @@
 //! - [`Client`]: `predict`, `predict_stream` (a [`futures::Stream`] of steps, then the
 //!   prediction; both also from an [`EncodedRequest`], encoded once for many sends),
 //!   `rollout` and `rollout_stream` (closed-loop rollouts of every simulated agent),
-//!   `put_map`, `delete_map`, `model_info`; deadlines, retries with backoff on
+//!   `put_map`, `delete_map`, `model_info`, and `open_session` (a [`Session`] ticked by the
+//!   simulator, reopened by itself when its server loses it); deadlines, retries with backoff on
 //!   UNAVAILABLE and RESOURCE_EXHAUSTED (honouring `retry-after`), round-robin over several
 //!   servers.
 //! - [`request_from_scenario`], [`request_from_scene`], [`requests_from_file`]: requests from
@@ -36,6 +37,7 @@ mod encoded;
 mod error;
 mod request;
 mod retry;
+mod session;
 
 pub use client::{Client, PredictionStream, RolloutEvent, RolloutStream, StreamEvent};
 pub use config::{ClientConfig, RetryPolicy};
@@ -44,3 +46,4 @@ pub use error::ClientError;
 pub use request::{
     ask_joint, request_from_scenario, request_from_scene, requests_from_file, rollout_from_scenario,
 };
+pub use session::Session;

@@ -16,6 +16,10 @@ use tonic::Code;
 
 const SEED: u64 = 11;
 
+/// The session metrics are the process's, one recorder for every server of this binary: each
+/// test holds this while its servers run, so the counts it reads are its own.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 /// A generated scene of a few drivable agents, none named.
 fn scene() -> pb::Scene {
     let mut scene = womd_like_scene(
@@ -94,6 +98,7 @@ fn off_rollout(answer: &pb::TickResponse, rollout: &pb::SimulatedScene) -> f64 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon() {
+    let _serial = SERIAL.lock().await;
     let (server, _dir) = server(&[]).await;
     let mut client = grpc(&server).await;
     let rollout = rollout(&mut client).await;
@@ -163,6 +168,7 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_callers_agents_are_teacher_forced() {
+    let _serial = SERIAL.lock().await;
     let (server, _dir) = server(&[]).await;
     let mut client = grpc(&server).await;
     let rollout = rollout(&mut client).await;
@@ -226,6 +232,7 @@ async fn the_callers_agents_are_teacher_forced() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() {
+    let _serial = SERIAL.lock().await;
     let (server, _dir) = server(&[]).await;
     let mut client = grpc(&server).await;
     let rollout = rollout(&mut client).await;
@@ -292,6 +299,7 @@ async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() 
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sessions_are_limited_closed_when_idle_and_served_over_http() {
+    let _serial = SERIAL.lock().await;
     let (server, _dir) = server(&["--max-sessions=2", "--session-idle-timeout-s=1.5"]).await;
     let http = reqwest::Client::new();
     let body = serde_json::to_value(open(&[])).unwrap();
@@ -377,4 +385,53 @@ async fn sessions_are_limited_closed_when_idle_and_served_over_http() {
     };
     assert_eq!((evicted("idle"), evicted("closed")), (Some(1.0), Some(1.0)));
     server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_client_reopens_a_session_whose_server_went_away_and_the_simulation_goes_on() {
+    let _serial = SERIAL.lock().await;
+    let (first, _d1) = server(&[]).await;
+    let (second, _d2) = server(&[]).await;
+    let config = amp_client::ClientConfig::new([
+        amp_test_kit::server::grpc_endpoint(&first),
+        amp_test_kit::server::grpc_endpoint(&second),
+    ]);
+    let client = amp_client::Client::connect(config).await.unwrap();
+    let mut raw = grpc(&first).await;
+    let rollout = rollout(&mut raw).await;
+    let driven = &rollout.agents[0];
+    let mut session = client.open_session(open(&[driven.agent_id])).await.unwrap();
+    let opened_on = session.endpoint().to_owned();
+    assert_eq!(opened_on, amp_test_kit::server::grpc_endpoint(&first));
+    let mut last = Vec::new();
+    for t in 1..=7 {
+        let own = state(driven.agent_id, &driven.states[t - 1]);
+        last = session.tick(vec![own]).await.unwrap().agents;
+    }
+    first.shutdown().await.unwrap();
+    for t in 8..=20 {
+        let own = state(driven.agent_id, &driven.states[t - 1]);
+        let answer = session.tick(vec![own]).await.unwrap();
+        assert_eq!(answer.tick, t as u32, "the client numbers on");
+        assert_eq!(answer.agents.len(), last.len());
+        for (now, before) in answer.agents.iter().zip(&last) {
+            assert_eq!(now.agent_id, before.agent_id);
+            let step = (now.x - before.x).hypot(now.y - before.y);
+            assert!(
+                step < 5.0,
+                "tick {t}: agent {} jumped {step} m",
+                now.agent_id
+            );
+        }
+        last = answer.agents;
+    }
+    assert_eq!(session.reopened(), 1);
+    assert_eq!(
+        session.endpoint(),
+        amp_test_kit::server::grpc_endpoint(&second)
+    );
+    assert_eq!(session.last_tick(), 20);
+    let closed = session.close().await.unwrap();
+    assert_eq!(closed.tick, 13, "the reopened session ticked 13 times");
+    second.shutdown().await.unwrap();
 }

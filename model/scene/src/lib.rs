@@ -42,7 +42,10 @@ pub use rollout::{
     DEFAULT_ROLLOUTS, MAX_ROLLOUTS, MAX_TEMPERATURE, ParsedRollout, RolloutOptions,
     parse_rollout_request,
 };
-pub use session::{ParsedSession, SessionOptions, TICK_SECONDS, parse_session_request, parse_tick};
+pub use session::{
+    ParsedSession, SessionOptions, TICK_SECONDS, moved_to, parse_session_request, parse_tick,
+    slide_window,
+};
 
 /// Observed states per agent: 1.1 s at 10 Hz, the last one being "now".
 pub const HISTORY_STEPS: usize = 11;

@@ -4,7 +4,7 @@
 use amp_proto::amp::v1 as pb;
 
 use super::{
-    AgentState, Scene, SceneError, SceneLimits,
+    AgentState, HISTORY_STEPS, Scene, SceneError, SceneLimits,
     from_proto::{Focal, drivable_ids, parse_scene},
     rollout::temperature,
     wrap_angle,
@@ -205,9 +205,8 @@ fn tick_state(
             format!("must be finite, got {}", given.heading),
         ));
     }
-    let vx = ((given.x - previous.x) / TICK_SECONDS) as f32;
-    let vy = ((given.y - previous.y) / TICK_SECONDS) as f32;
-    let speed = vx.hypot(vy);
+    let state = moved_to(previous, given.x, given.y, given.heading);
+    let speed = state.vx.hypot(state.vy);
     if speed > limits.max_speed {
         return Err(SceneError::new(
             field,
@@ -218,14 +217,41 @@ fn tick_state(
             ),
         ));
     }
-    Ok(AgentState {
-        x: given.x,
-        y: given.y,
-        heading: wrap_angle(given.heading),
-        vx,
-        vy,
+    Ok(state)
+}
+
+/// Slides every agent's history of `scene` on by one tick: driven agent `k` (the agent
+/// `scene.focal[k]`) to `driven[k]`, every other agent held where it is, still. What a session
+/// keeps of its last 1.1 s, on the server and in a client that may reopen it.
+pub fn slide_window(scene: &mut Scene, driven: &[AgentState]) {
+    let Scene { agents, focal, .. } = scene;
+    for (a, agent) in agents.iter_mut().enumerate() {
+        let now = *agent.current();
+        let next = focal
+            .iter()
+            .position(|&f| f == a)
+            .and_then(|k| driven.get(k).copied())
+            .unwrap_or(AgentState {
+                vx: 0.0,
+                vy: 0.0,
+                ..now
+            });
+        agent.history.rotate_left(1);
+        agent.history[HISTORY_STEPS - 1] = next;
+    }
+}
+
+/// An agent's state after moving from `now` to `(x, y)` facing `heading` in one tick: its
+/// velocity by the difference, its heading wrapped.
+pub fn moved_to(now: &AgentState, x: f64, y: f64, heading: f32) -> AgentState {
+    AgentState {
+        x,
+        y,
+        heading: wrap_angle(heading),
+        vx: ((x - now.x) / TICK_SECONDS) as f32,
+        vy: ((y - now.y) / TICK_SECONDS) as f32,
         valid: true,
-    })
+    }
 }
 
 #[cfg(test)]
@@ -324,6 +350,28 @@ mod tests {
             temperature: Some(f64::NAN),
         });
         assert_eq!(problem(&hot).field, "options.temperature");
+    }
+
+    #[test]
+    fn the_window_slides_driven_agents_on_and_holds_the_others() {
+        let mut scene = scene();
+        scene.focal = vec![2];
+        let before = scene.clone();
+        let now = *before.agents[2].current();
+        let next = moved_to(&now, now.x + 1.0, now.y, 7.0);
+        assert!((next.vx - 10.0).abs() < 1e-4 && next.heading.abs() <= std::f32::consts::PI);
+        slide_window(&mut scene, &[next]);
+        assert_eq!(
+            scene.agents[2].history[..HISTORY_STEPS - 1],
+            before.agents[2].history[1..]
+        );
+        assert_eq!(*scene.agents[2].current(), next);
+        let held = scene.agents[0].current();
+        let was = before.agents[0].current();
+        assert_eq!(
+            (held.x, held.y, held.vx, held.valid),
+            (was.x, was.y, 0.0, was.valid)
+        );
     }
 
     fn tick(tick: u32, agents: &[(i32, f64, f64, f32)]) -> pb::TickRequest {

@@ -16,10 +16,10 @@ use std::sync::Arc;
 
 use amp_network::engine::{DecodePlan, SceneState, StepOutput};
 use amp_scene::{
-    AgentState, HISTORY_STEPS, Scene, SessionOptions, TICK_SECONDS,
+    AgentState, Scene, SessionOptions,
     config::AmpConfig,
+    moved_to, slide_window,
     tokens::{EncodedMap, Pose, SceneTokens},
-    wrap_angle,
 };
 
 /// What a session needs next from the engine.
@@ -158,24 +158,18 @@ impl Session {
         for (reported, state) in self.reported.iter_mut().zip(caller_states) {
             reported.push(Pose::new(state.x, state.y, f64::from(state.heading)));
         }
-        let Scene { agents, focal, .. } = &mut self.window;
-        for (a, agent) in agents.iter_mut().enumerate() {
-            let now = *agent.current();
-            let held = AgentState {
-                vx: 0.0,
-                vy: 0.0,
-                ..now
-            };
-            let next = match focal.iter().position(|&f| f == a) {
-                Some(k) if k < self.callers => caller_states.get(k).copied().unwrap_or(held),
-                Some(k) => model_states
-                    .get(k - self.callers)
-                    .map_or(held, |pose| moved_to(&now, pose)),
-                None => held,
-            };
-            agent.history.rotate_left(1);
-            agent.history[HISTORY_STEPS - 1] = next;
-        }
+        let driven: Vec<AgentState> = self
+            .window
+            .focal_agents()
+            .enumerate()
+            .map(|(k, agent)| match k.checked_sub(self.callers) {
+                None => caller_states.get(k).copied().unwrap_or(*agent.current()),
+                Some(m) => model_states.get(m).map_or(*agent.current(), |pose| {
+                    moved_to(agent.current(), pose.x, pose.y, pose.heading as f32)
+                }),
+            })
+            .collect();
+        slide_window(&mut self.window, &driven);
         self.tick += 1;
         TickAnswer {
             model_states,
@@ -216,17 +210,5 @@ impl Session {
             reported.clear();
         }
         self.state = Some(state);
-    }
-}
-
-/// An agent's state after moving from `now` to `pose` in one tick.
-fn moved_to(now: &AgentState, pose: &Pose) -> AgentState {
-    AgentState {
-        x: pose.x,
-        y: pose.y,
-        heading: wrap_angle(pose.heading as f32),
-        vx: ((pose.x - now.x) / TICK_SECONDS) as f32,
-        vy: ((pose.y - now.y) / TICK_SECONDS) as f32,
-        valid: true,
     }
 }

@@ -1,0 +1,235 @@
+//! A simulator session from the client's side: every tick goes to the server that opened it
+//! (a session lives in one server's memory), and the session reopens by itself when that
+//! server loses it (a restart, the idle timeout, a model failure) or cannot be reached, on
+//! the same server or the next. To reopen, the client keeps what the server would need: the
+//! open request (map or map id, options) and every agent's last 1.1 s, the caller's agents as
+//! it reported them and the model's as they were answered. A reopened session starts its own
+//! ticks at 0; the client goes on numbering them as before.
+
+use amp_proto::amp::v1 as pb;
+use amp_scene::{AgentState, Scene, SceneLimits, moved_to, parse_session_request, slide_window};
+use tonic::Code;
+
+use crate::{Client, ClientError, balance::predictor, retry::retryable};
+
+/// An open session (see the module docs). Not `Clone`: its ticks go one at a time.
+#[derive(Debug)]
+pub struct Session {
+    client: Client,
+    /// The endpoint it lives on (an index of the client's endpoints).
+    endpoint: usize,
+    id: String,
+    /// What opened it; the scene's agents are replaced by the window on a reopen.
+    open: pb::OpenSessionRequest,
+    /// Every agent's last 1.1 s; `focal` the caller's agents, then the model's.
+    window: Scene,
+    callers: Vec<i32>,
+    models: Vec<i32>,
+    /// The client's tick at which the server's session started (0 until a reopen).
+    offset: u32,
+    /// The last tick answered, the client's numbering.
+    tick: u32,
+    reopened: u32,
+}
+
+impl Client {
+    /// Opens a simulator session (see [`Session`]): `request.scene.focal_agent_ids` the
+    /// agents the model drives (every drivable agent the caller does not when empty),
+    /// `request.caller_agent_ids` the caller's.
+    pub async fn open_session(
+        &self,
+        request: pb::OpenSessionRequest,
+    ) -> Result<Session, ClientError> {
+        let start = self.endpoints().start() % self.endpoints().len();
+        let (endpoint, opened) = self.open_on(start, &request).await?;
+        let window = window_of(&request)?;
+        Ok(Session {
+            client: self.clone(),
+            endpoint,
+            id: opened.session_id,
+            open: request,
+            window,
+            callers: opened.caller_agent_ids,
+            models: opened.model_agent_ids,
+            offset: 0,
+            tick: 0,
+            reopened: 0,
+        })
+    }
+
+    /// Opens `request` on endpoint `first`, or on the next ones while the failures are
+    /// transient and the attempts last; answers with the endpoint that opened it.
+    async fn open_on(
+        &self,
+        first: usize,
+        request: &pb::OpenSessionRequest,
+    ) -> Result<(usize, pb::Session), ClientError> {
+        let policy = self.retry();
+        let mut retries = 0;
+        loop {
+            let index = (first + retries as usize) % self.endpoints().len();
+            let (name, channel) = self.endpoints().get(index);
+            match predictor(channel)
+                .open_session(self.request(request.clone()))
+                .await
+            {
+                Ok(opened) => return Ok((index, opened.into_inner())),
+                Err(status) if retryable(&status) && retries + 1 < policy.max_attempts => {
+                    tokio::time::sleep(policy.wait(retries, &status)).await;
+                    retries += 1;
+                }
+                Err(status) => return Err(crate::client::status_error(name, status)),
+            }
+        }
+    }
+}
+
+impl Session {
+    /// The server's id of the session (a new one after each reopen).
+    pub fn id(&self) -> &str {
+        &self.id
+    }
+
+    /// The endpoint it lives on.
+    pub fn endpoint(&self) -> &str {
+        self.client.endpoints().get(self.endpoint).0
+    }
+
+    /// The last tick answered.
+    pub fn last_tick(&self) -> u32 {
+        self.tick
+    }
+
+    /// Times it was reopened after the server lost it.
+    pub fn reopened(&self) -> u32 {
+        self.reopened
+    }
+
+    /// The agents the caller drives.
+    pub fn caller_agent_ids(&self) -> &[i32] {
+        &self.callers
+    }
+
+    /// The agents the model drives, in the order each tick answers them.
+    pub fn model_agent_ids(&self) -> &[i32] {
+        &self.models
+    }
+
+    /// The next tick: the caller's agents' states now (each once); answers the model's
+    /// agents' states at the same tick. A session the server lost is reopened from the last
+    /// 1.1 s and the tick sent again; a refused tick (a bad state) leaves it as it was.
+    pub async fn tick(
+        &mut self,
+        agents: Vec<pb::TickState>,
+    ) -> Result<pb::TickResponse, ClientError> {
+        let attempts = self.client.retry().max_attempts.max(1);
+        let mut tries = 0;
+        loop {
+            let request = pb::TickRequest {
+                session_id: self.id.clone(),
+                tick: self.tick + 1 - self.offset,
+                agents: agents.clone(),
+            };
+            let (name, channel) = self.client.endpoints().get(self.endpoint);
+            let status = match predictor(channel).tick(self.client.request(request)).await {
+                Ok(answer) => {
+                    let mut answer = answer.into_inner();
+                    answer.tick += self.offset;
+                    self.slide(&agents, &answer);
+                    return Ok(answer);
+                }
+                Err(status) => status,
+            };
+            tries += 1;
+            if !lost(&status) || tries >= attempts {
+                return Err(crate::client::status_error(name, status));
+            }
+            self.reopen().await?;
+        }
+    }
+
+    /// Closes it on its server.
+    pub async fn close(self) -> Result<pb::Session, ClientError> {
+        let (name, channel) = self.client.endpoints().get(self.endpoint);
+        let request = pb::SessionRequest {
+            session_id: self.id,
+        };
+        predictor(channel)
+            .close_session(self.client.request(request))
+            .await
+            .map(tonic::Response::into_inner)
+            .map_err(|status| crate::client::status_error(name, status))
+    }
+
+    /// Opens it again from its window, on its endpoint or the next ones.
+    async fn reopen(&mut self) -> Result<(), ClientError> {
+        let mut scene = self.window.to_proto();
+        scene.map_source = self.open.scene.as_ref().and_then(|s| s.map_source.clone());
+        scene.focal_agent_ids = self.models.clone();
+        let request = pb::OpenSessionRequest {
+            scene: Some(scene),
+            caller_agent_ids: self.callers.clone(),
+            options: self.open.options,
+        };
+        let (endpoint, opened) = self.client.open_on(self.endpoint, &request).await?;
+        self.endpoint = endpoint;
+        self.id = opened.session_id;
+        self.offset = self.tick;
+        self.reopened += 1;
+        Ok(())
+    }
+
+    /// Slides the window over an answered tick: the caller's agents to what it sent, the
+    /// model's to what came back.
+    fn slide(&mut self, sent: &[pb::TickState], answer: &pb::TickResponse) {
+        let state = |now: &AgentState, id: i32, states: &[pb::TickState]| {
+            states
+                .iter()
+                .find(|s| s.agent_id == id)
+                .map_or(*now, |s| moved_to(now, s.x, s.y, s.heading))
+        };
+        let driven: Vec<AgentState> = self
+            .window
+            .focal_agents()
+            .enumerate()
+            .map(|(k, agent)| {
+                let states = if k < self.callers.len() {
+                    sent
+                } else {
+                    &answer.agents
+                };
+                state(agent.current(), agent.id, states)
+            })
+            .collect();
+        self.tick = answer.tick;
+        slide_window(&mut self.window, &driven);
+    }
+}
+
+/// Whether a tick's failure means the server no longer holds the session, or could not be
+/// asked: it is reopened then.
+fn lost(status: &tonic::Status) -> bool {
+    matches!(status.code(), Code::NotFound | Code::Internal) || retryable(status)
+}
+
+/// The window of an opened request: its agents (the map left to the server), the caller's
+/// agents and the model's as the server chose them, under no limit (the server applied its
+/// own).
+fn window_of(request: &pb::OpenSessionRequest) -> Result<Scene, ClientError> {
+    let mut agents_only = request.clone();
+    if let Some(scene) = &mut agents_only.scene {
+        scene.map_source = None;
+    }
+    let unlimited = SceneLimits {
+        max_agents: usize::MAX,
+        max_simulated_agents: usize::MAX,
+        max_scene_id_bytes: usize::MAX,
+        max_abs_coordinate: f64::INFINITY,
+        max_speed: f32::INFINITY,
+        max_agent_size: f32::INFINITY,
+        ..SceneLimits::default()
+    };
+    parse_session_request(&agents_only, &unlimited)
+        .map(|parsed| parsed.scene)
+        .map_err(ClientError::Scene)
+}
