@@ -1,5 +1,6 @@
 //! The `amp` binary against a real server on loopback: `info`, `predict` (unary and stream,
-//! JSON), `rollout`, `put-map`, a short `amp load` run whose counts add up, and precise errors.
+//! JSON), `rollout`, `put-map`, `session` (both loops), a short `amp load` run whose counts
+//! add up, and precise errors.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -268,6 +269,43 @@ async fn rollouts_stream_every_token_and_bad_options_are_named() {
             "{flags:?}: {err}"
         );
     }
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sessions_tick_every_tick_and_so_does_the_stateless_loop() {
+    let (server, _dir) = kit::server(&[]).await;
+    let endpoint = kit::grpc_endpoint(&server);
+    let file = scenarios().display().to_string();
+    let pid = std::process::id().to_string();
+    let run = |extra: &'static [&'static str]| {
+        let mut flags = vec!["--ticks", "12", "--hz", "0", "--json", "--server-pid", &pid];
+        flags.extend_from_slice(extra);
+        third("session", &file, &flags)
+    };
+    let (ok, out, err) = blocking(&endpoint, &run(&["--sessions", "2"])).await;
+    assert!(ok, "{err}");
+    let report: Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(report["mode"], "session");
+    assert_eq!(report["ticks_answered"], 24, "{report}");
+    assert_eq!(report["errors"], 0);
+    assert_eq!(
+        report["on_boundary_ms"]["count"], 4,
+        "ticks 5 and 10 of each session"
+    );
+    assert_eq!(report["off_boundary_ms"]["count"], 20);
+    assert!(report["server_cpu_ms_per_tick"].as_f64().unwrap() > 0.0);
+    let (ok, out, err) = blocking(&endpoint, &run(&["--stateless"])).await;
+    assert!(ok, "{err}");
+    let report: Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(report["mode"], "stateless");
+    assert_eq!(report["ticks_answered"], 12);
+    assert_eq!(
+        report["on_boundary_ms"]["count"], 12,
+        "every tick runs the model"
+    );
+    let (ok, _, err) = blocking(&endpoint, &third("session", &file, &["--drive", "-5"])).await;
+    assert!(!ok && err.contains("--drive -5"), "{err}");
     server.shutdown().await.unwrap();
 }
 

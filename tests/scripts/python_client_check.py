@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The Python client (`pip install ./client/python`) against a running server: a prediction and
 its stream, a rollout and its stream on the same seed (equal), the model's limits, a stored map,
-and a refused rollout whose error names the field.
+a refused rollout whose error names the field, and a session ticked along the rollout (equal to
+it), refusing a bad tick, and reopened after it was closed behind its back.
 
     python3 tests/scripts/python_client_check.py HOST:PORT
 """
@@ -83,6 +84,43 @@ def main():
             print(f"refused: {error}")
         else:
             fail("65 rollouts were accepted")
+
+        check_session(client, rollout, result.rollouts[0])
+
+
+def check_session(client, rollout, first):
+    """A session nobody drives on the rollout's scene and seed is rollout 0, tick by tick."""
+    request = service_pb2.OpenSessionRequest(scene=rollout.scene)
+    request.options.seed = rollout.options.seed
+    session = client.open_session(request)
+    if sorted(session.model_agent_ids) != sorted(a.agent_id for a in first.agents):
+        fail(f"the session drives {session.model_agent_ids}")
+    expected = {a.agent_id: a.states for a in first.agents}
+
+    def compare(answer):
+        for state in answer.agents:
+            want = expected[state.agent_id][answer.tick - 1]
+            if abs(state.x - want.x) + abs(state.y - want.y) > 1e-3:
+                fail(f"tick {answer.tick}: agent {state.agent_id} is off the rollout")
+
+    for answer in session.run(12, lambda tick, last: []):
+        compare(answer)
+    try:
+        session.tick([service_pb2.TickState(agent_id=12345)])
+    except AmpError as error:
+        if error.code.name != "INVALID_ARGUMENT" or "agents[0].agent_id" not in error.message:
+            fail(f"the bad tick's refusal says {error}")
+    else:
+        fail("a tick naming an agent nobody drives was accepted")
+    compare(session.tick([]))
+    closed = client._stub.CloseSession(service_pb2.SessionRequest(session_id=session.session_id))
+    if closed.open or closed.tick != 13:
+        fail(f"closing answered {closed}")
+    answer = session.tick([])
+    if session.reopened != 1 or answer.tick != 14 or len(answer.agents) != len(first.agents):
+        fail(f"after the server lost it: reopened {session.reopened}, tick {answer.tick}")
+    session.close()
+    print(f"session: 13 ticks equal to rollout 0, a bad tick refused, reopened at tick 14")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ use std::{
     time::{Duration, Instant},
 };
 
-use super::{Job, Outcome};
+use super::{Job, Outcome, Work};
 
 /// The fastest prefill and decode step the engine has done: a lower bound on what a job will
 /// take, so that one whose deadline falls before even that bound is not started (it would
@@ -58,8 +58,10 @@ pub(super) struct Admission {
 }
 
 /// Takes jobs from the front of `waiting` while the budget allows, `active_sequences` being
-/// what already decodes; a job that cannot finish by its deadline at `pace` leaves expired. A job larger than the whole budget is admitted alone when nothing
-/// else runs, so it is never starved.
+/// what already decodes, at most `max_prefill_scenes` of them to prefill (a session's held
+/// scene needs none); a job that cannot finish by its deadline at `pace` leaves expired. A job
+/// larger than the whole budget is admitted alone when nothing else runs, so it is never
+/// starved.
 pub(super) fn admit(
     waiting: &mut VecDeque<Job>,
     active_sequences: usize,
@@ -69,8 +71,13 @@ pub(super) fn admit(
 ) -> Admission {
     let mut admission = Admission::default();
     let mut sequences = active_sequences;
-    while admission.admitted.len() < budget.max_prefill_scenes {
-        let Some(job) = waiting.front() else { break };
+    let mut prefills = 0;
+    while let Some(job) = waiting.front() {
+        // A session's held scene joins the batch without a prefill: only prefills are bounded.
+        let prefill = matches!(job.work, Work::Scene { .. });
+        if prefill && prefills >= budget.max_prefill_scenes {
+            break;
+        }
         let dropped = if job.is_cancelled() {
             Some(Outcome::Cancelled)
         } else if job.is_expired(now + pace.least(job)) {
@@ -91,7 +98,10 @@ pub(super) fn admit(
         };
         match dropped {
             Some(outcome) => admission.dropped.push((job, outcome)),
-            None => admission.admitted.push(job),
+            None => {
+                prefills += usize::from(prefill);
+                admission.admitted.push(job);
+            }
         }
     }
     admission
@@ -162,6 +172,31 @@ mod tests {
             "the budget of sequences is not what stopped it"
         );
         assert_eq!(waiting.len(), 2);
+    }
+
+    #[test]
+    fn held_session_scenes_need_no_prefill_and_join_beyond_the_prefill_bound() {
+        let mut receivers = Vec::new();
+        let mut waiting = VecDeque::new();
+        for i in 0..6 {
+            let (mut j, r) = job(&format!("held{i}"), 1, None);
+            // Stands in for a held scene: admission reads only whether a job prefills.
+            j.work = Work::Resumed;
+            waiting.push_back(j);
+            receivers.push(r);
+        }
+        for i in 0..6 {
+            let (j, r) = job(&format!("s{i}"), 1, None);
+            waiting.push_back(j);
+            receivers.push(r);
+        }
+        let admission = admit(&mut waiting, 0, BUDGET, Pace::default(), Instant::now());
+        assert_eq!(
+            admission.admitted.len(),
+            6 + 4,
+            "every held scene, then 4 prefills"
+        );
+        assert_eq!(ids(waiting.make_contiguous()), ["s4", "s5"]);
     }
 
     #[test]

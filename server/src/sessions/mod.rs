@@ -23,8 +23,8 @@ use amp_scene::{
 };
 use tokio::sync::mpsc;
 
-use session::Next;
 pub(crate) use session::Session;
+use session::{Decoded, Next};
 use store::Closed;
 pub(crate) use store::{SessionLimits, SessionStore};
 
@@ -127,20 +127,35 @@ impl Service {
         let answer = session.advance(&states);
         let decoded = match session.next(self.model()) {
             Next::Nothing => None,
-            Next::Step(state, plan) => Some(self.run_session_job(id, Work::Held(state), plan)),
-            Next::Anchor(tokens, plan) => {
-                let work = Work::Scene { tokens, hold: true };
-                Some(self.run_session_job(id, work, plan))
+            Next::Step(state, plan) => {
+                Some(self.run_session_job(id, Work::Held(state), plan).await)
             }
-        };
-        if let Some(decoding) = decoded {
-            match decoding.await {
-                Ok((state, step)) => session.resume(state, &step),
-                Err(error) => {
-                    let _ = sessions.remove(tenant, id, Closed::Failed);
-                    return Err(error);
+            Next::Anchor(tokens, plan) => Some(self.anchor(id, tokens, plan).await),
+            Next::Adopt(pending, forced, plan) => Some(match pending.await {
+                Ok(Ok((mut state, _))) => {
+                    for (agent, poses) in forced.iter().enumerate() {
+                        state.force(agent, poses, session.steps_per_token());
+                    }
+                    self.run_session_job(id, Work::Held(state), plan).await
                 }
+                Ok(Err(error)) => Err(error),
+                Err(join) => Err(ServeError::Internal(format!(
+                    "a session's next anchor: {join}"
+                ))),
+            }),
+        };
+        match decoded {
+            None => {}
+            Some(Ok((state, step))) => session.resume(state, &step),
+            Some(Err(error)) => {
+                let _ = sessions.remove(tenant, id, Closed::Failed);
+                return Err(error);
             }
+        }
+        if let Some((tokens, plan)) = session.anchor_ahead(self.model()) {
+            let (service, id) = (self.clone(), id.clone());
+            let pending = tokio::spawn(async move { service.anchor(&id, tokens, plan).await });
+            session.set_pending(pending, plan);
         }
         let tick = session.tick();
         let bytes = session.cache_bytes();
@@ -202,6 +217,12 @@ impl Service {
             anchors: session.anchors(),
             cache_bytes: session.cache_bytes() as u64,
         }
+    }
+
+    /// Prefills a new anchor of session `id`.
+    async fn anchor(&self, id: &str, tokens: SceneTokens, plan: DecodePlan) -> Decoded {
+        let work = Work::Scene { tokens, hold: true };
+        self.run_session_job(id, work, plan).await
     }
 
     /// Runs one job of session `id` through the scheduler and waits for its scene and its one

@@ -15,12 +15,20 @@
 use std::sync::Arc;
 
 use amp_network::engine::{DecodePlan, SceneState, StepOutput};
+
+use crate::error::ServeError;
 use amp_scene::{
     AgentState, Scene, SessionOptions,
     config::AmpConfig,
     moved_to, slide_window,
     tokens::{EncodedMap, Pose, SceneTokens},
 };
+
+/// A scene prefilled (or being prefilled) for a session, with its first chunk.
+pub(crate) type Decoded = Result<(Box<SceneState>, StepOutput), ServeError>;
+
+/// A new anchor prefilled in the background while the last chunk of the old one is played.
+pub(crate) type PendingAnchor = tokio::task::JoinHandle<Decoded>;
 
 /// What a session needs next from the engine.
 #[derive(Debug)]
@@ -29,7 +37,12 @@ pub(crate) enum Next {
     Nothing,
     /// One more token of the held scene (the caller's agents already forced).
     Step(Box<SceneState>, DecodePlan),
-    /// A new anchor: the last 1.1 s as a fresh scene, to prefill.
+    /// The anchor prefilled in the background: once in, its first chunk is forced to what
+    /// happened (`forced`, per driven agent: the caller's reports, the model's answers), then
+    /// it is stepped by `DecodePlan`.
+    Adopt(PendingAnchor, Vec<Vec<Pose>>, DecodePlan),
+    /// A new anchor now: the last 1.1 s as a fresh scene, to prefill (when none was prefilled
+    /// ahead, or that one failed).
     Anchor(SceneTokens, DecodePlan),
 }
 
@@ -54,6 +67,8 @@ pub(crate) struct Session {
     state: Option<Box<SceneState>>,
     /// What the current anchor decodes (the scheduler budgets a step by it).
     plan: DecodePlan,
+    /// The next anchor, prefilled while the current one plays its last chunk.
+    pending: Option<(PendingAnchor, DecodePlan)>,
     /// Times it re-anchored.
     anchors: u32,
     steps_per_token: usize,
@@ -90,6 +105,7 @@ impl Session {
             reported: vec![Vec::new(); callers],
             state: None,
             plan,
+            pending: None,
             anchors: 0,
             steps_per_token: config.steps_per_token,
         };
@@ -178,7 +194,8 @@ impl Session {
     }
 
     /// After a boundary tick, what the engine must do: the held scene forced with the
-    /// caller's reported states and stepped, or, with its tokens used up, a new anchor.
+    /// caller's reported states and stepped; with its tokens used up, the anchor prefilled
+    /// ahead adopted, or a new anchor now.
     pub(crate) fn next(&mut self, config: &AmpConfig) -> Next {
         if ((self.tick - self.chunk_tick) as usize) < self.steps_per_token {
             return Next::Nothing;
@@ -186,16 +203,50 @@ impl Session {
         let Some(mut state) = self.state.take() else {
             return Next::Nothing;
         };
-        if state.is_finished() {
-            self.anchors += 1;
-            let tokens = SceneTokens::with_encoded_map(&self.window, &self.map, config);
-            self.plan = Self::plan(config, &tokens, &self.options, self.anchors);
-            return Next::Anchor(tokens, self.plan);
+        if !state.is_finished() {
+            for (agent, poses) in self.reported.iter().enumerate() {
+                state.force(agent, poses, self.steps_per_token);
+            }
+            return Next::Step(state, self.plan);
         }
-        for (agent, poses) in self.reported.iter().enumerate() {
-            state.force(agent, poses, self.steps_per_token);
+        if let Some((pending, plan)) = self.pending.take() {
+            self.plan = plan;
+            let forced = self
+                .reported
+                .iter()
+                .cloned()
+                .chain(self.chunk.iter().skip(self.callers).cloned())
+                .collect();
+            return Next::Adopt(pending, forced, plan);
         }
-        Next::Step(state, self.plan)
+        let (tokens, plan) = self.new_anchor(config);
+        Next::Anchor(tokens, plan)
+    }
+
+    /// When the held scene has just decoded its last token, the next anchor to prefill now,
+    /// off the ticks' path: the last 1.1 s as of this tick, whose first chunk covers the same
+    /// ticks as the old anchor's last (and is forced to what happened in them).
+    pub(crate) fn anchor_ahead(&mut self, config: &AmpConfig) -> Option<(SceneTokens, DecodePlan)> {
+        let exhausted = self.state.as_ref().is_some_and(|s| s.is_finished());
+        (exhausted && self.pending.is_none()).then(|| self.new_anchor(config))
+    }
+
+    /// Keeps the anchor being prefilled ahead.
+    pub(crate) fn set_pending(&mut self, pending: PendingAnchor, plan: DecodePlan) {
+        self.pending = Some((pending, plan));
+    }
+
+    /// The tokens and plan of a new anchor from the window as it stands.
+    fn new_anchor(&mut self, config: &AmpConfig) -> (SceneTokens, DecodePlan) {
+        self.anchors += 1;
+        let tokens = SceneTokens::with_encoded_map(&self.window, &self.map, config);
+        self.plan = Self::plan(config, &tokens, &self.options, self.anchors);
+        (tokens, self.plan)
+    }
+
+    /// The steps per token, for forcing an adopted anchor's first chunk.
+    pub(crate) fn steps_per_token(&self) -> usize {
+        self.steps_per_token
     }
 
     /// Takes the engine's state back after a step or an anchor, with the chunk it decoded.

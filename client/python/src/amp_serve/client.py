@@ -4,7 +4,7 @@ field at fault)."""
 
 from __future__ import annotations
 
-from typing import Iterator, Optional, Type, TypeVar, Union
+from typing import Callable, Iterable, Iterator, List, Optional, Type, TypeVar, Union
 
 import grpc
 from google.protobuf import json_format
@@ -137,3 +137,120 @@ class Client:
     def model_info(self) -> service_pb2.ModelInfo:
         """The served model and the limits a request must respect."""
         return self._unary(self._stub.GetModelInfo, service_pb2.GetModelInfoRequest())
+
+    def open_session(self, request: service_pb2.OpenSessionRequest) -> "Session":
+        """Opens a simulator session: the model drives ``request.scene.focal_agent_ids`` (every
+        drivable agent the caller does not drive when empty), the caller
+        ``request.caller_agent_ids``."""
+        return Session(self, request)
+
+
+#: Seconds between two ticks of a session.
+TICK_SECONDS = 0.1
+
+# Codes after which a tick's session is gone from its server, or the server could not be asked.
+_LOST = {
+    grpc.StatusCode.NOT_FOUND,
+    grpc.StatusCode.INTERNAL,
+    grpc.StatusCode.UNAVAILABLE,
+}
+
+
+class Session:
+    """A simulator session (``Client.open_session``): ``tick`` sends where the caller's agents
+    are now and answers where the model's are at the same tick; ``run`` is the whole tick loop.
+
+    When the server loses the session (it restarted, or the idle timeout closed it) or cannot
+    be reached, the session reopens itself once per tick from what it keeps, the scene's last
+    1.1 s (the caller's agents as sent, the model's as answered), and sends the tick again; it
+    goes on numbering ticks as before. ``reopened`` counts the times."""
+
+    def __init__(self, client: Client, request: service_pb2.OpenSessionRequest):
+        self._client = client
+        self._request = service_pb2.OpenSessionRequest()
+        self._request.CopyFrom(request)
+        self._window = scene_pb2.Scene()
+        self._window.CopyFrom(request.scene)
+        self.tick_count = 0
+        self.reopened = 0
+        self._offset = 0
+        opened = self._open(self._request)
+        self.caller_agent_ids: List[int] = list(opened.caller_agent_ids)
+        self.model_agent_ids: List[int] = list(opened.model_agent_ids)
+
+    @property
+    def session_id(self) -> str:
+        """The server's id of the session (a new one after each reopen)."""
+        return self._id
+
+    def _open(self, request: service_pb2.OpenSessionRequest) -> service_pb2.Session:
+        opened = self._client._unary(self._client._stub.OpenSession, request)
+        self._id = opened.session_id
+        return opened
+
+    def tick(self, states: Iterable[service_pb2.TickState]) -> service_pb2.TickResponse:
+        """The next tick: every caller agent's state now, each once."""
+        states = list(states)
+        for attempt in range(2):
+            request = service_pb2.TickRequest(
+                session_id=self._id, tick=self.tick_count + 1 - self._offset, agents=states
+            )
+            try:
+                answer = self._client._unary(self._client._stub.Tick, request)
+            except AmpError as error:
+                if error.code not in _LOST or attempt == 1:
+                    raise
+                self._reopen()
+                continue
+            answer.tick += self._offset
+            self._slide(states, answer)
+            return answer
+        raise AssertionError("unreachable: the second attempt returns or raises")
+
+    def run(
+        self,
+        ticks: int,
+        caller: Callable[[int, Optional[service_pb2.TickResponse]], Iterable[service_pb2.TickState]],
+    ) -> Iterator[service_pb2.TickResponse]:
+        """Ticks ``ticks`` times: ``caller(tick, last_answer)`` gives the caller's agents' states
+        at ``tick`` (``last_answer`` None at the first); yields each answer."""
+        answer = None
+        for _ in range(ticks):
+            answer = self.tick(caller(self.tick_count + 1, answer))
+            yield answer
+
+    def close(self) -> service_pb2.Session:
+        """Closes it on its server."""
+        request = service_pb2.SessionRequest(session_id=self._id)
+        return self._client._unary(self._client._stub.CloseSession, request)
+
+    def _reopen(self) -> None:
+        request = service_pb2.OpenSessionRequest()
+        request.CopyFrom(self._request)
+        request.scene.ClearField("agents")
+        request.scene.agents.extend(self._window.agents)
+        del request.scene.focal_agent_ids[:]
+        request.scene.focal_agent_ids.extend(self.model_agent_ids)
+        self._open(request)
+        self._offset = self.tick_count
+        self.reopened += 1
+
+    def _slide(self, sent: List[service_pb2.TickState], answer: service_pb2.TickResponse) -> None:
+        """Every agent's history one tick on: the driven ones to their new states (velocity by
+        the difference), the others held where they are, still."""
+        driven = {s.agent_id: s for s in sent}
+        driven.update({s.agent_id: s for s in answer.agents})
+        for agent in self._window.agents:
+            now = agent.history[-1]
+            new = scene_pb2.AgentState()
+            if agent.id in driven:
+                s = driven[agent.id]
+                new.x, new.y, new.heading, new.valid = s.x, s.y, s.heading, True
+                new.vx = (s.x - now.x) / TICK_SECONDS
+                new.vy = (s.y - now.y) / TICK_SECONDS
+            else:
+                new.CopyFrom(now)
+                new.vx = new.vy = 0.0
+            del agent.history[0]
+            agent.history.append(new)
+        self.tick_count = answer.tick

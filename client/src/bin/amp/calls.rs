@@ -25,7 +25,7 @@ pub(crate) struct ScenarioArgs {
 }
 
 impl ScenarioArgs {
-    fn read(&self) -> anyhow::Result<pb::Scenario> {
+    pub(crate) fn read(&self) -> anyhow::Result<pb::Scenario> {
         let mut scenarios = read_scenarios(&self.scenario)?;
         if self.index >= scenarios.len() {
             bail!(

@@ -4,6 +4,7 @@
 mod calls;
 mod load;
 mod out;
+mod session;
 
 use std::time::Duration;
 
@@ -14,7 +15,7 @@ use clap::{Parser, Subcommand};
 #[command(
     name = "amp",
     version,
-    about = "Call an AMP Serve server: predict, roll out, upload maps, inspect the model, load-test"
+    about = "Call an AMP Serve server: predict, roll out, run simulator sessions, upload maps, inspect the model, load-test"
 )]
 struct Cli {
     #[command(flatten)]
@@ -101,6 +102,10 @@ enum Command {
     Info(calls::InfoArgs),
     /// Load-test: open-loop Poisson arrivals or closed-loop concurrency, or a rate sweep.
     Load(load::LoadArgs),
+    /// Run simulator sessions of one scenario tick by tick (the caller driving the SDC along
+    /// its log, the model the rest) and report each tick's latency; or, with --stateless, the
+    /// same loop resending the whole scene every tick.
+    Session(session::SessionArgs),
 }
 
 #[tokio::main]
@@ -130,5 +135,6 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
         Command::PutMap(args) => calls::put_map(&client, args).await,
         Command::Info(args) => calls::info(&client, args).await,
         Command::Load(args) => load::run(&client, args, retries).await,
+        Command::Session(args) => session::run(&client, args).await,
     }
 }

@@ -5,7 +5,7 @@
 //! - [`sweep`]: saturation, then open-loop rates as fractions of it: a table and a plot.
 
 mod drive;
-mod report;
+pub(crate) mod report;
 mod sweep;
 
 use std::{path::PathBuf, time::Duration};
