@@ -191,12 +191,18 @@ impl Service {
 
     /// Whether a new prediction call can be taken now.
     pub(crate) fn room(&self) -> Result<(), ServeError> {
-        if !self.lifecycle.is_ready() {
+        self.ready()?;
+        self.scheduler.has_room()
+    }
+
+    /// Whether the server takes calls at all (a session's tick needs no room in the queue).
+    pub(crate) fn ready(&self) -> Result<(), ServeError> {
+        if !self.is_ready() {
             return Err(ServeError::Unavailable(
                 "the server is not ready (warming up or shutting down)",
             ));
         }
-        self.scheduler.has_room()
+        Ok(())
     }
 
     /// Runs CPU-heavy request work (decoding, validation, tokenization, map encoding) on a

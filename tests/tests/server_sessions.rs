@@ -110,6 +110,9 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
     model.sort();
     assert_eq!(model, ids, "the model drives every drivable agent");
     assert_eq!(session.session_id.len(), 32);
+    // Its first anchor is 9 to 16 tokens long (by the seed): the rollout's for 45 ticks at least.
+    let followed = rollout.agents[0].agent_id;
+    let mut previous = (f64::NAN, f64::NAN);
     for t in 1..=80 {
         let answer = client
             .tick(tick(&session, t, Vec::new()))
@@ -118,8 +121,16 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
             .into_inner();
         assert_eq!(answer.tick, t);
         assert_eq!(answer.decoded, t % 5 == 0, "tick {t}");
-        let off = off_rollout(&answer, &rollout);
-        assert!(off < 1e-4, "tick {t}: {off} m from the served rollout");
+        if t <= 45 {
+            let off = off_rollout(&answer, &rollout);
+            assert!(off < 1e-4, "tick {t}: {off} m from the served rollout");
+        }
+        let own = answer
+            .agents
+            .iter()
+            .find(|a| a.agent_id == followed)
+            .unwrap();
+        previous = (own.x, own.y);
     }
     let held = client
         .get_session(pb::SessionRequest {
@@ -131,11 +142,9 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
     assert_eq!(
         (held.tick, held.anchors, held.open),
         (80, 1, true),
-        "its 16 tokens used up, tick 80 re-anchored for the next chunk"
+        "its first anchor used up by tick 80, the next one prefilled"
     );
     assert!(held.cache_bytes > 0);
-    let last = rollout.agents[0].states[79];
-    let mut previous = (last.x, last.y);
     for t in 81..=95 {
         let answer = client
             .tick(tick(&session, t, Vec::new()))
@@ -145,7 +154,7 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
         let own = answer
             .agents
             .iter()
-            .find(|a| a.agent_id == rollout.agents[0].agent_id)
+            .find(|a| a.agent_id == followed)
             .unwrap();
         let step = (own.x - previous.0).hypot(own.y - previous.1);
         assert!(step.is_finite() && step < 5.0, "tick {t}: a {step} m jump");
@@ -158,11 +167,7 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
         .await
         .unwrap()
         .into_inner();
-    assert_eq!(
-        (held.tick, held.anchors),
-        (95, 1),
-        "re-anchored once, at 8 s"
-    );
+    assert_eq!((held.tick, held.anchors), (95, 1), "re-anchored once");
     server.shutdown().await.unwrap();
 }
 

@@ -55,7 +55,11 @@ impl JobQueue {
         if waiting.stopped {
             return Err(ServeError::Unavailable("the inference thread has stopped"));
         }
-        self.room(&waiting)?;
+        // A session's jobs are bounded by the sessions the server keeps (--max-sessions), not
+        // by the queue: refusing one would lose the session's scene, which the job carries.
+        if !job.work.is_held() {
+            self.room(&waiting)?;
+        }
         waiting.jobs.push_back(job);
         observability::queue_size(waiting.jobs.len());
         self.arrived.notify_one();
@@ -112,5 +116,37 @@ impl JobQueue {
         let left = waiting.jobs.drain(..).collect();
         observability::queue_size(0);
         left
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{
+        error::ErrorKind,
+        scheduler::{Work, job::testing::job},
+    };
+
+    #[test]
+    fn a_sessions_jobs_are_queued_beyond_the_capacity_and_predictions_are_not() {
+        let queue = JobQueue::new(1, 1);
+        let lifecycle = Lifecycle::default();
+        let (first, _r1) = job("first", 1, None);
+        queue.push(first, &lifecycle).unwrap();
+        let (mut held, _r2) = job("held", 1, None);
+        // Stands in for a session's held scene: the queue reads only the job's kind.
+        held.work = Work::Resumed;
+        queue.push(held, &lifecycle).unwrap();
+        let (late, _r3) = job("late", 1, None);
+        let refused = queue.push(late, &lifecycle).unwrap_err();
+        assert_eq!(refused.kind(), ErrorKind::QueueFull);
+        lifecycle.advance(Phase::Draining);
+        let (mut draining, _r4) = job("draining", 1, None);
+        draining.work = Work::Resumed;
+        assert_eq!(
+            queue.push(draining, &lifecycle).unwrap_err().kind(),
+            ErrorKind::Unavailable,
+            "a drain refuses a session's jobs too"
+        );
     }
 }

@@ -105,7 +105,7 @@ impl Service {
         tenant: &Tenant,
         request: &pb::TickRequest,
     ) -> Result<pb::TickResponse, ServeError> {
-        self.room()?;
+        self.ready()?;
         let id = &request.session_id;
         let sessions = self.sessions();
         let mut session = sessions.take(tenant, id, Instant::now())?;

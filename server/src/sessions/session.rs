@@ -10,13 +10,19 @@
 //! projected once. The engine's state holds at most the model's future tokens (16, 8 s); when
 //! they are used up, the session re-anchors: it tokenizes its last 1.1 s (which it keeps,
 //! caller and model states alike) as a new scene and prefills it, so the cache stays bounded
-//! however long the session runs.
+//! however long the session runs. The prefill runs while the old anchor plays its last chunk,
+//! and sessions of different seeds re-anchor at different ticks ([`Session::plan`]).
 
 use std::sync::Arc;
 
 use amp_network::engine::{DecodePlan, SceneState, StepOutput};
 
+use amp_support::seeded::mix;
+
 use crate::error::ServeError;
+
+/// First anchors of sessions of different seeds end up to this many tokens apart.
+const ANCHOR_SPREAD: u64 = 8;
 use amp_scene::{
     AgentState, Scene, SessionOptions,
     config::AmpConfig,
@@ -115,13 +121,23 @@ impl Session {
 
     /// The plan of one anchor of a session: one interactive rollout of every driven agent to
     /// the model's horizon, its draws numbered by the anchor so that each anchor draws anew.
+    /// The first anchor is up to [`ANCHOR_SPREAD`] - 1 tokens shorter, by the seed: sessions
+    /// opened together (a fleet of simulators started at once) then re-anchor at different
+    /// ticks from the first on, where they would all prefill in the same 0.5 s and hold up
+    /// every tick behind them.
     pub(crate) fn plan(
         config: &AmpConfig,
         tokens: &SceneTokens,
         options: &SessionOptions,
         anchor: u32,
     ) -> DecodePlan {
-        DecodePlan::new(config, tokens, config.future_tokens)
+        let shorter = if anchor == 0 {
+            (mix(options.seed) % ANCHOR_SPREAD) as usize
+        } else {
+            0
+        };
+        let horizon = config.future_tokens.saturating_sub(shorter).max(1);
+        DecodePlan::new(config, tokens, horizon)
             .with_rollouts(1, options.seed, options.temperature)
             .from_rollout(anchor as usize)
     }

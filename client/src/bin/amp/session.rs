@@ -38,7 +38,12 @@ pub(crate) struct SessionArgs {
     /// Ticks per second of each session (0: as fast as answered).
     #[arg(long, default_value_t = 10.0)]
     hz: f64,
-    /// Seed of the model agents' draws.
+    /// Spread the sessions' starts evenly over one 0.5 s token, as independent simulators'
+    /// are; without it they tick in lockstep, every session's token boundary at once (the
+    /// worst case for the batch).
+    #[arg(long)]
+    stagger: bool,
+    /// Seed of the model agents' draws (session `s` takes this plus `s`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Send the whole scene every tick (a one-token Rollout call) instead of a session.
@@ -63,6 +68,7 @@ struct SessionReport {
     sessions: u32,
     ticks_per_session: u32,
     hz: f64,
+    staggered: bool,
     /// Agents the model drives in each session.
     model_agents: usize,
     ticks_sent: usize,
@@ -172,7 +178,13 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
             let (ticks, hz, stateless, abandon) =
                 (args.ticks, args.hz, args.stateless, args.abandon);
             let seed = args.seed + u64::from(s);
+            let delay = if args.stagger {
+                Duration::from_secs_f64(TOKEN_SECONDS * f64::from(s) / f64::from(args.sessions))
+            } else {
+                Duration::ZERO
+            };
             tokio::spawn(async move {
+                tokio::time::sleep(delay).await;
                 if stateless {
                     stateless_loop(&client, &simulation, seed, ticks, hz).await
                 } else {
@@ -210,6 +222,7 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
         sessions: args.sessions,
         ticks_per_session: args.ticks,
         hz: args.hz,
+        staggered: args.stagger,
         model_agents: all.model_agents,
         ticks_sent: (args.sessions * args.ticks) as usize,
         ticks_answered: all.answered.len(),
@@ -226,11 +239,12 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
         return Ok(());
     }
     outln!(
-        "{} x {} ticks at {} Hz ({}, {} model agents): {} of {} answered, {} errors, {} reopened, {:.1} s",
+        "{} x {} ticks at {} Hz ({}{}, {} model agents): {} of {} answered, {} errors, {} reopened, {:.1} s",
         report.sessions,
         report.ticks_per_session,
         report.hz,
         report.mode,
+        if report.staggered { ", staggered" } else { "" },
         report.model_agents,
         report.ticks_answered,
         report.ticks_sent,
@@ -256,6 +270,9 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
     }
     Ok(())
 }
+
+/// Seconds of one model token: the period of the sessions' decoding ticks.
+const TOKEN_SECONDS: f64 = 0.5;
 
 /// Waits for tick `tick`'s time at `hz` (none at 0).
 async fn pace(started: Instant, tick: u32, hz: f64) {
