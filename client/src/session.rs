@@ -7,7 +7,9 @@
 //! ticks at 0; the client goes on numbering them as before.
 
 use amp_proto::amp::v1 as pb;
-use amp_scene::{AgentState, Scene, SceneLimits, moved_to, parse_session_request, slide_window};
+use amp_scene::{
+    AgentState, Scene, SceneLimits, moved_to, observed_only, parse_session_request, slide_window,
+};
 use tonic::Code;
 
 use crate::{Client, ClientError, balance::predictor, retry::retryable};
@@ -163,7 +165,7 @@ impl Session {
 
     /// Opens it again from its window, on its endpoint or the next ones.
     async fn reopen(&mut self) -> Result<(), ClientError> {
-        let mut scene = self.window.to_proto();
+        let mut scene = observed_only(&self.window).to_proto();
         scene.map_source = self.open.scene.as_ref().and_then(|s| s.map_source.clone());
         scene.focal_agent_ids = self.models.clone();
         let request = pb::OpenSessionRequest {

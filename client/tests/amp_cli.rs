@@ -304,7 +304,7 @@ async fn sessions_tick_every_tick_and_so_does_the_stateless_loop() {
         report["on_boundary_ms"]["count"], 12,
         "every tick runs the model"
     );
-    let (ok, _, err) = blocking(&endpoint, &third("session", &file, &["--drive", "-5"])).await;
+    let (ok, _, err) = blocking(&endpoint, &third("session", &file, &["--drive=-5"])).await;
     assert!(!ok && err.contains("--drive -5"), "{err}");
     server.shutdown().await.unwrap();
 }

@@ -47,9 +47,7 @@ fn open(callers: &[i32]) -> pb::OpenSessionRequest {
 }
 
 /// The served rollout of the same scene and seed: one rollout, every agent's 80 states.
-async fn rollout(
-    client: &mut pb::motion_predictor_client::MotionPredictorClient<tonic::transport::Channel>,
-) -> pb::SimulatedScene {
+async fn rollout(client: &mut Grpc) -> pb::SimulatedScene {
     let request = pb::RolloutRequest {
         scene: Some(scene()),
         options: Some(pb::RolloutOptions {
@@ -96,6 +94,50 @@ fn off_rollout(answer: &pb::TickResponse, rollout: &pb::SimulatedScene) -> f64 {
         .fold(0.0, f64::max)
 }
 
+type Grpc = pb::motion_predictor_client::MotionPredictorClient<tonic::transport::Channel>;
+
+/// A server, a gRPC client of it, the served rollout, and a session of the same scene and seed
+/// whose caller drives the rollout's first agent.
+struct Driven {
+    server: amp_server::RunningServer,
+    _dir: tempfile::TempDir,
+    client: Grpc,
+    rollout: pb::SimulatedScene,
+    session: pb::Session,
+}
+
+async fn driven() -> Driven {
+    let (server, _dir) = server(&[]).await;
+    let mut client = grpc(&server).await;
+    let rollout = rollout(&mut client).await;
+    let session = client
+        .open_session(open(&[rollout.agents[0].agent_id]))
+        .await
+        .unwrap()
+        .into_inner();
+    Driven {
+        server,
+        _dir,
+        client,
+        rollout,
+        session,
+    }
+}
+
+/// The session as the server holds it.
+async fn held_session(client: &mut Grpc, session: &pb::Session) -> pb::Session {
+    let request = pb::SessionRequest {
+        session_id: session.session_id.clone(),
+    };
+    client.get_session(request).await.unwrap().into_inner()
+}
+
+/// The server's `/metrics` text.
+async fn metrics_text(http: &reqwest::Client, server: &amp_server::RunningServer) -> String {
+    let answer = http.get(http_url(server, "/metrics")).send().await.unwrap();
+    answer.text().await.unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon() {
     let _serial = SERIAL.lock().await;
@@ -132,13 +174,7 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
             .unwrap();
         previous = (own.x, own.y);
     }
-    let held = client
-        .get_session(pb::SessionRequest {
-            session_id: session.session_id.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let held = held_session(&mut client, &session).await;
     assert_eq!(
         (held.tick, held.anchors, held.open),
         (80, 1, true),
@@ -160,13 +196,7 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
         assert!(step.is_finite() && step < 5.0, "tick {t}: a {step} m jump");
         previous = (own.x, own.y);
     }
-    let held = client
-        .get_session(pb::SessionRequest {
-            session_id: session.session_id.clone(),
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let held = held_session(&mut client, &session).await;
     assert_eq!((held.tick, held.anchors), (95, 1), "re-anchored once");
     server.shutdown().await.unwrap();
 }
@@ -174,16 +204,15 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_callers_agents_are_teacher_forced() {
     let _serial = SERIAL.lock().await;
-    let (server, _dir) = server(&[]).await;
-    let mut client = grpc(&server).await;
-    let rollout = rollout(&mut client).await;
-    let driven = &rollout.agents[0];
     // Its own predicted states fed back: nothing changes.
-    let echo = client
-        .open_session(open(&[driven.agent_id]))
-        .await
-        .unwrap()
-        .into_inner();
+    let Driven {
+        server,
+        _dir,
+        mut client,
+        rollout,
+        session: echo,
+    } = driven().await;
+    let driven = &rollout.agents[0];
     assert_eq!(echo.caller_agent_ids, [driven.agent_id]);
     assert!(!echo.model_agent_ids.contains(&driven.agent_id));
     // Held where it stands: the others see it from the second token on.
@@ -238,15 +267,14 @@ async fn the_callers_agents_are_teacher_forced() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() {
     let _serial = SERIAL.lock().await;
-    let (server, _dir) = server(&[]).await;
-    let mut client = grpc(&server).await;
-    let rollout = rollout(&mut client).await;
+    let Driven {
+        server,
+        _dir,
+        mut client,
+        rollout,
+        session,
+    } = driven().await;
     let driven = &rollout.agents[0];
-    let session = client
-        .open_session(open(&[driven.agent_id]))
-        .await
-        .unwrap()
-        .into_inner();
     let own = |t: usize| state(driven.agent_id, &driven.states[t - 1]);
     let good = client.tick(tick(&session, 1, vec![own(1)])).await.unwrap();
     let mut nan = own(2);
@@ -343,14 +371,7 @@ async fn sessions_are_limited_closed_when_idle_and_served_over_http() {
         "{}",
         full.message()
     );
-    let metrics = http
-        .get(http_url(&server, "/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics_text(&http, &server).await;
     assert_eq!(metric(&metrics, "amp_sessions_active", ""), Some(2.0));
     let session = format!("/v1/sessions/{}", second.session_id);
     let closed = http
@@ -372,14 +393,7 @@ async fn sessions_are_limited_closed_when_idle_and_served_over_http() {
         .await
         .unwrap();
     assert_eq!(idle.status(), 404);
-    let metrics = http
-        .get(http_url(&server, "/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = metrics_text(&http, &server).await;
     assert_eq!(metric(&metrics, "amp_sessions_active", ""), Some(0.0));
     let evicted = |reason: &str| {
         metric(

@@ -43,8 +43,8 @@ pub use rollout::{
     parse_rollout_request,
 };
 pub use session::{
-    ParsedSession, SessionOptions, TICK_SECONDS, moved_to, parse_session_request, parse_tick,
-    slide_window,
+    ParsedSession, SessionOptions, TICK_SECONDS, moved_to, observed_only, parse_session_request,
+    parse_tick, slide_window,
 };
 
 /// Observed states per agent: 1.1 s at 10 Hz, the last one being "now".

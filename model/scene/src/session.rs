@@ -241,6 +241,25 @@ pub fn slide_window(scene: &mut Scene, driven: &[AgentState]) {
     }
 }
 
+/// `scene` without the agents that have no observed state left in their window (out of view
+/// for 1.1 s: a scene is refused with them), its focal indices moved to the same agents: a
+/// window as a scene to send.
+pub fn observed_only(scene: &Scene) -> Scene {
+    let kept: Vec<usize> = (0..scene.agents.len())
+        .filter(|&a| scene.agents[a].history.iter().any(|s| s.valid))
+        .collect();
+    Scene {
+        id: scene.id.clone(),
+        agents: kept.iter().map(|&a| scene.agents[a].clone()).collect(),
+        map: scene.map.clone(),
+        focal: scene
+            .focal
+            .iter()
+            .filter_map(|f| kept.iter().position(|k| k == f))
+            .collect(),
+    }
+}
+
 /// An agent's state after moving from `now` to `(x, y)` facing `heading` in one tick: its
 /// velocity by the difference, its heading wrapped.
 pub fn moved_to(now: &AgentState, x: f64, y: f64, heading: f32) -> AgentState {
@@ -371,6 +390,28 @@ mod tests {
         assert_eq!(
             (held.x, held.y, held.vx, held.valid),
             (was.x, was.y, 0.0, was.valid)
+        );
+    }
+
+    #[test]
+    fn a_window_sends_only_agents_still_observed() {
+        let mut scene = scene();
+        let gone = scene.agents.len() - 1;
+        for state in &mut scene.agents[gone].history {
+            *state = AgentState::default();
+        }
+        scene.focal = vec![gone - 1, 0];
+        let sent = observed_only(&scene);
+        assert_eq!(sent.agents.len(), scene.agents.len() - 1);
+        assert_eq!(
+            sent.focal,
+            [gone - 1, 0],
+            "the same agents, before the one dropped"
+        );
+        assert!(
+            sent.agents
+                .iter()
+                .all(|a| a.history.iter().any(|s| s.valid))
         );
     }
 

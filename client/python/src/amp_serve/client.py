@@ -228,7 +228,10 @@ class Session:
         request = service_pb2.OpenSessionRequest()
         request.CopyFrom(self._request)
         request.scene.ClearField("agents")
-        request.scene.agents.extend(self._window.agents)
+        # An agent out of view for the whole window is refused: it is left out.
+        request.scene.agents.extend(
+            a for a in self._window.agents if any(s.valid for s in a.history)
+        )
         del request.scene.focal_agent_ids[:]
         request.scene.focal_agent_ids.extend(self.model_agent_ids)
         self._open(request)

@@ -13,7 +13,7 @@ use std::{
 
 use amp_client::{Client, Session};
 use amp_proto::amp::v1 as api;
-use amp_scene::{AgentState, PolylineChunking, Scene, moved_to, slide_window};
+use amp_scene::{AgentState, PolylineChunking, Scene, moved_to, observed_only, slide_window};
 use amp_womd::{pb, scenario_to_scene};
 use anyhow::{Context, bail};
 use serde::Serialize;
@@ -342,7 +342,7 @@ async fn stateless_loop(
     let started = Instant::now();
     for tick in 1..=ticks {
         pace(started, tick - 1, hz).await;
-        let mut scene = window.to_proto();
+        let mut scene = observed_only(&window).to_proto();
         scene.map_source = Some(api::scene::MapSource::Map(map.clone()));
         scene.focal_agent_ids = model.iter().map(|&a| window.agents[a].id).collect();
         let request = api::RolloutRequest {
