@@ -276,7 +276,14 @@ async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() 
     } = driven().await;
     let driven = &rollout.agents[0];
     let own = |t: usize| state(driven.agent_id, &driven.states[t - 1]);
-    let good = client.tick(tick(&session, 1, vec![own(1)])).await.unwrap();
+    let good = client
+        .tick(tick(&session, 1, vec![own(1)]))
+        .await
+        .unwrap()
+        .into_inner();
+    // The caller missed the answer and asks again: the same answer, nothing advanced.
+    let again = client.tick(tick(&session, 1, vec![own(1)])).await.unwrap();
+    assert_eq!(again.into_inner(), good);
     let mut nan = own(2);
     nan.x = f64::NAN;
     let mut teleport = own(2);
@@ -284,7 +291,6 @@ async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() 
     let mut stranger = own(2);
     stranger.agent_id = 987_654;
     let hostile: Vec<(pb::TickRequest, &str)> = vec![
-        (tick(&session, 1, vec![own(1)]), "tick"),
         (tick(&session, 3, vec![own(2)]), "tick"),
         (tick(&session, 0, vec![own(2)]), "tick"),
         (tick(&session, 2, Vec::new()), "agents"),
@@ -326,7 +332,25 @@ async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() 
             "tick {t}: the refused ticks changed the session ({off} m)"
         );
     }
-    assert_eq!(good.into_inner().tick, 1);
+    assert_eq!(good.tick, 1);
+    // A caller that gives up on a decoding tick (its deadline passes mid-step): the tick still
+    // runs to its end, so the session is not left busy, and asking again answers it.
+    for t in 7..=10 {
+        let mut impatient = tonic::Request::new(tick(&session, t, vec![own(t as usize)]));
+        if t == 10 {
+            impatient.set_timeout(Duration::from_millis(1));
+        }
+        let _ = client.tick(impatient).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let asked_again = client.tick(tick(&session, 10, vec![own(10)])).await;
+    let answer = asked_again.expect("tick 10, asked again").into_inner();
+    assert_eq!((answer.tick, answer.decoded), (10, true));
+    let next = client
+        .tick(tick(&session, 11, vec![own(11)]))
+        .await
+        .unwrap();
+    assert_eq!(next.into_inner().tick, 11);
     server.shutdown().await.unwrap();
 }
 

@@ -50,7 +50,7 @@ pub(super) fn meaning(kind: ErrorKind) -> &'static str {
         }
         ErrorKind::SessionBusy => "the session is busy with another tick",
         ErrorKind::SessionLimit => {
-            "the server keeps no more sessions (--max-sessions, --session-memory-bytes)"
+            "the server keeps no more sessions (--max-sessions, --session-memory-mib)"
         }
         ErrorKind::Internal => "the model failed on this request's batch",
         ErrorKind::Unavailable => "not ready or shutting down",

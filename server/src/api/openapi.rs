@@ -156,13 +156,7 @@ fn make_document() -> Value {
     let tick_errors = errors(
         &[
             &body[..],
-            &[
-                QueueFull,
-                UnknownSession,
-                SessionBusy,
-                Internal,
-                Unavailable,
-            ],
+            &[UnknownSession, SessionBusy, Internal, Unavailable],
         ]
         .concat(),
         true,

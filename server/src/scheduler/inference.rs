@@ -181,7 +181,9 @@ fn prefill(engine: &Engine<'_>, jobs: Vec<Job>, active: &mut Vec<Scene>, pace: &
             let now = Instant::now();
             for (job, (state, first)) in jobs.into_iter().zip(states) {
                 job.send(JobEvent::Step(first));
-                observability::first_step(job.received, now);
+                if !job.work.is_held() {
+                    observability::first_step(job.received, now);
+                }
                 let until = if job.work.is_held() { 1 } else { usize::MAX };
                 active.push(Active {
                     job,
@@ -228,7 +230,9 @@ fn step(engine: &Engine<'_>, active: &mut Vec<Scene>, pace: &mut Pace) {
             let now = Instant::now();
             for ((job, last), output) in jobs.into_iter().zip(outputs) {
                 job.send(JobEvent::Step(output));
-                observability::inter_step(*last, now);
+                if !job.work.is_held() {
+                    observability::inter_step(*last, now);
+                }
                 *last = now;
             }
         }

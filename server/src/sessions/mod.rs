@@ -18,8 +18,8 @@ use std::{
 use amp_network::engine::{DecodePlan, SceneState, StepOutput};
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
-    ParsedSession, parse_session_request, parse_tick,
-    tokens::{Pose, SceneTokens},
+    Map, ParsedSession, parse_session_request, parse_tick,
+    tokens::{EncodedMap, Pose, SceneTokens},
 };
 use tokio::sync::mpsc;
 
@@ -55,13 +55,26 @@ impl Service {
                 Ok((tenant, parsed, map, tokens))
             })
             .await?;
-        let (tenant, parsed, map, tokens) = opening;
+        // Run to the end even if the caller goes away: a reserved slot is only ever freed here.
+        let service = self.clone();
+        tokio::spawn(async move { service.opened(opening).await })
+            .await
+            .map_err(|e| ServeError::Internal(format!("opening a session: {e}")))?
+    }
+
+    /// The rest of an opening, once the request is decoded and tokenized.
+    async fn opened(
+        self: &Arc<Self>,
+        (tenant, parsed, map, tokens): (Tenant, ParsedSession, Arc<EncodedMap>, SceneTokens),
+    ) -> Result<pb::Session, ServeError> {
         let ParsedSession {
-            scene,
+            mut scene,
             callers,
             options,
             ..
         } = parsed;
+        // The window keeps agents only: its map is kept encoded.
+        scene.map = Map::default();
         let plan = Session::plan(self.model(), &tokens, &options, 0);
         let id = session_id();
         let sessions = self.sessions();
@@ -89,7 +102,12 @@ impl Service {
         request: pb::TickRequest,
     ) -> Result<pb::TickResponse, ServeError> {
         let started = Instant::now();
-        let answer = self.ticked(&tenant, &request).await;
+        // Run to the end even if the caller goes away: a session taken out for a tick is only
+        // ever put back (or closed) by the tick itself.
+        let service = self.clone();
+        let answer = tokio::spawn(async move { service.ticked(&tenant, &request).await })
+            .await
+            .unwrap_or_else(|e| Err(ServeError::Internal(format!("a session's tick: {e}"))));
         observability::session_tick(
             started,
             answer
@@ -109,6 +127,12 @@ impl Service {
         let id = &request.session_id;
         let sessions = self.sessions();
         let mut session = sessions.take(tenant, id, Instant::now())?;
+        if let Some(last) = session.repeated(request.tick) {
+            // The caller missed the answer (a lost reply, a retry): the same answer again.
+            let bytes = session.cache_bytes();
+            sessions.put(id, session, bytes, Instant::now());
+            return Ok(last);
+        }
         let (callers, models) = session.agent_ids();
         let states = match parse_tick(
             request,
@@ -138,10 +162,11 @@ impl Service {
                     }
                     self.run_session_job(id, Work::Held(state), plan).await
                 }
-                Ok(Err(error)) => Err(error),
-                Err(join) => Err(ServeError::Internal(format!(
-                    "a session's next anchor: {join}"
-                ))),
+                // The prefill ahead failed: anchor now, from the window as it stands.
+                Ok(Err(_)) | Err(_) => {
+                    let (tokens, plan) = session.anchor_now(self.model());
+                    self.anchor(id, tokens, plan).await
+                }
             }),
         };
         match decoded {
@@ -157,19 +182,20 @@ impl Service {
             let pending = tokio::spawn(async move { service.anchor(&id, tokens, plan).await });
             session.set_pending(pending, plan);
         }
-        let tick = session.tick();
-        let bytes = session.cache_bytes();
-        sessions.put(id, session, bytes, Instant::now());
-        Ok(pb::TickResponse {
+        let response = pb::TickResponse {
             session_id: id.clone(),
-            tick,
+            tick: session.tick(),
             agents: models
                 .iter()
                 .zip(&answer.model_states)
                 .map(|(&agent_id, pose)| tick_state(agent_id, pose))
                 .collect(),
             decoded: answer.boundary,
-        })
+        };
+        session.answered(response.clone());
+        let bytes = session.cache_bytes();
+        sessions.put(id, session, bytes, Instant::now());
+        Ok(response)
     }
 
     /// Session `id` of `tenant` as it stands.

@@ -16,6 +16,7 @@
 use std::sync::Arc;
 
 use amp_network::engine::{DecodePlan, SceneState, StepOutput};
+use amp_proto::amp::v1 as pb;
 
 use amp_support::seeded::mix;
 
@@ -78,6 +79,17 @@ pub(crate) struct Session {
     /// Times it re-anchored.
     anchors: u32,
     steps_per_token: usize,
+    /// The answer of the last tick, for a caller that asks it again.
+    last_answer: Option<pb::TickResponse>,
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        // A session closed, expired or drained while its next anchor was being prefilled.
+        if let Some((pending, _)) = self.pending.take() {
+            pending.abort();
+        }
+    }
 }
 
 /// What a tick answers.
@@ -114,6 +126,7 @@ impl Session {
             pending: None,
             anchors: 0,
             steps_per_token: config.steps_per_token,
+            last_answer: None,
         };
         session.resume(state, &first);
         session
@@ -150,6 +163,19 @@ impl Session {
     /// Times it re-anchored.
     pub(crate) fn anchors(&self) -> u32 {
         self.anchors
+    }
+
+    /// Keeps the answer of the tick just answered.
+    pub(crate) fn answered(&mut self, answer: pb::TickResponse) {
+        self.last_answer = Some(answer);
+    }
+
+    /// The answer of tick `tick` if it is the last one answered: a caller that missed it (a
+    /// lost reply) asks again and gets the same answer, the session unchanged.
+    pub(crate) fn repeated(&self, tick: u32) -> Option<pb::TickResponse> {
+        self.last_answer
+            .clone()
+            .filter(|a| a.tick == tick && tick > 0)
     }
 
     /// The caller's agents' ids, then the model's.
@@ -226,6 +252,7 @@ impl Session {
             return Next::Step(state, self.plan);
         }
         if let Some((pending, plan)) = self.pending.take() {
+            self.anchors += 1;
             self.plan = plan;
             let forced = self
                 .reported
@@ -235,8 +262,15 @@ impl Session {
                 .collect();
             return Next::Adopt(pending, forced, plan);
         }
-        let (tokens, plan) = self.new_anchor(config);
+        let (tokens, plan) = self.anchor_now(config);
         Next::Anchor(tokens, plan)
+    }
+
+    /// A new anchor from the window as it stands, used at once.
+    pub(crate) fn anchor_now(&mut self, config: &AmpConfig) -> (SceneTokens, DecodePlan) {
+        let anchor = self.new_anchor(config);
+        self.anchors += 1;
+        anchor
     }
 
     /// When the held scene has just decoded its last token, the next anchor to prefill now,
@@ -252,11 +286,10 @@ impl Session {
         self.pending = Some((pending, plan));
     }
 
-    /// The tokens and plan of a new anchor from the window as it stands.
+    /// The tokens and plan of the next anchor from the window as it stands.
     fn new_anchor(&mut self, config: &AmpConfig) -> (SceneTokens, DecodePlan) {
-        self.anchors += 1;
         let tokens = SceneTokens::with_encoded_map(&self.window, &self.map, config);
-        self.plan = Self::plan(config, &tokens, &self.options, self.anchors);
+        self.plan = Self::plan(config, &tokens, &self.options, self.anchors + 1);
         (tokens, self.plan)
     }
 

@@ -15,7 +15,7 @@ use crate::{auth::Tenant, error::ServeError, observability};
 pub(crate) struct SessionLimits {
     /// Sessions open at once at most (`--max-sessions`).
     pub max_sessions: usize,
-    /// Bytes the sessions' model states may hold together (`--session-memory-bytes`): a new
+    /// Bytes the sessions' model states may hold together (`--session-memory-mib`): a new
     /// session is refused while they hold this much.
     pub memory_bytes: usize,
     /// A session without a call for this long is closed (`--session-idle-timeout-s`).
@@ -102,7 +102,7 @@ impl<S> SessionStore<S> {
         if bytes >= self.limits.memory_bytes {
             return Err(ServeError::SessionLimit(format!(
                 "the open sessions hold {bytes} bytes, at least the server's budget of {} \
-                 (--session-memory-bytes)",
+                 (--session-memory-mib)",
                 self.limits.memory_bytes
             )));
         }
@@ -193,13 +193,12 @@ impl<S> SessionStore<S> {
         evicted
     }
 
-    /// Closes every session not out for a call (the server is shutting down: no tick will be
-    /// taken any more); returns how many.
+    /// Closes every session (the server is shutting down: no tick will be taken any more); one
+    /// out for a tick is dropped when that tick puts it back. Returns how many.
     pub(crate) fn drain(&self) -> usize {
         let mut slots = self.lock();
-        let before = slots.len();
-        slots.retain(|_, s| s.session.is_none());
-        let drained = before - slots.len();
+        let drained = slots.len();
+        slots.clear();
         observability::session_evicted(Closed::Drained.label(), drained);
         report(&slots);
         drained
@@ -296,10 +295,7 @@ mod tests {
         let heavy = SessionStore::new(LIMITS);
         opened(&heavy, &tenant, "big", 1000, start);
         let over = heavy.reserve(&tenant, "next", start).unwrap_err();
-        assert!(
-            over.to_string().contains("--session-memory-bytes"),
-            "{over}"
-        );
+        assert!(over.to_string().contains("--session-memory-mib"), "{over}");
         assert_eq!(heavy.drain(), 1);
         assert_eq!(heavy.len(), 0);
     }

@@ -166,8 +166,11 @@ impl Simulation {
 }
 
 pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<()> {
-    if !(args.hz.is_finite() && args.hz >= 0.0) {
-        bail!("--hz must be a non-negative number, got {}", args.hz);
+    if !(args.hz == 0.0 || (args.hz.is_finite() && (0.01..=1000.0).contains(&args.hz))) {
+        bail!(
+            "--hz must be 0 (as fast as answered) or in 0.01..=1000, got {}",
+            args.hz
+        );
     }
     let simulation = Simulation::new(args.scenario.read()?, &args.drive)?;
     let cpu_before = args.server_pid.map(cpu_seconds).transpose()?;
@@ -224,7 +227,7 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
         hz: args.hz,
         staggered: args.stagger,
         model_agents: all.model_agents,
-        ticks_sent: (args.sessions * args.ticks) as usize,
+        ticks_sent: args.sessions as usize * args.ticks as usize,
         ticks_answered: all.answered.len(),
         errors: all.errors,
         reopened: all.reopened,
@@ -294,9 +297,11 @@ async fn session_loop(
         ..Ticks::default()
     };
     let started = Instant::now();
-    for tick in 1..=ticks {
-        pace(started, tick - 1, hz).await;
+    for pacing in 0..ticks {
+        pace(started, pacing, hz).await;
         let sent = Instant::now();
+        // The session's own next tick: one the server refused is sent again, not skipped.
+        let tick = session.last_tick() + 1;
         match session.tick(simulation.driven(tick)).await {
             Ok(answer) => out.answered.push((answer.decoded, sent.elapsed())),
             Err(error) => {
