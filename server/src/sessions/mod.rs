@@ -173,7 +173,13 @@ impl Service {
             None => {}
             Some(Ok((state, step))) => session.resume(state, &step),
             Some(Err(error)) => {
-                let _ = sessions.remove(tenant, id, Closed::Failed);
+                // A step refused because the server began to drain is a drained session.
+                let why = if self.is_ready() {
+                    Closed::Failed
+                } else {
+                    Closed::Drained
+                };
+                let _ = sessions.remove(tenant, id, why);
                 return Err(error);
             }
         }
