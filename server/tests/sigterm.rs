@@ -1,6 +1,7 @@
 //! The real binary: under SIGTERM unready at once, new work refused, the in-flight stream
-//! completes, exit status 0; and its computing threads below the async workers (niced, or
-//! under SCHED_IDLE with `--compute-idle`).
+//! completes, exit status 0; its computing threads below the async workers (niced, or under
+//! SCHED_IDLE with `--compute-idle`); and under `kill -9`, the Rust client's session goes on on
+//! another server.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -21,7 +22,7 @@ use tonic::transport::Channel;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_drains_in_flight_streams_and_refuses_new_ones() {
-    let (mut child, mut client, _dir) = start_server(&[]).await;
+    let (mut child, mut client, _dir, _) = start_server(&[]).await;
     let size = SceneSize {
         focal: 8,
         others: 32,
@@ -77,11 +78,16 @@ fn request(seed: u64, size: SceneSize, horizon_tokens: Option<u32>) -> pb::Predi
     }
 }
 
-/// The binary serving a random `small` model on free ports: the child, a client of it and the
-/// directory holding the model.
+/// The binary serving a random `small` model on free ports: the child, a client of it, the
+/// directory holding the model and the gRPC endpoint.
 async fn start_server(
     flags: &[&str],
-) -> (Child, MotionPredictorClient<Channel>, tempfile::TempDir) {
+) -> (
+    Child,
+    MotionPredictorClient<Channel>,
+    tempfile::TempDir,
+    String,
+) {
     let dir = tempfile::tempdir().unwrap();
     let config = AmpConfig::small();
     let network = AmpNetwork::new(&config, &Anchors::spread(&config), &Device::flex());
@@ -112,10 +118,60 @@ async fn start_server(
         .unwrap()
         .to_owned();
     std::thread::spawn(move || for _ in lines {});
-    let client = MotionPredictorClient::connect(format!("http://{grpc_addr}"))
+    let endpoint = format!("http://{grpc_addr}");
+    let client = MotionPredictorClient::connect(endpoint.clone())
         .await
         .unwrap();
-    (child, client, dir)
+    (child, client, dir, endpoint)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_goes_on_on_another_server_after_its_server_is_killed() {
+    let (mut doomed, _c1, _d1, first) = start_server(&[]).await;
+    let (mut other, _c2, _d2, second) = start_server(&[]).await;
+    let config = amp_client::ClientConfig::new([first.clone(), second.clone()]);
+    let client = amp_client::Client::connect(config).await.unwrap();
+    let size = SceneSize {
+        focal: 1,
+        others: 5,
+        polylines: 24,
+    };
+    let mut scene = womd_like_scene(3, size).to_proto();
+    scene.focal_agent_ids.clear();
+    let open = pb::OpenSessionRequest {
+        scene: Some(scene),
+        caller_agent_ids: Vec::new(),
+        options: None,
+    };
+    let mut session = client.open_session(open).await.unwrap();
+    assert_eq!(session.endpoint(), first);
+    let mut last = Vec::new();
+    for _ in 0..7 {
+        last = session.tick(Vec::new()).await.unwrap().agents;
+    }
+    Command::new("kill")
+        .args(["-KILL", &doomed.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(!doomed.wait().unwrap().success(), "killed, not exited");
+    for t in 8..=15 {
+        let answer = session.tick(Vec::new()).await.unwrap();
+        assert_eq!(answer.tick, t, "the client numbers on");
+        assert_eq!(answer.agents.len(), last.len());
+        for (now, before) in answer.agents.iter().zip(&last) {
+            let step = (now.x - before.x).hypot(now.y - before.y);
+            assert!(
+                step < 5.0,
+                "tick {t}: agent {} jumped {step} m",
+                now.agent_id
+            );
+        }
+        last = answer.agents;
+    }
+    assert_eq!(session.reopened(), 1);
+    assert_eq!(session.endpoint(), second);
+    other.kill().unwrap();
+    other.wait().unwrap();
 }
 
 /// A thread's scheduling: its nice value and policy (`SCHED_OTHER` 0, `SCHED_IDLE` 5).
@@ -156,7 +212,7 @@ fn thread_scheduling(pid: u32) -> Vec<(String, Scheduling)> {
 /// The scheduling of `flags`' server's threads, by thread name, after one prediction (which
 /// puts a request decoder, a blocking thread, to work as well).
 async fn scheduling_with(flags: &[&str]) -> Vec<(String, Scheduling)> {
-    let (mut child, mut client, _dir) = start_server(flags).await;
+    let (mut child, mut client, _dir, _) = start_server(flags).await;
     let size = SceneSize {
         focal: 1,
         others: 4,
