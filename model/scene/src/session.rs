@@ -225,17 +225,21 @@ fn tick_state(
 /// keeps of its last 1.1 s, on the server and in a client that may reopen it.
 pub fn slide_window(scene: &mut Scene, driven: &[AgentState]) {
     let Scene { agents, focal, .. } = scene;
-    for (a, agent) in agents.iter_mut().enumerate() {
+    // Each agent's driven state, by agent: one pass, not a search of `focal` per agent (this
+    // runs every tick of every session).
+    let mut next_of: Vec<Option<AgentState>> = vec![None; agents.len()];
+    for (&f, state) in focal.iter().zip(driven) {
+        if let Some(slot) = next_of.get_mut(f) {
+            *slot = Some(*state);
+        }
+    }
+    for (agent, driven) in agents.iter_mut().zip(next_of) {
         let now = *agent.current();
-        let next = focal
-            .iter()
-            .position(|&f| f == a)
-            .and_then(|k| driven.get(k).copied())
-            .unwrap_or(AgentState {
-                vx: 0.0,
-                vy: 0.0,
-                ..now
-            });
+        let next = driven.unwrap_or(AgentState {
+            vx: 0.0,
+            vy: 0.0,
+            ..now
+        });
         agent.history.rotate_left(1);
         agent.history[HISTORY_STEPS - 1] = next;
     }
