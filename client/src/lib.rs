@@ -46,4 +46,4 @@ pub use error::ClientError;
 pub use request::{
     ask_joint, request_from_scenario, request_from_scene, requests_from_file, rollout_from_scenario,
 };
-pub use session::Session;
+pub use session::{SESSION_KEY_HEADER, Session};

@@ -5,6 +5,11 @@
 //! open request (map or map id, options) and every agent's last 1.1 s, the caller's agents as
 //! it reported them and the model's as they were answered. A reopened session starts its own
 //! ticks at 0; the client goes on numbering them as before.
+//!
+//! Every call of a session carries its affinity key ([`SESSION_KEY_HEADER`]), one random value
+//! for the session's whole life, reopens included: an L7 proxy in front of several servers that
+//! hashes it consistently sends the opening and every tick to the same server
+//! (`deploy/proxy/`).
 
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
@@ -14,10 +19,15 @@ use tonic::Code;
 
 use crate::{Client, ClientError, balance::predictor, retry::retryable};
 
+/// The gRPC metadata key of a session's affinity key (see the module docs).
+pub const SESSION_KEY_HEADER: &str = "x-amp-session-key";
+
 /// An open session (see the module docs). Not `Clone`: its ticks go one at a time.
 #[derive(Debug)]
 pub struct Session {
     client: Client,
+    /// Its affinity key, sent with every call.
+    key: tonic::metadata::AsciiMetadataValue,
     /// The endpoint it lives on (an index of the client's endpoints).
     endpoint: usize,
     id: String,
@@ -43,10 +53,12 @@ impl Client {
         request: pb::OpenSessionRequest,
     ) -> Result<Session, ClientError> {
         let start = self.endpoints().start() % self.endpoints().len();
-        let (endpoint, opened) = self.open_on(start, &request).await?;
+        let key = affinity_key();
+        let (endpoint, opened) = self.open_on(start, &request, &key).await?;
         let window = window_of(&request)?;
         Ok(Session {
             client: self.clone(),
+            key,
             endpoint,
             id: opened.session_id,
             open: request,
@@ -65,6 +77,7 @@ impl Client {
         &self,
         first: usize,
         request: &pb::OpenSessionRequest,
+        key: &tonic::metadata::AsciiMetadataValue,
     ) -> Result<(usize, pb::Session), ClientError> {
         let policy = self.retry();
         let mut retries = 0;
@@ -72,7 +85,7 @@ impl Client {
             let index = (first + retries as usize) % self.endpoints().len();
             let (name, channel) = self.endpoints().get(index);
             match predictor(channel)
-                .open_session(self.request(request.clone()))
+                .open_session(keyed(self.request(request.clone()), key))
                 .await
             {
                 Ok(opened) => return Ok((index, opened.into_inner())),
@@ -133,7 +146,8 @@ impl Session {
                 agents: agents.clone(),
             };
             let (name, channel) = self.client.endpoints().get(self.endpoint);
-            let status = match predictor(channel).tick(self.client.request(request)).await {
+            let request = keyed(self.client.request(request), &self.key);
+            let status = match predictor(channel).tick(request).await {
                 Ok(answer) => {
                     let mut answer = answer.into_inner();
                     answer.tick += self.offset;
@@ -157,10 +171,15 @@ impl Session {
             session_id: self.id,
         };
         predictor(channel)
-            .close_session(self.client.request(request))
+            .close_session(keyed(self.client.request(request), &self.key))
             .await
             .map(tonic::Response::into_inner)
             .map_err(|status| crate::client::status_error(name, status))
+    }
+
+    /// Its affinity key (see the module docs).
+    pub fn key(&self) -> &str {
+        self.key.to_str().unwrap_or_default()
     }
 
     /// Opens it again from its window, on its endpoint or the next ones.
@@ -173,7 +192,10 @@ impl Session {
             caller_agent_ids: self.callers.clone(),
             options: self.open.options,
         };
-        let (endpoint, opened) = self.client.open_on(self.endpoint, &request).await?;
+        let (endpoint, opened) = self
+            .client
+            .open_on(self.endpoint, &request, &self.key)
+            .await?;
         self.endpoint = endpoint;
         self.id = opened.session_id;
         self.offset = self.tick;
@@ -234,4 +256,22 @@ fn window_of(request: &pb::OpenSessionRequest) -> Result<Scene, ClientError> {
     parse_session_request(&agents_only, &unlimited)
         .map(|parsed| parsed.scene)
         .map_err(ClientError::Scene)
+}
+
+/// `request` with a session's affinity key.
+fn keyed<T>(
+    mut request: tonic::Request<T>,
+    key: &tonic::metadata::AsciiMetadataValue,
+) -> tonic::Request<T> {
+    request
+        .metadata_mut()
+        .insert(SESSION_KEY_HEADER, key.clone());
+    request
+}
+
+/// A new affinity key: 32 hex digits no two sessions share.
+fn affinity_key() -> tonic::metadata::AsciiMetadataValue {
+    amp_support::unique::unique_hex()
+        .parse()
+        .unwrap_or_else(|_| tonic::metadata::AsciiMetadataValue::from_static("0"))
 }

@@ -4,7 +4,9 @@
 //! - [`seeded`]: seeded randomness for data generation, training and retry jitter.
 //! - [`plot`]: line charts as SVG (loss curves, load sweeps).
 //! - [`report`]: an error and its causes on one line, for the command-line tools.
+//! - [`unique`]: ids and keys no two calls share (session ids, session affinity keys).
 
 pub mod plot;
 pub mod report;
 pub mod seeded;
+pub mod unique;

@@ -182,6 +182,12 @@ impl EncodedMap {
         self.chunks.len()
     }
 
+    /// Each map token's points, world frame: what is left of the map once encoded, enough to
+    /// draw it.
+    pub fn outlines(&self) -> impl Iterator<Item = &[[f64; 2]]> {
+        self.chunks.iter().map(|(_, points)| points.as_slice())
+    }
+
     /// Approximate heap bytes held, for memory-bounded caches.
     pub fn heap_bytes(&self) -> usize {
         self.chunks
