@@ -22,7 +22,7 @@ use crate::{
     config::DecodeModes,
     error::ServeError,
     events::{Events, PredictReply, Reply, RolloutReply},
-    lifecycle::Lifecycle,
+    lifecycle::{Lifecycle, Phase},
     maps::MapStore,
     observability::{self, Protocol, RequestOutcome},
     priority::ComputePriority,
@@ -545,6 +545,11 @@ impl Service {
     /// Whether new work is accepted.
     pub(crate) fn is_ready(&self) -> bool {
         self.lifecycle.is_ready()
+    }
+
+    /// Resolves once the server drains: what waits on a caller (a session stream) ends then.
+    pub(crate) async fn draining(&self) {
+        self.lifecycle.reached(Phase::Draining).await;
     }
 
     /// Blocks until every admitted request is done.

@@ -2,8 +2,8 @@
 //! tick by tick, and goes on past the model's 8 s by re-anchoring; the caller's agents are
 //! teacher-forced (their own predictions fed back change nothing, other states change the
 //! model's agents from the next token on); every hostile tick is refused with its field and
-//! leaves the session as it was; limits, idle closing, closing and the metrics, over gRPC and
-//! HTTP.
+//! leaves the session as it was (in a session stream too, which closes its session with it);
+//! limits, idle closing, closing and the metrics, over gRPC and HTTP.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -354,11 +354,141 @@ async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() 
     server.shutdown().await.unwrap();
 }
 
+/// One message of a session stream.
+fn streamed(event: pb::session_stream_request::Event) -> pb::SessionStreamRequest {
+    pb::SessionStreamRequest { event: Some(event) }
+}
+
+/// The next answer of a session stream, which must come.
+async fn next_answer(
+    answers: &mut tonic::Streaming<pb::SessionStreamResponse>,
+) -> pb::session_stream_response::Event {
+    let answer = answers.message().await.unwrap().expect("an answer");
+    answer.event.expect("an event")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_on_one_stream_refuses_bad_ticks_in_the_stream_and_closes_with_it() {
+    use pb::{session_stream_request::Event as In, session_stream_response::Event as Out};
+    let _serial = SERIAL.lock().await;
+    let Driven {
+        server,
+        _dir,
+        mut client,
+        rollout,
+        session: joined,
+    } = driven().await;
+    let driven = &rollout.agents[0];
+    let own = |t: usize| state(driven.agent_id, &driven.states[t - 1]);
+    let (requests, incoming) = futures::channel::mpsc::unbounded();
+    let send = |event| requests.unbounded_send(streamed(event)).unwrap();
+    send(In::Open(open(&[driven.agent_id])));
+    let mut answers = client.session_stream(incoming).await.unwrap().into_inner();
+    let Out::Session(session) = next_answer(&mut answers).await else {
+        panic!("the first answer is the session")
+    };
+    assert_eq!(session.caller_agent_ids, vec![driven.agent_id]);
+    assert!(session.open);
+    let mut stranger = own(2);
+    stranger.agent_id = 987_654;
+    for t in 1..=6 {
+        if t == 2 {
+            // Hostile messages, each answered in the stream with its field; the stream goes on.
+            let hostile = [
+                (In::Tick(tick(&session, 3, vec![own(2)])), 3, "tick"),
+                (
+                    In::Tick(tick(&session, 2, vec![stranger])),
+                    2,
+                    "agents[0].agent_id",
+                ),
+                (
+                    In::Tick(tick(&joined, 2, vec![own(2)])),
+                    2,
+                    "tick.session_id",
+                ),
+                (In::Open(open(&[])), 0, "event"),
+            ];
+            for (message, number, field) in hostile {
+                send(message);
+                let Out::Error(refused) = next_answer(&mut answers).await else {
+                    panic!("{field}: refused in the stream")
+                };
+                assert_eq!(refused.code, Code::InvalidArgument as i32, "{refused:?}");
+                assert_eq!(refused.tick, number, "{refused:?}");
+                assert!(refused.message.starts_with(field), "{field}: {refused:?}");
+            }
+        }
+        // The stream's own session by an empty session_id.
+        send(In::Tick(pb::TickRequest {
+            session_id: String::new(),
+            ..tick(&session, t, vec![own(t as usize)])
+        }));
+        let Out::Tick(answer) = next_answer(&mut answers).await else {
+            panic!("tick {t} answered")
+        };
+        assert_eq!((answer.tick, answer.decoded), (t, t % 5 == 0));
+        let off = off_rollout(&answer, &rollout);
+        assert!(off < 1e-3, "tick {t}: {off} m from the served rollout");
+    }
+    // Half-closing the stream ends it, and closes the session it opened.
+    drop(requests);
+    assert!(
+        answers.message().await.unwrap().is_none(),
+        "the stream ends"
+    );
+    let request = pb::SessionRequest {
+        session_id: session.session_id.clone(),
+    };
+    let gone = client.get_session(request).await.unwrap_err();
+    assert_eq!(gone.code(), Code::NotFound);
+
+    // A stream may join a session opened by a unary call: it stays open after the stream.
+    let (requests, incoming) = futures::channel::mpsc::unbounded();
+    let join = pb::SessionRequest {
+        session_id: joined.session_id.clone(),
+    };
+    requests.unbounded_send(streamed(In::Join(join))).unwrap();
+    let tick_one = In::Tick(tick(&joined, 1, vec![own(1)]));
+    requests.unbounded_send(streamed(tick_one)).unwrap();
+    let mut answers = client.session_stream(incoming).await.unwrap().into_inner();
+    assert!(
+        matches!(next_answer(&mut answers).await, Out::Session(s) if s.session_id == joined.session_id)
+    );
+    assert!(matches!(next_answer(&mut answers).await, Out::Tick(a) if a.tick == 1));
+    drop(requests);
+    assert!(answers.message().await.unwrap().is_none());
+    let held = held_session(&mut client, &joined).await;
+    assert_eq!((held.tick, held.open), (1, true));
+
+    // A stream that starts with a tick has no session: it ends with the error.
+    let first_tick = streamed(In::Tick(tick(&joined, 2, vec![own(2)])));
+    let mut answers = client
+        .session_stream(futures::stream::iter([first_tick]))
+        .await
+        .unwrap()
+        .into_inner();
+    let refused = answers.message().await.unwrap_err();
+    assert_eq!(refused.code(), Code::InvalidArgument);
+    assert!(
+        refused.message().starts_with("event"),
+        "{}",
+        refused.message()
+    );
+    server.shutdown().await.unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sessions_are_limited_closed_when_idle_and_served_over_http() {
     let _serial = SERIAL.lock().await;
     let (server, _dir) = server(&["--max-sessions=2", "--session-idle-timeout-s=1.5"]).await;
     let http = reqwest::Client::new();
+    // The process's counts before this test, which the other tests' servers added to.
+    let evicted = |metrics: &str, reason: &str| {
+        let label = format!("reason=\"{reason}\"");
+        metric(metrics, "amp_session_evictions_total", &label).unwrap_or(0.0)
+    };
+    let before = metrics_text(&http, &server).await;
+    let before = (evicted(&before, "idle"), evicted(&before, "closed"));
     let body = serde_json::to_value(open(&[])).unwrap();
     let opened: pb::Session = http
         .post(http_url(&server, "/v1/sessions"))
@@ -419,14 +549,8 @@ async fn sessions_are_limited_closed_when_idle_and_served_over_http() {
     assert_eq!(idle.status(), 404);
     let metrics = metrics_text(&http, &server).await;
     assert_eq!(metric(&metrics, "amp_sessions_active", ""), Some(0.0));
-    let evicted = |reason: &str| {
-        metric(
-            &metrics,
-            "amp_session_evictions_total",
-            &format!("reason=\"{reason}\""),
-        )
-    };
-    assert_eq!((evicted("idle"), evicted("closed")), (Some(1.0), Some(1.0)));
+    let after = (evicted(&metrics, "idle"), evicted(&metrics, "closed"));
+    assert_eq!((after.0 - before.0, after.1 - before.1), (1.0, 1.0));
     server.shutdown().await.unwrap();
 }
 

@@ -10,8 +10,9 @@ use std::{
 
 use amp_proto::amp::v1::{self as pb, motion_predictor_server::MotionPredictor};
 use futures::Stream;
-use tonic::{Request, Response, Status};
+use tonic::{Request, Response, Status, Streaming};
 
+use super::session_stream;
 use crate::{
     auth::Tenant,
     error::{ErrorKind, ServeError},
@@ -310,6 +311,20 @@ impl MotionPredictor for GrpcApi {
         Ok(Response::new(
             self.service.tick(tenant, request.into_inner()).await?,
         ))
+    }
+
+    type SessionStreamStream = EventStream<pb::SessionStreamResponse>;
+
+    async fn session_stream(
+        &self,
+        request: Request<Streaming<pb::SessionStreamRequest>>,
+    ) -> Result<Response<Self::SessionStreamStream>, Status> {
+        let tenant = tenant(&request)?;
+        let answers = session_stream::serve(self.service.clone(), tenant, request.into_inner());
+        Ok(Response::new(Box::pin(futures::stream::unfold(
+            answers,
+            |mut answers| async move { answers.recv().await.map(|answer| (answer, answers)) },
+        ))))
     }
 
     async fn get_session(

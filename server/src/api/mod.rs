@@ -9,4 +9,5 @@ pub(crate) mod http;
 mod http_error;
 mod openapi;
 mod schemas;
+mod session_stream;
 mod viewer;

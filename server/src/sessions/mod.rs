@@ -21,11 +21,13 @@ use amp_scene::{
     Map, ParsedSession, parse_session_request, parse_tick,
     tokens::{EncodedMap, Pose, SceneTokens},
 };
+use amp_support::unique::unique_hex;
 use tokio::sync::mpsc;
 
 pub(crate) use session::Session;
 use session::{Decoded, Next};
 use store::Closed;
+use store::Use;
 pub(crate) use store::{SessionLimits, SessionStore};
 
 use crate::{
@@ -76,7 +78,8 @@ impl Service {
         // The window keeps agents only: its map is kept encoded.
         scene.map = Map::default();
         let plan = Session::plan(self.model(), &tokens, &options, 0);
-        let id = session_id();
+        // 128 bits no caller can guess.
+        let id = unique_hex();
         let sessions = self.sessions();
         sessions.reserve(&tenant, &id, Instant::now())?;
         let work = Work::Scene { tokens, hold: true };
@@ -94,8 +97,8 @@ impl Service {
     }
 
     /// One tick of a session: the caller's agents' states validated against the session, the
-    /// model's agents' states of the tick answered, and on every 5th tick the next 0.5 s
-    /// decoded first.
+    /// model's agents' states of the tick answered; every 5th tick starts decoding the next 0.5 s
+    /// after its answer, and the tick after it waits for that.
     pub(crate) async fn tick(
         self: &Arc<Self>,
         tenant: Tenant,
@@ -133,6 +136,28 @@ impl Service {
             sessions.put(id, session, bytes, Instant::now());
             return Ok(last);
         }
+        // The chunk the last boundary tick started decoding covers this tick: wait for it.
+        if let Some(decoding) = session.take_decoding() {
+            let decoded = decoding
+                .await
+                .unwrap_or_else(|e| Err(ServeError::Internal(format!("a session's step: {e}"))));
+            match decoded {
+                Ok((state, step)) => {
+                    session.resume(state, &step);
+                    self.prefill_ahead(&mut session, id);
+                }
+                Err(error) => {
+                    // A step refused because the server began to drain is a drained session.
+                    let why = if self.is_ready() {
+                        Closed::Failed
+                    } else {
+                        Closed::Drained
+                    };
+                    let _ = sessions.remove(tenant, id, why);
+                    return Err(error);
+                }
+            }
+        }
         let (callers, models) = session.agent_ids();
         let states = match parse_tick(
             request,
@@ -149,44 +174,31 @@ impl Service {
             }
         };
         let answer = session.advance(&states);
-        let decoded = match session.next(self.model()) {
+        // A boundary tick's answer is the last state of the chunk it closes: it answers at
+        // once, and the next chunk decodes while the caller simulates its next 0.1 s.
+        let decode = match session.next(self.model()) {
             Next::Nothing => None,
-            Next::Step(state, plan) => {
-                Some(self.run_session_job(id, Work::Held(state), plan).await)
-            }
-            Next::Anchor(tokens, plan) => Some(self.anchor(id, tokens, plan).await),
+            Next::Step(state, plan) => Some((Work::Held(state), plan)),
+            Next::Anchor(tokens, plan) => Some((Work::Scene { tokens, hold: true }, plan)),
             Next::Adopt(pending, forced, plan) => Some(match pending.await {
                 Ok(Ok((mut state, _))) => {
                     for (agent, poses) in forced.iter().enumerate() {
                         state.force(agent, poses, session.steps_per_token());
                     }
-                    self.run_session_job(id, Work::Held(state), plan).await
+                    (Work::Held(state), plan)
                 }
                 // The prefill ahead failed: anchor now, from the window as it stands.
                 Ok(Err(_)) | Err(_) => {
                     let (tokens, plan) = session.anchor_now(self.model());
-                    self.anchor(id, tokens, plan).await
+                    (Work::Scene { tokens, hold: true }, plan)
                 }
             }),
         };
-        match decoded {
-            None => {}
-            Some(Ok((state, step))) => session.resume(state, &step),
-            Some(Err(error)) => {
-                // A step refused because the server began to drain is a drained session.
-                let why = if self.is_ready() {
-                    Closed::Failed
-                } else {
-                    Closed::Drained
-                };
-                let _ = sessions.remove(tenant, id, why);
-                return Err(error);
-            }
-        }
-        if let Some((tokens, plan)) = session.anchor_ahead(self.model()) {
+        if let Some((work, plan)) = decode {
             let (service, id) = (self.clone(), id.clone());
-            let pending = tokio::spawn(async move { service.anchor(&id, tokens, plan).await });
-            session.set_pending(pending, plan);
+            let decoding =
+                tokio::spawn(async move { service.run_session_job(&id, work, plan).await });
+            session.set_decoding(decoding);
         }
         let response = pb::TickResponse {
             session_id: id.clone(),
@@ -204,10 +216,20 @@ impl Service {
         Ok(response)
     }
 
+    /// When the held scene has just decoded its last token, starts prefilling the next anchor
+    /// in the background (see [`Session::anchor_ahead`]).
+    fn prefill_ahead(self: &Arc<Self>, session: &mut Session, id: &str) {
+        if let Some((tokens, plan)) = session.anchor_ahead(self.model()) {
+            let (service, id) = (self.clone(), id.to_owned());
+            let pending = tokio::spawn(async move { service.anchor(&id, tokens, plan).await });
+            session.set_pending(pending, plan);
+        }
+    }
+
     /// Session `id` of `tenant` as it stands.
     pub(crate) fn get_session(&self, tenant: &Tenant, id: &str) -> Result<pb::Session, ServeError> {
         self.sessions()
-            .inspect(tenant, id, |session| match session {
+            .inspect(tenant, id, Use::Call, |session| match session {
                 Some(session) => self.session_info(id, session, true),
                 None => pb::Session {
                     session_id: id.to_owned(),
@@ -216,6 +238,21 @@ impl Service {
                     ..pb::Session::default()
                 },
             })
+    }
+
+    /// What a viewer draws of session `id` of `tenant` (see [`Session::view`]); reading it
+    /// does not keep the session from its idle timeout. SessionBusy while a tick has it.
+    pub(crate) fn session_scene(
+        &self,
+        tenant: &Tenant,
+        id: &str,
+        with_map: bool,
+    ) -> Result<pb::Scene, ServeError> {
+        self.sessions()
+            .inspect(tenant, id, Use::Watch, |session| {
+                session.map(|s| s.view(id, with_map))
+            })?
+            .ok_or_else(|| ServeError::SessionBusy(id.to_owned()))
     }
 
     /// Closes session `id` of `tenant`, freeing what it held.
@@ -326,28 +363,4 @@ fn tick_state(agent_id: i32, pose: &Pose) -> pb::TickState {
         y: pose.y,
         heading: pose.heading as f32,
     }
-}
-
-/// A new session id: 128 bits no caller can guess (the process's random hash keys, a
-/// counter and the clock, hashed), as 32 hex digits.
-fn session_id() -> String {
-    use sha2::{Digest, Sha256};
-    use std::{
-        hash::{BuildHasher, RandomState},
-        sync::atomic::{AtomicU64, Ordering},
-        time::SystemTime,
-    };
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let count = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let nanos = SystemTime::now()
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
-    let keyed = RandomState::new().hash_one((count, nanos));
-    let digest = Sha256::new()
-        .chain_update(keyed.to_le_bytes())
-        .chain_update(count.to_le_bytes())
-        .chain_update(nanos.to_le_bytes())
-        .chain_update(std::process::id().to_le_bytes())
-        .finalize();
-    hex::encode(&digest[..16])
 }

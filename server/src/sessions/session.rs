@@ -34,8 +34,9 @@ use amp_scene::{
 /// A scene prefilled (or being prefilled) for a session, with its first chunk.
 pub(crate) type Decoded = Result<(Box<SceneState>, StepOutput), ServeError>;
 
-/// A new anchor prefilled in the background while the last chunk of the old one is played.
-pub(crate) type PendingAnchor = tokio::task::JoinHandle<Decoded>;
+/// A session's engine job running off its ticks' path: the next anchor prefilled while the old
+/// one plays its last chunk, or the next chunk decoded after a boundary tick has answered.
+pub(crate) type Background = tokio::task::JoinHandle<Decoded>;
 
 /// What a session needs next from the engine.
 #[derive(Debug)]
@@ -47,7 +48,7 @@ pub(crate) enum Next {
     /// The anchor prefilled in the background: once in, its first chunk is forced to what
     /// happened (`forced`, per driven agent: the caller's reports, the model's answers), then
     /// it is stepped by `DecodePlan`.
-    Adopt(PendingAnchor, Vec<Vec<Pose>>, DecodePlan),
+    Adopt(Background, Vec<Vec<Pose>>, DecodePlan),
     /// A new anchor now: the last 1.1 s as a fresh scene, to prefill (when none was prefilled
     /// ahead, or that one failed).
     Anchor(SceneTokens, DecodePlan),
@@ -75,19 +76,27 @@ pub(crate) struct Session {
     /// What the current anchor decodes (the scheduler budgets a step by it).
     plan: DecodePlan,
     /// The next anchor, prefilled while the current one plays its last chunk.
-    pending: Option<(PendingAnchor, DecodePlan)>,
+    pending: Option<(Background, DecodePlan)>,
     /// Times it re-anchored.
     anchors: u32,
     steps_per_token: usize,
     /// The answer of the last tick, for a caller that asks it again.
     last_answer: Option<pb::TickResponse>,
+    /// The next chunk, decoding since the boundary tick that answered without waiting for it.
+    decoding: Option<Background>,
+    /// Bytes the engine state held when last resumed (what it holds while a job has it).
+    resumed_bytes: usize,
 }
 
 impl Drop for Session {
     fn drop(&mut self) {
-        // A session closed, expired or drained while its next anchor was being prefilled.
+        // A session closed, expired or drained while its next anchor was being prefilled, or
+        // its next chunk decoded.
         if let Some((pending, _)) = self.pending.take() {
             pending.abort();
+        }
+        if let Some(decoding) = self.decoding.take() {
+            decoding.abort();
         }
     }
 }
@@ -97,7 +106,8 @@ impl Drop for Session {
 pub(crate) struct TickAnswer {
     /// Every model agent's state at the tick, in the model agents' order.
     pub model_states: Vec<Pose>,
-    /// Whether the tick closed a chunk (the model decodes the next one before answering).
+    /// Whether the tick closed a chunk (the model decodes the next one, after the answer: the
+    /// next tick waits for it).
     pub boundary: bool,
 }
 
@@ -127,6 +137,8 @@ impl Session {
             anchors: 0,
             steps_per_token: config.steps_per_token,
             last_answer: None,
+            decoding: None,
+            resumed_bytes: 0,
         };
         session.resume(state, &first);
         session
@@ -178,6 +190,27 @@ impl Session {
             .filter(|a| a.tick == tick && tick > 0)
     }
 
+    /// What a viewer draws of it: every agent's last 1.1 s up to the last tick, the model's
+    /// agents focal; with `with_map` its map as the outlines of its map tokens (the session
+    /// keeps the map only encoded, so the polylines' kinds are gone).
+    pub(crate) fn view(&self, id: &str, with_map: bool) -> pb::Scene {
+        let mut scene = self.window.to_proto();
+        scene.scene_id = format!("session {id}, tick {}", self.tick);
+        scene.focal_agent_ids = self.agent_ids().1;
+        scene.map_source = with_map.then(|| {
+            let polylines = (0..)
+                .zip(self.map.outlines())
+                .map(|(id, points)| pb::Polyline {
+                    id,
+                    r#type: pb::PolylineType::Unspecified as i32,
+                    points: points.iter().flatten().copied().collect(),
+                })
+                .collect();
+            pb::scene::MapSource::Map(pb::Map { polylines })
+        });
+        scene
+    }
+
     /// The caller's agents' ids, then the model's.
     pub(crate) fn agent_ids(&self) -> (Vec<i32>, Vec<i32>) {
         let ids: Vec<i32> = self.window.focal_agents().map(|a| a.id).collect();
@@ -193,9 +226,11 @@ impl Session {
             .collect()
     }
 
-    /// Bytes its engine state holds (0 while a job has it).
+    /// Bytes its engine state holds; while a job has it, what it held when last resumed.
     pub(crate) fn cache_bytes(&self) -> usize {
-        self.state.as_ref().map_or(0, |s| s.cache_bytes())
+        self.state
+            .as_ref()
+            .map_or(self.resumed_bytes, |s| s.cache_bytes())
     }
 
     /// Advances one tick with the caller's agents' validated new states (their order): every
@@ -281,8 +316,18 @@ impl Session {
         (exhausted && self.pending.is_none()).then(|| self.new_anchor(config))
     }
 
+    /// Keeps the job decoding the next chunk, which the next tick waits for.
+    pub(crate) fn set_decoding(&mut self, decoding: Background) {
+        self.decoding = Some(decoding);
+    }
+
+    /// The job decoding the next chunk, if one was started and not yet waited for.
+    pub(crate) fn take_decoding(&mut self) -> Option<Background> {
+        self.decoding.take()
+    }
+
     /// Keeps the anchor being prefilled ahead.
-    pub(crate) fn set_pending(&mut self, pending: PendingAnchor, plan: DecodePlan) {
+    pub(crate) fn set_pending(&mut self, pending: Background, plan: DecodePlan) {
         self.pending = Some((pending, plan));
     }
 
@@ -309,6 +354,7 @@ impl Session {
         for reported in &mut self.reported {
             reported.clear();
         }
+        self.resumed_bytes = state.cache_bytes();
         self.state = Some(state);
     }
 }

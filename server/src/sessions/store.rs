@@ -56,6 +56,15 @@ struct Slot<S> {
     bytes: usize,
 }
 
+/// Whether reading a session keeps it from its idle timeout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Use {
+    /// A caller's call: the session is in use.
+    Call,
+    /// An onlooker (a viewer following the session): a session nobody calls still expires.
+    Watch,
+}
+
 /// The open sessions, by id.
 #[derive(Debug)]
 pub(crate) struct SessionStore<S> {
@@ -131,16 +140,20 @@ impl<S> SessionStore<S> {
     }
 
     /// Reads session `id` of `tenant` in place, without taking it out (`None` while a call
-    /// has it out).
+    /// has it out); a [`Use::Call`] counts as the session being used (its idle timeout starts
+    /// again), a [`Use::Watch`] does not.
     pub(crate) fn inspect<T>(
         &self,
         tenant: &Tenant,
         id: &str,
+        use_: Use,
         read: impl FnOnce(Option<&S>) -> T,
     ) -> Result<T, ServeError> {
         let mut slots = self.lock();
         let slot = owned(&mut slots, tenant, id)?;
-        slot.last_used = Instant::now();
+        if use_ == Use::Call {
+            slot.last_used = Instant::now();
+        }
         Ok(read(slot.session.as_ref()))
     }
 
@@ -258,15 +271,35 @@ mod tests {
             store.remove(&a, "s1", Closed::ByCaller).unwrap_err().kind(),
             ErrorKind::SessionBusy
         );
-        assert_eq!(store.inspect(&a, "s1", |s| s.copied()).unwrap(), None);
+        assert_eq!(
+            store.inspect(&a, "s1", Use::Call, |s| s.copied()).unwrap(),
+            None
+        );
         store.put("s1", 8, 10, now);
-        assert_eq!(store.inspect(&a, "s1", |s| s.copied()).unwrap(), Some(8));
+        assert_eq!(
+            store.inspect(&a, "s1", Use::Call, |s| s.copied()).unwrap(),
+            Some(8)
+        );
         assert_eq!(
             store.remove(&b, "s1", Closed::ByCaller).unwrap_err().kind(),
             ErrorKind::UnknownSession
         );
         assert_eq!(store.remove(&a, "s1", Closed::ByCaller).unwrap(), Some(8));
         assert_eq!(store.len(), 0);
+    }
+
+    #[test]
+    fn a_watcher_does_not_keep_a_session_from_its_idle_timeout_a_call_does() {
+        let tenant = Tenant::anonymous();
+        let store = SessionStore::new(LIMITS);
+        let long_ago = Instant::now().checked_sub(Duration::from_secs(20)).unwrap();
+        opened(&store, &tenant, "watched", 10, long_ago);
+        opened(&store, &tenant, "called", 10, long_ago);
+        let read = |id: &str, use_| store.inspect(&tenant, id, use_, |s| s.copied()).unwrap();
+        assert_eq!(read("watched", Use::Watch), Some(7));
+        assert_eq!(read("called", Use::Call), Some(7));
+        assert_eq!(store.sweep(Instant::now()), 1, "the watched one only");
+        assert_eq!(read("called", Use::Watch), Some(7));
     }
 
     #[test]

@@ -10,16 +10,22 @@ pub fn repository_root() -> PathBuf {
 
 /// The commands (non-empty lines) of the first `sh` block after `heading` in the README.
 pub fn readme_block(heading: &str) -> Vec<String> {
-    let readme = std::fs::read_to_string(repository_root().join("README.md")).unwrap();
-    let section = readme
+    doc_block("README.md", heading)
+}
+
+/// The commands (non-empty lines) of the first `sh` block after `heading` in `doc`, a path
+/// from the repository's root.
+pub fn doc_block(doc: &str, heading: &str) -> Vec<String> {
+    let text = std::fs::read_to_string(repository_root().join(doc)).unwrap();
+    let section = text
         .split(heading)
         .nth(1)
-        .unwrap_or_else(|| panic!("the README has no {heading:?} section"));
+        .unwrap_or_else(|| panic!("{doc} has no {heading:?} section"));
     let block = section
         .split("```sh")
         .nth(1)
         .and_then(|b| b.split("```").next())
-        .unwrap_or_else(|| panic!("the README's {heading:?} section has no sh block"));
+        .unwrap_or_else(|| panic!("{doc}'s {heading:?} section has no sh block"));
     block
         .lines()
         .map(str::trim)
