@@ -2,7 +2,7 @@
 """Drives the viewer (`GET /`) in headless Chromium as a person would, and checks what they see.
 
 Usage: viewer_check.py BASE_URL SCREENSHOT [--example-index N] [--file PATH] [--invalid PATH]
-                       [--docs]
+                       [--docs] [--session]
 
 Playwright (pip) drives Debian's Chromium ($AMP_CHROMIUM, default /usr/bin/chromium): its own
 browser download cannot work here. For the scene chosen (an example by its index in the list, or
@@ -12,7 +12,8 @@ starting within 1 px of its agent's box; hovering a focal agent shows it; the re
 the paths. Then the screenshot. With --invalid, that request file
 is opened and predicted too: the page must show the server's own error, naming the field.
 With --docs, `/docs` must render every route and schema of /openapi.json and answer a tried
-call. Prints one line per check; exits non-zero on the first failure.
+call. With --session, a session opened over HTTP is followed as it is ticked: the page must draw
+every agent at each new tick, moving, until the session is closed and the page says so. Prints one line per check; exits non-zero on the first failure.
 """
 
 import argparse
@@ -22,10 +23,12 @@ import os
 import sys
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 from playwright.sync_api import sync_playwright
 
 STREAM_TIMEOUT_MS = 180_000
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def distance_to_polygon(point, polygon):
@@ -165,6 +168,54 @@ def check_hover_and_replay(page):
     print(f"hover: agent {agent} with 6 probabilities; replay at token 1: 1 + 5 points each")
 
 
+def http(base, method, path, body=None):
+    """One JSON call to the server; its parsed answer."""
+    data = None if body is None else json.dumps(body).encode()
+    request = urllib.request.Request(base + path, data=data, method=method,
+                                     headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(request, timeout=60) as response:
+        return json.loads(response.read())
+
+
+def check_follow(page, base):
+    """Follows a live session: every agent drawn at each tick, the model's agents moving, and
+    the page saying so when the session closes."""
+    request = json.loads((ROOT / "server/examples/predict.json").read_text())
+    scene = request["scene"]
+    scene.pop("focalAgentIds", None)
+    session = http(base, "POST", "/v1/sessions", {"scene": scene})
+    page.goto(base + "/")
+    wait_for(page, "scene")
+    sid, model = session["sessionId"], [str(a) for a in session["modelAgentIds"]]
+    page.fill("#session", sid)
+    page.evaluate("document.body.dataset.state = 'asked'")
+    page.click("#follow")
+    wait_for(page, "following")
+    boxes = "() => Object.fromEntries([...document.querySelectorAll('polygon.agent')]" \
+        ".map((b) => [b.dataset.agentId, b.getAttribute('points')]))"
+    first = page.evaluate(boxes)
+    if page.eval_on_selector_all("polyline.map", "ls => ls.length") == 0:
+        sys.exit("following: the session's map is not drawn")
+    for tick in range(1, 13):
+        http(base, "POST", f"/v1/sessions/{sid}/ticks", {"tick": tick})
+        page.wait_for_function(f"document.getElementById('status').textContent.includes('tick {tick}:')",
+                               timeout=30_000)
+    last = page.evaluate(boxes)
+    focal = page.eval_on_selector_all("polygon.agent.focal", "bs => bs.map((b) => b.dataset.agentId)")
+    if sorted(focal) != sorted(model) or not set(model) <= set(last):
+        sys.exit(f"following: model agents {model}, drawn focal {focal}, drawn {sorted(last)}")
+    moved = [a for a in model if first.get(a) != last.get(a)]
+    if not moved:
+        sys.exit("following: no model agent moved in 12 ticks")
+    http(base, "DELETE", f"/v1/sessions/{sid}")
+    wait_for(page, "error")
+    shown = page.inner_text("#error")
+    if "unknown session" not in shown or sid not in shown:
+        sys.exit(f"following a closed session shows {shown!r}")
+    print(f"session: followed 12 ticks, {len(moved)} of {len(model)} model agents moved; "
+          "closed, the page says so")
+
+
 def server_error(base, path):
     """The error the server itself gives for the request in `path`."""
     with open(path, "rb") as f:
@@ -186,6 +237,7 @@ def main():
     parser.add_argument("--file")
     parser.add_argument("--invalid")
     parser.add_argument("--docs", action="store_true", help="check /docs too")
+    parser.add_argument("--session", action="store_true", help="follow a live session too")
     args = parser.parse_args()
     chromium = os.environ.get("AMP_CHROMIUM", "/usr/bin/chromium")
     if not os.path.exists(chromium):
@@ -222,6 +274,8 @@ def main():
             print(f"invalid request: the page shows the server's error naming {expected['field']}")
         if args.docs:
             check_docs(page, args.base)
+        if args.session:
+            check_follow(page, args.base)
         browser.close()
 
 

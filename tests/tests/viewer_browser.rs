@@ -3,7 +3,8 @@
 //! file through the stream to the end, and checks what a person sees (see
 //! `tests/scripts/viewer_check.py`), and rolls the example out (a path per rollout and agent,
 //! replayed by the slider); an invalid request shows the server's field-naming error;
-//! `/docs` renders the whole OpenAPI document and tries a call.
+//! `/docs` renders the whole OpenAPI document and tries a call; a live session is followed as
+//! it ticks.
 //! The screenshots land in `target/viewer/` (CI keeps them as artefacts).
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
@@ -45,6 +46,7 @@ async fn the_viewer_draws_streamed_predictions_and_the_servers_errors() {
             "--example-index=1".into(),
             format!("--invalid={}", invalid_path.display()),
             "--docs".into(),
+            "--session".into(),
         ],
     );
     assert!(seen.contains("6 x "), "{seen}");
@@ -54,6 +56,10 @@ async fn the_viewer_draws_streamed_predictions_and_the_servers_errors() {
     );
     assert!(
         seen.contains("the page shows the server's error naming options."),
+        "{seen}"
+    );
+    assert!(
+        seen.contains("session: followed 12 ticks") && seen.contains("closed, the page says so"),
         "{seen}"
     );
 

@@ -3,7 +3,7 @@
 //!
 //! Routes: `POST /v1/predict`, `POST /v1/predict/stream`, `POST /v1/rollout`,
 //! `POST /v1/rollout/stream`, `POST /v1/sessions`, `POST /v1/sessions/{id}/ticks`,
-//! `GET`/`DELETE /v1/sessions/{id}`, `PUT`/`DELETE /v1/maps/{id}`,
+//! `GET`/`DELETE /v1/sessions/{id}`, `GET /v1/sessions/{id}/scene`, `PUT`/`DELETE /v1/maps/{id}`,
 //! `GET /v1/model`, `GET /health`, `GET /ready`, `GET /metrics`, `GET /openapi.json`,
 //! `GET /docs`, and the viewer's (`api/viewer.rs`): `GET /`, `GET /v1/examples`,
 //! `GET /v1/examples/{name}`, `POST /v1/scenes/from-womd`. A deadline comes as `X-Timeout-Ms`. Errors are
@@ -72,6 +72,7 @@ pub(crate) fn router(
         .route("/v1/sessions", post(open_session))
         .route("/v1/sessions/{id}/ticks", post(tick))
         .route("/v1/sessions/{id}", get(get_session).delete(close_session))
+        .route("/v1/sessions/{id}/scene", get(session_scene))
         .route("/v1/maps/{id}", put(put_map).delete(delete_map))
         .route("/v1/model", get(model))
         .route("/health", get(|| async { "ok" }))
@@ -246,6 +247,24 @@ async fn get_session(
 ) -> Result<Json<pb::Session>, ServeError> {
     let tenant = Tenant::required(request.extensions().get())?;
     Ok(Json(app.service.get_session(&tenant, &id)?))
+}
+
+/// `GET /v1/sessions/{id}/scene`'s query.
+#[derive(serde::Deserialize)]
+struct SceneQuery {
+    /// Whether to include the map (a viewer asks once, then follows the agents).
+    #[serde(default)]
+    map: bool,
+}
+
+async fn session_scene(
+    State(app): State<AppState>,
+    Path(id): Path<String>,
+    axum::extract::Query(query): axum::extract::Query<SceneQuery>,
+    request: Request,
+) -> Result<Json<pb::Scene>, ServeError> {
+    let tenant = Tenant::required(request.extensions().get())?;
+    Ok(Json(app.service.session_scene(&tenant, &id, query.map)?))
 }
 
 async fn close_session(

@@ -164,6 +164,10 @@ fn make_document() -> Value {
     let get_session_errors = errors(&[UnknownSession, Unauthenticated], false);
     let close_session_errors = errors(&[UnknownSession, SessionBusy, Unauthenticated], false);
     let session_id = json!([{"name": "id", "in": "path", "required": true, "schema": {"type": "string"}, "description": "The session's id, as POST /v1/sessions answered it"}]);
+    let mut scene_parameters = session_id.clone();
+    if let Some(parameters) = scene_parameters.as_array_mut() {
+        parameters.push(json!({"name": "map", "in": "query", "required": false, "schema": {"type": "boolean"}, "description": "Whether to include the session's map (the outlines of its map tokens); false by default"}));
+    }
     let put_map_errors = errors(
         &[
             Malformed,
@@ -222,12 +226,16 @@ fn make_document() -> Value {
             "/v1/sessions": {"post": operation("Open a simulator session: the model drives some agents of the scene, the caller the others, tick by tick (0.1 s)", Some(Body::Message("amp.v1.OpenSessionRequest")), Body::Message("amp.v1.Session"), &open_errors)},
             "/v1/sessions/{id}/ticks": {
                 "parameters": session_id,
-                "post": operation("One tick: the caller's agents' states now; answers the model's agents' states (every 5th tick decodes their next 0.5 s first). The body's sessionId may be left out", Some(Body::Message("amp.v1.TickRequest")), Body::Message("amp.v1.TickResponse"), &tick_errors)
+                "post": operation("One tick: the caller's agents' states now; answers the model's agents' states (every 5th tick, answered at once, then starts decoding their next 0.5 s, which the next tick waits for). The body's sessionId may be left out", Some(Body::Message("amp.v1.TickRequest")), Body::Message("amp.v1.TickResponse"), &tick_errors)
             },
             "/v1/sessions/{id}": {
                 "parameters": session_id,
                 "get": operation("A session as the server holds it", None, Body::Message("amp.v1.Session"), &get_session_errors),
                 "delete": operation("Close a session and free what it held", None, Body::Message("amp.v1.Session"), &close_session_errors)
+            },
+            "/v1/sessions/{id}/scene": {
+                "parameters": scene_parameters,
+                "get": operation("What a viewer draws of a session: every agent's last 1.1 s up to its last tick (the model's agents focal); reading it does not keep the session from its idle timeout. 409 while a tick has the session", None, Body::Message("amp.v1.Scene"), &close_session_errors)
             },
             "/v1/maps/{id}": {
                 "parameters": [{"name": "id", "in": "path", "required": true, "schema": {"type": "string"}, "description": "The map's id; scenes name it with mapId"}],
