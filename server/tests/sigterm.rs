@@ -1,7 +1,7 @@
 //! The real binary: under SIGTERM unready at once, new work refused, the in-flight stream
 //! completes, exit status 0; its computing threads below the async workers (niced, or under
-//! SCHED_IDLE with `--compute-idle`); and under `kill -9`, the Rust client's session goes on on
-//! another server.
+//! SCHED_IDLE with `--compute-idle`); and under `kill -9`, the Rust and the Python clients'
+//! sessions go on on another server.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -170,6 +170,32 @@ async fn a_session_goes_on_on_another_server_after_its_server_is_killed() {
     }
     assert_eq!(session.reopened(), 1);
     assert_eq!(session.endpoint(), second);
+    other.kill().unwrap();
+    other.wait().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_python_clients_session_goes_on_on_another_server_after_its_server_is_killed() {
+    let (mut doomed, _c1, _d1, first) = start_server(&[]).await;
+    let (mut other, _c2, _d2, second) = start_server(&[]).await;
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tests/scripts/python_session_kill.py"
+    );
+    let out = Command::new("python3")
+        .arg(script)
+        .args([&first, &second].map(|e| e.trim_start_matches("http://")))
+        .arg(doomed.id().to_string())
+        .output()
+        .expect("python3 runs (the README's test command installs it and the amp-serve client)");
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("reopened once on the second server, ticks 8 to 15 answered"),
+        "{text}"
+    );
+    assert!(!doomed.wait().unwrap().success(), "killed, not exited");
     other.kill().unwrap();
     other.wait().unwrap();
 }

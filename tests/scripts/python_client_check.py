@@ -113,7 +113,7 @@ def check_session(client, rollout, first):
     else:
         fail("a tick naming an agent nobody drives was accepted")
     compare(session.tick([]))
-    closed = client._stub.CloseSession(service_pb2.SessionRequest(session_id=session.session_id))
+    closed = client._stubs[0].CloseSession(service_pb2.SessionRequest(session_id=session.session_id))
     if closed.open or closed.tick != 13:
         fail(f"closing answered {closed}")
     answer = session.tick([])

@@ -15,9 +15,10 @@ The messages are the server's own (`amp.v1`, generated from its protos when this
 built): `from amp.v1 import prediction_pb2, scene_pb2, service_pb2`.
 """
 
-from .client import TICK_SECONDS, AmpError, Client, Session, from_json, rollout_request, to_json
+from .client import SESSION_KEY_HEADER, TICK_SECONDS, AmpError, Client, Session, from_json, rollout_request, to_json
 
 __all__ = [
+    "SESSION_KEY_HEADER",
     "TICK_SECONDS",
     "AmpError",
     "Client",

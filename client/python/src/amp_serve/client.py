@@ -4,7 +4,8 @@ field at fault)."""
 
 from __future__ import annotations
 
-from typing import Callable, Iterable, Iterator, List, Optional, Type, TypeVar, Union
+import secrets
+from typing import Callable, Iterable, Iterator, List, Optional, Sequence, Type, TypeVar, Union
 
 import grpc
 from google.protobuf import json_format
@@ -60,22 +61,30 @@ def rollout_request(
 
 
 class Client:
-    """A connection to one AMP Serve gRPC endpoint (``host:port``), usable as a context
-    manager. ``timeout`` is each call's deadline in seconds (None: none); ``token`` the bearer
-    token of a server started with ``--api-keys``."""
+    """A connection to AMP Serve gRPC endpoints (``host:port``, or several of them: replicas of
+    one model), usable as a context manager. Calls go to one endpoint; when it cannot be
+    reached (UNAVAILABLE) a call is tried once on each other endpoint, and the one that answered
+    is used from then on. A session sticks to the endpoint that opened it. ``timeout`` is each
+    call's deadline in seconds (None: none); ``token`` the bearer token of a server started
+    with ``--api-keys``."""
 
     def __init__(
         self,
-        target: str = "localhost:50051",
+        target: Union[str, Sequence[str]] = "localhost:50051",
         *,
         timeout: Optional[float] = 30.0,
         token: Optional[str] = None,
     ):
-        self._channel = grpc.insecure_channel(
-            target,
-            options=[("grpc.max_receive_message_length", -1)],
-        )
-        self._stub = service_pb2_grpc.MotionPredictorStub(self._channel)
+        targets = [target] if isinstance(target, str) else list(target)
+        if not targets:
+            raise ValueError("target: give at least one host:port")
+        self.targets: List[str] = targets
+        self._channels = [
+            grpc.insecure_channel(t, options=[("grpc.max_receive_message_length", -1)])
+            for t in targets
+        ]
+        self._stubs = [service_pb2_grpc.MotionPredictorStub(c) for c in self._channels]
+        self._current = 0
         self._timeout = timeout
         self._metadata = [("authorization", f"Bearer {token}")] if token else []
 
@@ -86,16 +95,35 @@ class Client:
         self.close()
 
     def close(self) -> None:
-        """Closes the connection."""
-        self._channel.close()
+        """Closes every connection."""
+        for channel in self._channels:
+            channel.close()
 
-    def _unary(self, method, request):
+    def _on(self, endpoint: int, name: str, request, extra: Sequence = ()):
+        """One unary call ``name`` on endpoint number ``endpoint``, ``extra`` metadata added."""
+        method = getattr(self._stubs[endpoint], name)
         try:
-            return method(request, timeout=self._timeout, metadata=self._metadata)
+            return method(request, timeout=self._timeout, metadata=self._metadata + list(extra))
         except grpc.RpcError as error:
             raise _raised(error) from None
 
-    def _stream(self, method, request, event: str):
+    def _unary(self, name: str, request, extra: Sequence = ()):
+        """One unary call on the current endpoint, or on the next ones while it is unreachable;
+        answers ``(endpoint, answer)``."""
+        for step in range(len(self._stubs)):
+            endpoint = (self._current + step) % len(self._stubs)
+            try:
+                answer = self._on(endpoint, name, request, extra)
+            except AmpError as error:
+                if error.code != grpc.StatusCode.UNAVAILABLE or step == len(self._stubs) - 1:
+                    raise
+                continue
+            self._current = endpoint
+            return endpoint, answer
+        raise AssertionError("unreachable: the last endpoint answers or raises")
+
+    def _stream(self, name: str, request, event: str):
+        method = getattr(self._stubs[self._current], name)
         try:
             for message in method(request, timeout=self._timeout, metadata=self._metadata):
                 kind = message.WhichOneof("event")
@@ -110,33 +138,33 @@ class Client:
 
     def predict(self, request: service_pb2.PredictRequest) -> prediction_pb2.Prediction:
         """Predicts a scene: the final trajectories of its focal agents."""
-        return self._unary(self._stub.Predict, request)
+        return self._unary("Predict", request)[1]
 
     def predict_stream(
         self, request: service_pb2.PredictRequest
     ) -> Iterator[Union[prediction_pb2.StepEvent, prediction_pb2.Prediction]]:
         """Every decoded step (`StepEvent`) as it comes, then the `Prediction`."""
-        return self._stream(self._stub.PredictStream, request, "prediction")
+        return self._stream("PredictStream", request, "prediction")
 
     def rollout(self, request: service_pb2.RolloutRequest) -> prediction_pb2.RolloutResult:
         """Rolls a scene forward in closed loop: every rollout of every simulated agent."""
-        return self._unary(self._stub.Rollout, request)
+        return self._unary("Rollout", request)[1]
 
     def rollout_stream(
         self, request: service_pb2.RolloutRequest
     ) -> Iterator[Union[prediction_pb2.RolloutStep, prediction_pb2.RolloutResult]]:
         """Every decoded token of every rollout (`RolloutStep`) as it comes, then the
         `RolloutResult`."""
-        return self._stream(self._stub.RolloutStream, request, "result")
+        return self._stream("RolloutStream", request, "result")
 
     def put_map(self, map_id: str, map: scene_pb2.Map) -> service_pb2.PutMapResponse:
         """Stores a map under `map_id`, for scenes that name it instead of sending it."""
         request = service_pb2.PutMapRequest(map_id=map_id, map=map)
-        return self._unary(self._stub.PutMap, request)
+        return self._unary("PutMap", request)[1]
 
     def model_info(self) -> service_pb2.ModelInfo:
         """The served model and the limits a request must respect."""
-        return self._unary(self._stub.GetModelInfo, service_pb2.GetModelInfoRequest())
+        return self._unary("GetModelInfo", service_pb2.GetModelInfoRequest())[1]
 
     def open_session(self, request: service_pb2.OpenSessionRequest) -> "Session":
         """Opens a simulator session: the model drives ``request.scene.focal_agent_ids`` (every
@@ -147,6 +175,11 @@ class Client:
 
 #: Seconds between two ticks of a session.
 TICK_SECONDS = 0.1
+
+#: The metadata key of a session's affinity key: one random value sent with every call of the
+#: session, reopens included, so that an L7 proxy hashing it consistently sends them all to the
+#: same server (``deploy/proxy/``).
+SESSION_KEY_HEADER = "x-amp-session-key"
 
 # Codes after which a tick's session is gone from its server, or the server could not be asked.
 _LOST = {
@@ -160,13 +193,18 @@ class Session:
     """A simulator session (``Client.open_session``): ``tick`` sends where the caller's agents
     are now and answers where the model's are at the same tick; ``run`` is the whole tick loop.
 
-    When the server loses the session (it restarted, or the idle timeout closed it) or cannot
-    be reached, the session reopens itself once per tick from what it keeps, the scene's last
-    1.1 s (the caller's agents as sent, the model's as answered), and sends the tick again; it
-    goes on numbering ticks as before. ``reopened`` counts the times."""
+    Its ticks go to the endpoint that opened it (``endpoint``). When that server loses the
+    session (it restarted, or the idle timeout closed it) or cannot be reached, the session
+    reopens itself once per tick from what it keeps, the scene's last 1.1 s (the caller's
+    agents as sent, the model's as answered), on the same endpoint or, if that one is
+    unreachable, the next; and sends the tick again, numbering ticks on as before.
+    ``reopened`` counts the times. Every call carries the session's affinity key ``key``
+    (metadata ``x-amp-session-key``), for a proxy in front of several servers."""
 
     def __init__(self, client: Client, request: service_pb2.OpenSessionRequest):
         self._client = client
+        self.key = secrets.token_hex(16)
+        self._keyed = [(SESSION_KEY_HEADER, self.key)]
         self._request = service_pb2.OpenSessionRequest()
         self._request.CopyFrom(request)
         self._window = scene_pb2.Scene()
@@ -183,8 +221,13 @@ class Session:
         """The server's id of the session (a new one after each reopen)."""
         return self._id
 
+    @property
+    def endpoint(self) -> str:
+        """The ``host:port`` the session ticks on."""
+        return self._client.targets[self._endpoint]
+
     def _open(self, request: service_pb2.OpenSessionRequest) -> service_pb2.Session:
-        opened = self._client._unary(self._client._stub.OpenSession, request)
+        self._endpoint, opened = self._client._unary("OpenSession", request, self._keyed)
         self._id = opened.session_id
         return opened
 
@@ -196,7 +239,7 @@ class Session:
                 session_id=self._id, tick=self.tick_count + 1 - self._offset, agents=states
             )
             try:
-                answer = self._client._unary(self._client._stub.Tick, request)
+                answer = self._client._on(self._endpoint, "Tick", request, self._keyed)
             except AmpError as error:
                 if error.code not in _LOST or attempt == 1:
                     raise
@@ -222,7 +265,7 @@ class Session:
     def close(self) -> service_pb2.Session:
         """Closes it on its server."""
         request = service_pb2.SessionRequest(session_id=self._id)
-        return self._client._unary(self._client._stub.CloseSession, request)
+        return self._client._on(self._endpoint, "CloseSession", request, self._keyed)
 
     def _reopen(self) -> None:
         request = service_pb2.OpenSessionRequest()
@@ -234,6 +277,8 @@ class Session:
         )
         del request.scene.focal_agent_ids[:]
         request.scene.focal_agent_ids.extend(self.model_agent_ids)
+        # Its own server first (it may only have closed the session), then the next ones.
+        self._client._current = self._endpoint
         self._open(request)
         self._offset = self.tick_count
         self.reopened += 1
