@@ -1,7 +1,8 @@
 //! The deployment files are real: the Kubernetes manifests validate against the official
 //! schemas (`kubernetes-validate`, from `requirements.txt`, strict: unknown fields fail), the
 //! dashboard only charts metrics the server exports, and the scrape config, probes and image
-//! name what the server really serves.
+//! name what the server really serves; the L7 proxy's config, run by nginx in front of two
+//! servers, keeps every session of the Rust and the Python clients on the server that opened it.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -212,4 +213,169 @@ async fn the_dashboard_charts_only_metrics_the_server_exports() {
         );
     }
     server.shutdown().await.unwrap();
+}
+
+/// nginx: on the PATH, else where Debian puts it (`tests/setup.sh` installs it).
+fn nginx() -> PathBuf {
+    let sbin = PathBuf::from("/usr/sbin/nginx");
+    if sbin.exists() {
+        sbin
+    } else {
+        PathBuf::from("nginx")
+    }
+}
+
+/// `deploy/proxy/nginx.conf` with its addresses replaced by `backends` and `listen`, and
+/// nginx's temporary files under `prefix` (so that it runs without root).
+fn proxy_config(backends: [&str; 2], listen: &str, prefix: &str) -> String {
+    let mut config = read("proxy/nginx.conf");
+    let temporary = ["client_body", "proxy", "fastcgi", "uwsgi", "scgi"]
+        .map(|kind| format!("{kind}_temp_path {prefix}/{kind};"))
+        .join(" ");
+    for (written, real) in [
+        ("server 10.0.0.1:50051;", format!("server {};", backends[0])),
+        ("server 10.0.0.2:50051;", format!("server {};", backends[1])),
+        ("listen 50050 http2;", format!("listen {listen} http2;")),
+        ("http {", format!("http {{ {temporary}")),
+    ] {
+        assert!(config.contains(written), "nginx.conf has `{written}`");
+        config = config.replace(written, &real);
+    }
+    config
+}
+
+/// A running nginx, stopped when dropped: by SIGTERM, so that its master stops its workers
+/// (SIGKILL would leave them running, holding the test's output open).
+struct Proxy(std::process::Child);
+
+impl Drop for Proxy {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status();
+        let _ = self.0.wait();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_proxy_keeps_each_session_on_the_server_that_opened_it() {
+    let (first, _d1) = kit::server(&[]).await;
+    let (second, _d2) = kit::server(&[]).await;
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let dir = tempfile::tempdir().unwrap();
+    let backends = [first.grpc_addr.to_string(), second.grpc_addr.to_string()];
+    let prefix = dir.path().display().to_string();
+    let config = proxy_config(
+        [backends[0].as_str(), backends[1].as_str()],
+        &format!("127.0.0.1:{port}"),
+        &prefix,
+    );
+    let file = dir.path().join("nginx.conf");
+    std::fs::write(&file, config).unwrap();
+    let globals = format!("daemon off; pid {prefix}/nginx.pid; error_log stderr;");
+    let args = [
+        "-p",
+        &prefix,
+        "-c",
+        &file.display().to_string(),
+        "-g",
+        &globals,
+    ];
+    let checked = std::process::Command::new(nginx())
+        .args(args)
+        .arg("-t")
+        .output()
+        .expect("nginx runs (tests/setup.sh installs it)");
+    assert!(
+        checked.status.success(),
+        "{}",
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    let _proxy = Proxy(
+        std::process::Command::new(nginx())
+            .args(args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let endpoint = format!("http://127.0.0.1:{port}");
+    for _ in 0..100 {
+        if tokio::net::TcpStream::connect(("127.0.0.1", port))
+            .await
+            .is_ok()
+        {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    let client = amp_client::Client::connect(amp_client::ClientConfig::new([endpoint]))
+        .await
+        .unwrap();
+    let size = amp_scene::synthetic::SceneSize {
+        focal: 1,
+        others: 3,
+        polylines: 12,
+    };
+    let mut sessions = Vec::new();
+    for seed in 0..16 {
+        let mut scene = amp_scene::synthetic::womd_like_scene(seed, size).to_proto();
+        scene.focal_agent_ids.clear();
+        let open = pb::OpenSessionRequest {
+            scene: Some(scene),
+            ..Default::default()
+        };
+        sessions.push(client.open_session(open).await.unwrap());
+    }
+    // Ticks through the proxy, past a decoded boundary: every one reaches its session's server
+    // (a tick on the other server would be NOT_FOUND and the session reopened).
+    for t in 1..=6 {
+        for session in &mut sessions {
+            let answer = session.tick(Vec::new()).await.unwrap();
+            assert_eq!(answer.tick, t);
+        }
+    }
+    let mut held = [0, 0];
+    for session in &sessions {
+        assert_eq!(session.reopened(), 0, "session {} moved", session.id());
+        let mut on = Vec::new();
+        for (k, backend) in backends.iter().enumerate() {
+            let mut direct = pb::motion_predictor_client::MotionPredictorClient::connect(format!(
+                "http://{backend}"
+            ))
+            .await
+            .unwrap();
+            let request = pb::SessionRequest {
+                session_id: session.id().to_owned(),
+            };
+            if let Ok(found) = direct.get_session(request).await {
+                assert_eq!(found.into_inner().tick, 6);
+                on.push(k);
+            }
+        }
+        assert_eq!(on.len(), 1, "session {} is on one server", session.id());
+        held[on[0]] += 1;
+    }
+    assert!(
+        held[0] > 0 && held[1] > 0,
+        "the keys spread sessions over both servers: {held:?}"
+    );
+    // The Python client's sessions stick through the proxy as well.
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scripts/python_sessions_stick.py");
+    let args = [
+        script.display().to_string(),
+        format!("127.0.0.1:{port}"),
+        "8".into(),
+    ];
+    let (ok, text) = tools::python3(args, "the Python client (amp-serve)");
+    assert!(ok, "{text}");
+    let stuck =
+        "python sessions reopened [0, 0, 0, 0, 0, 0, 0, 0], last ticks [6, 6, 6, 6, 6, 6, 6, 6]";
+    assert!(text.contains(stuck), "{text}");
+    first.shutdown().await.unwrap();
+    second.shutdown().await.unwrap();
 }
