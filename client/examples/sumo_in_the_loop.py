@@ -49,6 +49,17 @@ def sumo_binary():
     return path
 
 
+def start_sumo(city, seed, *options):
+    """Starts SUMO on a city written by `amp-model sumo-city`, stepping 0.1 s, under TraCI."""
+    traci.start([
+        sumo_binary(), "--net-file", os.path.join(city, "net.net.xml"),
+        "--route-files", os.path.join(city, "routes.rou.xml"),
+        "--additional-files", os.path.join(city, "types.add.xml"),
+        "--step-length", str(STEP), "--seed", str(seed),
+        "--no-step-log", "--no-warnings", "--duration-log.disable", *options,
+    ])
+
+
 def call(server, method, path, body, timeout):
     """One JSON call; returns (status, parsed body, seconds)."""
     request = urllib.request.Request(
@@ -162,13 +173,7 @@ def main():
         sys.exit(f"map upload failed: {status} {reply}")
     print(f"map uploaded: {reply.get('tokens')} tokens", file=sys.stderr)
 
-    traci.start([
-        sumo_binary(), "--net-file", os.path.join(args.city, "net.net.xml"),
-        "--route-files", os.path.join(args.city, "routes.rou.xml"),
-        "--additional-files", os.path.join(args.city, "types.add.xml"),
-        "--step-length", str(STEP), "--seed", str(args.seed),
-        "--no-step-log", "--no-warnings", "--duration-log.disable",
-    ])
+    start_sumo(args.city, args.seed)
     agents, numbers, pending = {}, {}, []
     latencies, errors, scores = [], collections.Counter(), []
     last_step = int(round(args.duration / STEP))
