@@ -4,7 +4,8 @@
 //! model's next 0.5 s apart. `--stateless` runs the same loop the way a simulator must without
 //! sessions: every tick sends the whole scene (every agent's last 1.1 s and the map) as a
 //! one-token rollout and takes its first state. `--server-pid` adds the server's CPU time per
-//! tick, read from `/proc`, so the two can be compared back to back.
+//! tick, read from `/proc`, so the two can be compared back to back, and its resident memory
+//! before, after the ticks and, with `--settle-s`, once abandoned sessions have expired.
 
 use std::{
     path::PathBuf,
@@ -53,9 +54,13 @@ pub(crate) struct SessionArgs {
     /// crashed simulator leaves them).
     #[arg(long)]
     abandon: bool,
-    /// The server's process id: reports its CPU time per tick.
+    /// The server's process id: reports its CPU time per tick and its resident memory.
     #[arg(long)]
     server_pid: Option<u32>,
+    /// With --server-pid, how long to go on reading the server's resident memory after the
+    /// ticks, seconds (past the idle timeout, for sessions left with --abandon).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=3600))]
+    settle_s: u32,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -83,6 +88,19 @@ struct SessionReport {
     elapsed_s: f64,
     /// The server's CPU seconds per answered tick, with --server-pid.
     server_cpu_ms_per_tick: Option<f64>,
+    /// The server's resident memory, with --server-pid.
+    server_rss_mib: Option<Resident>,
+}
+
+/// The server's resident memory (VmRSS), MiB.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct Resident {
+    /// Before the first session opened.
+    before: f64,
+    /// When every session had ticked its last.
+    after_ticks: f64,
+    /// `--settle-s` seconds later.
+    settled: f64,
 }
 
 /// One session's ticks: (decoded, latency) per answered tick, errors, reopens.
@@ -174,6 +192,7 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
     }
     let simulation = Simulation::new(args.scenario.read()?, &args.drive)?;
     let cpu_before = args.server_pid.map(cpu_seconds).transpose()?;
+    let rss_before = args.server_pid.map(resident_mib).transpose()?;
     let started = Instant::now();
     let tasks: Vec<_> = (0..args.sessions)
         .map(|s| {
@@ -209,6 +228,18 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
         (Some(pid), Some(before)) => Some(cpu_seconds(pid)? - before),
         _ => None,
     };
+    let rss = match (args.server_pid, rss_before) {
+        (Some(pid), Some(before)) => {
+            let after_ticks = resident_mib(pid)?;
+            tokio::time::sleep(Duration::from_secs(args.settle_s.into())).await;
+            Some(Resident {
+                before,
+                after_ticks,
+                settled: resident_mib(pid)?,
+            })
+        }
+        _ => None,
+    };
     let pick = |decoded: Option<bool>| -> Vec<Duration> {
         all.answered
             .iter()
@@ -236,6 +267,7 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
         all_ms: Percentiles::of(&pick(None)),
         elapsed_s: elapsed.as_secs_f64(),
         server_cpu_ms_per_tick: cpu.map(|c| c * 1e3 / all.answered.len().max(1) as f64),
+        server_rss_mib: rss,
     };
     if args.json {
         outln!("{}", serde_json::to_string(&report)?);
@@ -270,6 +302,15 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
     }
     if let Some(ms) = report.server_cpu_ms_per_tick {
         outln!("  server CPU per tick   {ms:.2} ms");
+    }
+    if let Some(rss) = report.server_rss_mib {
+        outln!(
+            "  server RSS            {:.1} MiB before, {:.1} after the ticks, {:.1} {} s later",
+            rss.before,
+            rss.after_ticks,
+            rss.settled,
+            args.settle_s
+        );
     }
     Ok(())
 }
@@ -402,11 +443,34 @@ async fn stateless_loop(
 /// the architectures Linux runs this on, whatever the kernel's own tick rate.
 const USER_HZ: f64 = 100.0;
 
+/// `/proc/PID/{file}` of the server.
+fn proc_file(pid: u32, file: &str) -> anyhow::Result<(PathBuf, String)> {
+    let path = PathBuf::from(format!("/proc/{pid}/{file}"));
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("--server-pid {pid}: reading {}", path.display()))?;
+    Ok((path, text))
+}
+
+/// The resident memory of process `pid`, MiB, from `VmRSS` in `/proc/PID/status`.
+fn resident_mib(pid: u32) -> anyhow::Result<f64> {
+    let (path, status) = proc_file(pid, "status")?;
+    status
+        .lines()
+        .find_map(|line| line.strip_prefix("VmRSS:"))
+        .and_then(|rest| {
+            rest.trim()
+                .trim_end_matches("kB")
+                .trim()
+                .parse::<f64>()
+                .ok()
+        })
+        .map(|kib| kib / 1024.0)
+        .with_context(|| format!("{}: no VmRSS line", path.display()))
+}
+
 /// The CPU seconds (user and system) process `pid` has used, from `/proc/PID/stat`.
 fn cpu_seconds(pid: u32) -> anyhow::Result<f64> {
-    let path = PathBuf::from(format!("/proc/{pid}/stat"));
-    let stat = std::fs::read_to_string(&path)
-        .with_context(|| format!("--server-pid {pid}: reading {}", path.display()))?;
+    let (path, stat) = proc_file(pid, "stat")?;
     // The command name (field 2) may hold spaces: fields are counted after its closing ')'.
     let fields: Vec<&str> = stat
         .rsplit_once(')')
