@@ -13,7 +13,8 @@
 
 use amp_proto::amp::v1 as pb;
 use amp_scene::{
-    AgentState, Scene, SceneLimits, moved_to, observed_only, parse_session_request, slide_window,
+    AgentState, RosterChange, Scene, SceneLimits, moved_to, observed_only, parse_session_request,
+    slide_window,
 };
 use tonic::Code;
 
@@ -137,6 +138,19 @@ impl Session {
         &mut self,
         agents: Vec<pb::TickState>,
     ) -> Result<pb::TickResponse, ClientError> {
+        self.tick_with_changes(agents, Vec::new(), Vec::new()).await
+    }
+
+    /// The next tick with agents entering the scene (each with its last 1.1 s, driven by the
+    /// caller or the model) and leaving it (`left`, ids): as [`Self::tick`], and from this tick
+    /// on the session's agents (and [`Self::caller_agent_ids`], [`Self::model_agent_ids`]) are
+    /// the new ones. `agents` gives every caller agent that does not leave.
+    pub async fn tick_with_changes(
+        &mut self,
+        agents: Vec<pb::TickState>,
+        appeared: Vec<pb::AppearingAgent>,
+        left: Vec<i32>,
+    ) -> Result<pb::TickResponse, ClientError> {
         let attempts = self.client.retry().max_attempts.max(1);
         let mut tries = 0;
         loop {
@@ -144,14 +158,17 @@ impl Session {
                 session_id: self.id.clone(),
                 tick: self.tick + 1 - self.offset,
                 agents: agents.clone(),
+                appeared: appeared.clone(),
+                left_agent_ids: left.clone(),
             };
             let (name, channel) = self.client.endpoints().get(self.endpoint);
-            let request = keyed(self.client.request(request), &self.key);
-            let status = match predictor(channel).tick(request).await {
+            let call = keyed(self.client.request(request.clone()), &self.key);
+            let status = match predictor(channel).tick(call).await {
                 Ok(answer) => {
                     let mut answer = answer.into_inner();
                     answer.tick += self.offset;
                     self.slide(&agents, &answer);
+                    self.rearrange(&request)?;
                     return Ok(answer);
                 }
                 Err(status) => status,
@@ -228,6 +245,34 @@ impl Session {
         self.tick = answer.tick;
         slide_window(&mut self.window, &driven);
     }
+
+    /// Takes the agents that entered and left at the tick just answered into the window, as
+    /// the server did.
+    fn rearrange(&mut self, request: &pb::TickRequest) -> Result<(), ClientError> {
+        if request.appeared.is_empty() && request.left_agent_ids.is_empty() {
+            return Ok(());
+        }
+        let change = RosterChange::parse(request, &self.window, self.callers.len(), &unlimited())
+            .map_err(ClientError::Scene)?;
+        let callers = change.apply(&mut self.window, self.callers.len());
+        let ids: Vec<i32> = self.window.focal_agents().map(|a| a.id).collect();
+        self.models = ids[callers..].to_vec();
+        self.callers = ids[..callers].to_vec();
+        Ok(())
+    }
+}
+
+/// No limit: the server applied its own to what the client keeps.
+fn unlimited() -> SceneLimits {
+    SceneLimits {
+        max_agents: usize::MAX,
+        max_simulated_agents: usize::MAX,
+        max_scene_id_bytes: usize::MAX,
+        max_abs_coordinate: f64::INFINITY,
+        max_speed: f32::INFINITY,
+        max_agent_size: f32::INFINITY,
+        ..SceneLimits::default()
+    }
 }
 
 /// Whether a tick's failure means the server no longer holds the session, or could not be
@@ -244,16 +289,7 @@ fn window_of(request: &pb::OpenSessionRequest) -> Result<Scene, ClientError> {
     if let Some(scene) = &mut agents_only.scene {
         scene.map_source = None;
     }
-    let unlimited = SceneLimits {
-        max_agents: usize::MAX,
-        max_simulated_agents: usize::MAX,
-        max_scene_id_bytes: usize::MAX,
-        max_abs_coordinate: f64::INFINITY,
-        max_speed: f32::INFINITY,
-        max_agent_size: f32::INFINITY,
-        ..SceneLimits::default()
-    };
-    parse_session_request(&agents_only, &unlimited)
+    parse_session_request(&agents_only, &unlimited())
         .map(|parsed| parsed.scene)
         .map_err(ClientError::Scene)
 }

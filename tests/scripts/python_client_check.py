@@ -119,8 +119,45 @@ def check_session(client, rollout, first):
     answer = session.tick([])
     if session.reopened != 1 or answer.tick != 14 or len(answer.agents) != len(first.agents):
         fail(f"after the server lost it: reopened {session.reopened}, tick {answer.tick}")
+    check_entering_and_leaving(client, session, rollout, len(first.agents))
     session.close()
-    print(f"session: 13 ticks equal to rollout 0, a bad tick refused, reopened at tick 14")
+    print(
+        "session: 13 ticks equal to rollout 0, a bad tick refused, reopened at tick 14; an agent"
+        " entered and one left at tick 15, and the reopen at tick 18 kept them"
+    )
+
+
+def check_entering_and_leaving(client, session, rollout, model_agents):
+    """At tick 15 agent 7777 enters, driven by the caller, and one of the model's leaves; the
+    session, reopened after the server loses it again, keeps both changes."""
+    leaving = session.model_agent_ids[0]
+    car = scene_pb2.Agent()
+    car.CopyFrom(rollout.scene.agents[0])
+    car.id = 7777
+    for state in car.history:
+        state.y += 4.0
+    now = car.history[-1]
+    entering = service_pb2.AppearingAgent(agent=car, caller_drives=True)
+    answer = session.tick([], appeared=[entering], left=[leaving])
+    ids = [a.agent_id for a in answer.agents]
+    if not answer.decoded or leaving in ids or len(ids) != model_agents - 1:
+        fail(f"tick 15 with a change answered {ids}, decoded {answer.decoded}")
+    if session.caller_agent_ids != [7777] or session.model_agent_ids != ids:
+        fail(f"after the change the session holds {session.caller_agent_ids} and {session.model_agent_ids}")
+
+    def car_at(tick):
+        x = now.x + 0.3 * (tick - 15)
+        return service_pb2.TickState(agent_id=7777, x=x, y=now.y, heading=now.heading)
+
+    for tick in (16, 17):
+        session.tick([car_at(tick)])
+    client._stubs[0].CloseSession(service_pb2.SessionRequest(session_id=session.session_id))
+    answer = session.tick([car_at(18)])
+    held = client._stubs[0].GetSession(service_pb2.SessionRequest(session_id=session.session_id))
+    if session.reopened != 2 or answer.tick != 18 or list(held.caller_agent_ids) != [7777]:
+        fail(f"reopened {session.reopened} at tick {answer.tick}, holding {held}")
+    if sorted(held.model_agent_ids) != sorted(ids):
+        fail(f"the reopened session drives {list(held.model_agent_ids)}, not {ids}")
 
 
 if __name__ == "__main__":

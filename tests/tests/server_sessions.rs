@@ -3,6 +3,7 @@
 //! teacher-forced (their own predictions fed back change nothing, other states change the
 //! model's agents from the next token on); every hostile tick is refused with its field and
 //! leaves the session as it was (in a session stream too, which closes its session with it);
+//! agents enter and leave mid-session;
 //! limits, idle closing, closing and the metrics, over gRPC and HTTP.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
@@ -74,6 +75,7 @@ fn tick(session: &pb::Session, tick: u32, agents: Vec<pb::TickState>) -> pb::Tic
         session_id: session.session_id.clone(),
         tick,
         agents,
+        ..pb::TickRequest::default()
     }
 }
 
@@ -354,6 +356,141 @@ async fn every_hostile_tick_is_refused_by_field_and_leaves_the_session_intact() 
     server.shutdown().await.unwrap();
 }
 
+/// Agent `id` entering a session: the scene's first agent's last 1.1 s, 4 m to its side.
+fn newcomer(id: i32, caller_drives: bool) -> pb::AppearingAgent {
+    let mut agent = scene().agents.swap_remove(0);
+    agent.id = id;
+    for state in &mut agent.history {
+        state.y += 4.0;
+    }
+    pb::AppearingAgent {
+        agent: Some(agent),
+        caller_drives,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn agents_enter_and_leave_mid_session_and_bad_changes_leave_it_intact() {
+    let _serial = SERIAL.lock().await;
+    let Driven {
+        server,
+        _dir,
+        mut client,
+        rollout,
+        session,
+    } = driven().await;
+    let driven = &rollout.agents[0];
+    let own = |t: u32| state(driven.agent_id, &driven.states[t as usize - 1]);
+    for t in 1..=2 {
+        client.tick(tick(&session, t, vec![own(t)])).await.unwrap();
+    }
+    // At tick 3, off a boundary: agent 900 enters driven by the model, 901 by the caller, and
+    // one of the model's agents leaves.
+    let leaving = session.model_agent_ids[0];
+    let (walker, car) = (newcomer(900, false), newcomer(901, true));
+    let car_now = car.agent.as_ref().unwrap().history[10];
+    let changed = pb::TickRequest {
+        appeared: vec![walker.clone(), car.clone()],
+        left_agent_ids: vec![leaving],
+        ..tick(&session, 3, vec![own(3)])
+    };
+    let answer = client.tick(changed).await.unwrap().into_inner();
+    assert!(answer.decoded, "the session re-encodes at a change");
+    let mut expected: Vec<i32> = session.model_agent_ids[1..].to_vec();
+    expected.push(900);
+    let answered: Vec<i32> = answer.agents.iter().map(|a| a.agent_id).collect();
+    assert_eq!(answered, expected);
+    let held = held_session(&mut client, &session).await;
+    assert_eq!(held.caller_agent_ids, vec![driven.agent_id, 901]);
+    assert_eq!(held.model_agent_ids, expected);
+    // The car's states from tick 4 on: 0.5 m further along x each tick.
+    let car_at = |t: u32| pb::TickState {
+        agent_id: 901,
+        x: car_now.x + 0.5 * f64::from(t - 3),
+        y: car_now.y,
+        heading: car_now.heading,
+    };
+    let hostile: Vec<(pb::TickRequest, &str)> = vec![
+        (tick(&session, 4, vec![own(4)]), "agents"),
+        (
+            pb::TickRequest {
+                left_agent_ids: vec![leaving],
+                ..tick(&session, 4, vec![own(4), car_at(4)])
+            },
+            "left_agent_ids[0]",
+        ),
+        (
+            pb::TickRequest {
+                appeared: vec![walker.clone()],
+                ..tick(&session, 4, vec![own(4), car_at(4)])
+            },
+            "appeared[0].agent.id",
+        ),
+        (
+            pb::TickRequest {
+                left_agent_ids: vec![901],
+                ..tick(&session, 4, vec![own(4), car_at(4)])
+            },
+            "agents[1].agent_id",
+        ),
+        (
+            pb::TickRequest {
+                left_agent_ids: expected.clone(),
+                ..tick(&session, 4, vec![own(4), car_at(4)])
+            },
+            "left_agent_ids",
+        ),
+    ];
+    for (request, field) in hostile {
+        let status = client.tick(request.clone()).await.unwrap_err();
+        assert_eq!(status.code(), Code::InvalidArgument, "{request:?}");
+        assert!(
+            status.message().starts_with(field),
+            "{field}: {}",
+            status.message()
+        );
+    }
+    let mut walked = Vec::new();
+    for t in 4..=14 {
+        let answer = client
+            .tick(tick(&session, t, vec![own(t), car_at(t)]))
+            .await
+            .expect("the refused changes left the session as it was")
+            .into_inner();
+        assert_eq!(
+            answer.decoded,
+            (t - 3) % 5 == 0,
+            "tick {t}: chunks start at 3"
+        );
+        let ids: Vec<i32> = answer.agents.iter().map(|a| a.agent_id).collect();
+        assert_eq!(ids, expected, "tick {t}");
+        let walker = answer.agents.last().unwrap();
+        assert!(walker.x.is_finite() && walker.y.is_finite());
+        walked.push((walker.x, walker.y));
+    }
+    let steps = walked
+        .windows(2)
+        .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1));
+    assert!(
+        steps.clone().all(|step| step < 5.0),
+        "the entering agent moves smoothly: {walked:?}"
+    );
+    // The caller's car leaves: the ticks after give only the caller's first agent.
+    let gone = pb::TickRequest {
+        left_agent_ids: vec![901],
+        ..tick(&session, 15, vec![own(15)])
+    };
+    client.tick(gone).await.unwrap();
+    let next = client
+        .tick(tick(&session, 16, vec![own(16)]))
+        .await
+        .unwrap();
+    assert_eq!(next.into_inner().agents.len(), expected.len());
+    let held = held_session(&mut client, &session).await;
+    assert_eq!(held.caller_agent_ids, vec![driven.agent_id]);
+    server.shutdown().await.unwrap();
+}
+
 /// One message of a session stream.
 fn streamed(event: pb::session_stream_request::Event) -> pb::SessionStreamRequest {
     pb::SessionStreamRequest { event: Some(event) }
@@ -571,10 +708,21 @@ async fn the_client_reopens_a_session_whose_server_went_away_and_the_simulation_
     let opened_on = session.endpoint().to_owned();
     assert_eq!(opened_on, amp_test_kit::server::grpc_endpoint(&first));
     let mut last = Vec::new();
+    // At tick 5 agent 900 enters and one of the model's agents leaves: the reopened session
+    // keeps both.
+    let leaving = session.model_agent_ids()[0];
     for t in 1..=7 {
         let own = state(driven.agent_id, &driven.states[t - 1]);
-        last = session.tick(vec![own]).await.unwrap().agents;
+        let (entering, left) = if t == 5 {
+            (vec![newcomer(900, false)], vec![leaving])
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let answer = session.tick_with_changes(vec![own], entering, left).await;
+        last = answer.unwrap().agents;
     }
+    assert!(session.model_agent_ids().contains(&900));
+    assert!(!session.model_agent_ids().contains(&leaving));
     first.shutdown().await.unwrap();
     for t in 8..=20 {
         let own = state(driven.agent_id, &driven.states[t - 1]);

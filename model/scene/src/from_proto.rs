@@ -243,7 +243,11 @@ fn parse_agents(agents: &[pb::Agent], limits: &SceneLimits) -> Result<Vec<Agent>
     Ok(parsed)
 }
 
-fn parse_agent(agent: &pb::Agent, field: &str, limits: &SceneLimits) -> Result<Agent, SceneError> {
+pub(crate) fn parse_agent(
+    agent: &pb::Agent,
+    field: &str,
+    limits: &SceneLimits,
+) -> Result<Agent, SceneError> {
     let kind = AgentType::from_proto(agent.r#type).ok_or_else(|| {
         SceneError::new(
             format!("{field}.type"),

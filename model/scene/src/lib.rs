@@ -24,6 +24,7 @@ mod limits;
 mod options;
 mod polyline;
 mod rollout;
+mod roster;
 mod session;
 pub mod synthetic;
 mod to_proto;
@@ -42,9 +43,10 @@ pub use rollout::{
     DEFAULT_ROLLOUTS, MAX_ROLLOUTS, MAX_TEMPERATURE, ParsedRollout, RolloutOptions,
     parse_rollout_request,
 };
+pub use roster::RosterChange;
 pub use session::{
-    ParsedSession, SessionOptions, TICK_SECONDS, moved_to, observed_only, parse_session_request,
-    parse_tick, slide_window,
+    ParsedSession, ParsedTick, SessionOptions, TICK_SECONDS, moved_to, observed_only,
+    parse_session_request, parse_tick, slide_window,
 };
 
 /// Observed states per agent: 1.1 s at 10 Hz, the last one being "now".

@@ -4,9 +4,10 @@
 use amp_proto::amp::v1 as pb;
 
 use super::{
-    AgentState, HISTORY_STEPS, Scene, SceneError, SceneLimits,
+    Agent, AgentState, HISTORY_STEPS, Scene, SceneError, SceneLimits,
     from_proto::{Focal, drivable_ids, parse_scene},
     rollout::temperature,
+    roster::RosterChange,
     wrap_angle,
 };
 
@@ -121,18 +122,28 @@ pub fn parse_session_request(
     })
 }
 
-/// Validates one tick of a session whose last answered tick is `last_tick`, whose caller
-/// drives the agents `callers` (ids), last seen at `previous` (same order): the tick must be
-/// the next one, and give every caller agent once, at a finite position within the limits
-/// that it could have reached in 0.1 s. Returns the caller agents' new states, in `callers`
-/// order, headings wrapped and velocities from the last states.
+/// A validated tick: the caller's agents' new states and the agents entering or leaving.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParsedTick {
+    /// The caller's agents' new states, in the window's order; one leaving at this tick holds
+    /// its last state.
+    pub states: Vec<AgentState>,
+    /// The agents entering and leaving at this tick.
+    pub change: RosterChange,
+}
+
+/// Validates one tick of a session whose last answered tick is `last_tick`, whose `window`
+/// holds every agent's last 1.1 s with the caller's `callers` agents first among its focal
+/// ones: the tick must be the next one, and give every caller agent that does not leave once,
+/// at a finite position within the limits that it could have reached in 0.1 s; the agents
+/// entering and leaving must be valid ([`RosterChange`]). The caller agents' new states come
+/// in the window's order, headings wrapped and velocities from the last states.
 pub fn parse_tick(
     request: &pb::TickRequest,
     last_tick: u32,
-    callers: &[i32],
-    previous: &[AgentState],
+    (window, callers): (&Scene, usize),
     limits: &SceneLimits,
-) -> Result<Vec<AgentState>, SceneError> {
+) -> Result<ParsedTick, SceneError> {
     let expected = last_tick.saturating_add(1);
     if request.tick != expected {
         return Err(SceneError::new(
@@ -143,21 +154,33 @@ pub fn parse_tick(
             ),
         ));
     }
-    let mut states: Vec<Option<(usize, AgentState)>> = vec![None; callers.len()];
+    let change = RosterChange::parse(request, window, callers, limits)?;
+    let driven: Vec<&Agent> = window.focal_agents().take(callers).collect();
+    let ids: Vec<i32> = driven.iter().map(|a| a.id).collect();
+    let mut states: Vec<Option<(usize, AgentState)>> = vec![None; driven.len()];
     for (k, given) in request.agents.iter().enumerate() {
         let field = format!("agents[{k}]");
-        let c = callers
+        let c = ids
             .iter()
             .position(|&id| id == given.agent_id)
             .ok_or_else(|| {
                 SceneError::new(
                     format!("{field}.agent_id"),
                     format!(
-                        "agent {} is not driven by the caller (caller_agent_ids: {callers:?})",
+                        "agent {} is not driven by the caller (caller_agent_ids: {ids:?})",
                         given.agent_id
                     ),
                 )
             })?;
+        if let Some(j) = change.left.iter().position(|&id| id == given.agent_id) {
+            return Err(SceneError::new(
+                format!("{field}.agent_id"),
+                format!(
+                    "agent {} leaves at this tick (left_agent_ids[{j}]): give no state of it",
+                    given.agent_id
+                ),
+            ));
+        }
         if let Some((earlier, _)) = states[c] {
             return Err(SceneError::new(
                 format!("{field}.agent_id"),
@@ -167,20 +190,24 @@ pub fn parse_tick(
                 ),
             ));
         }
-        states[c] = Some((k, tick_state(given, &previous[c], limits, &field)?));
+        states[c] = Some((k, tick_state(given, driven[c].current(), limits, &field)?));
     }
-    states
+    let states = states
         .into_iter()
-        .zip(callers)
-        .map(|(state, id)| {
-            state.map(|(_, s)| s).ok_or_else(|| {
-                SceneError::new(
-                    "agents",
-                    format!("misses caller agent {id}: every tick gives each"),
-                )
-            })
+        .zip(&driven)
+        .map(|(state, agent)| match state {
+            Some((_, s)) => Ok(s),
+            None if change.left.contains(&agent.id) => Ok(*agent.current()),
+            None => Err(SceneError::new(
+                "agents",
+                format!(
+                    "misses caller agent {}: every tick gives each that does not leave",
+                    agent.id
+                ),
+            )),
         })
-        .collect()
+        .collect::<Result<_, _>>()?;
+    Ok(ParsedTick { states, change })
 }
 
 /// One caller agent's new state, from `given` and its last state `previous`.
@@ -280,7 +307,7 @@ pub fn moved_to(now: &AgentState, x: f64, y: f64, heading: f32) -> AgentState {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synthetic::{SceneSize, womd_like_scene};
+    use crate::synthetic::{SceneSize, parked_vehicles, womd_like_scene};
 
     fn scene() -> Scene {
         let mut scene = womd_like_scene(
@@ -432,19 +459,18 @@ mod tests {
                     heading,
                 })
                 .collect(),
+            ..pb::TickRequest::default()
         }
     }
 
     #[test]
     fn a_tick_gives_every_caller_agent_once_at_the_next_tick() {
         let limits = SceneLimits::default();
-        let previous = [AgentState {
-            x: 10.0,
-            valid: true,
-            ..AgentState::default()
-        }; 2];
-        let parse = |t: &pb::TickRequest| parse_tick(t, 4, &[7, 8], &previous, &limits);
-        let states = parse(&tick(5, &[(8, 11.0, 0.0, 7.0), (7, 10.5, 0.0, 0.1)])).unwrap();
+        let window = parked_vehicles(&[7, 8, 9]);
+        let parse = |t: &pb::TickRequest| parse_tick(t, 4, (&window, 2), &limits);
+        let parsed = parse(&tick(5, &[(8, 11.0, 0.0, 7.0), (7, 10.5, 0.0, 0.1)])).unwrap();
+        assert!(parsed.change.is_empty());
+        let states = parsed.states;
         assert!((states[0].x - 10.5).abs() < 1e-12 && (states[0].vx - 5.0).abs() < 1e-4);
         assert!((states[1].vx - 10.0).abs() < 1e-4);
         assert!(states[1].heading.abs() <= std::f32::consts::PI, "wrapped");

@@ -125,6 +125,31 @@ pub fn womd_like_scene(seed: u64, size: SceneSize) -> Scene {
     }
 }
 
+/// Vehicles `ids` standing at x = 10 m for 1.1 s, every one focal, no map: the smallest
+/// session window, for tests of what a tick may change.
+pub fn parked_vehicles(ids: &[i32]) -> Scene {
+    let now = AgentState {
+        x: 10.0,
+        valid: true,
+        ..AgentState::default()
+    };
+    Scene {
+        id: "parked".into(),
+        agents: ids
+            .iter()
+            .map(|&id| Agent {
+                id,
+                kind: AgentType::Vehicle,
+                length: 4.5,
+                width: 2.0,
+                history: [now; HISTORY_STEPS],
+            })
+            .collect(),
+        map: Map::default(),
+        focal: (0..ids.len()).collect(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

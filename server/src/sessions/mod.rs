@@ -158,26 +158,23 @@ impl Service {
                 }
             }
         }
-        let (callers, models) = session.agent_ids();
-        let states = match parse_tick(
-            request,
-            session.tick(),
-            &callers,
-            &session.caller_states(),
-            self.limits(),
-        ) {
-            Ok(states) => states,
+        let parsed = match parse_tick(request, session.tick(), session.window(), self.limits()) {
+            Ok(parsed) => parsed,
             Err(error) => {
                 let bytes = session.cache_bytes();
                 sessions.put(id, session, bytes, Instant::now());
                 return Err(error.into());
             }
         };
-        let answer = session.advance(&states);
+        let mut answer = session.advance(&parsed.states);
         // A boundary tick's answer is the last state of the chunk it closes: it answers at
         // once, and the next chunk decodes while the caller simulates its next 0.1 s.
-        let decode = match session.next(self.model()) {
+        let decode = match session.next_after(&parsed.change, self.model()) {
             Next::Nothing => None,
+            Next::Rearranged(rearranged, tokens, plan) => {
+                answer = rearranged;
+                Some((Work::Scene { tokens, hold: true }, plan))
+            }
             Next::Step(state, plan) => Some((Work::Held(state), plan)),
             Next::Anchor(tokens, plan) => Some((Work::Scene { tokens, hold: true }, plan)),
             Next::Adopt(pending, forced, plan) => Some(match pending.await {
@@ -200,6 +197,7 @@ impl Service {
                 tokio::spawn(async move { service.run_session_job(&id, work, plan).await });
             session.set_decoding(decoding);
         }
+        let models = session.agent_ids().1;
         let response = pb::TickResponse {
             session_id: id.clone(),
             tick: session.tick(),

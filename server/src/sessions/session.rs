@@ -12,6 +12,10 @@
 //! caller and model states alike) as a new scene and prefills it, so the cache stays bounded
 //! however long the session runs. The prefill runs while the old anchor plays its last chunk,
 //! and sessions of different seeds re-anchor at different ticks ([`Session::plan`]).
+//!
+//! Agents entering or leaving at a tick re-anchor the session at that tick: the window takes
+//! them (an entering agent comes with its own last 1.1 s) and is prefilled as a new scene, whose
+//! first chunk starts at that tick; the chunks' boundaries move with it.
 
 use std::sync::Arc;
 
@@ -25,7 +29,7 @@ use crate::error::ServeError;
 /// First anchors of sessions of different seeds end up to this many tokens apart.
 const ANCHOR_SPREAD: u64 = 8;
 use amp_scene::{
-    AgentState, Scene, SessionOptions,
+    AgentState, RosterChange, Scene, SessionOptions,
     config::AmpConfig,
     moved_to, slide_window,
     tokens::{EncodedMap, Pose, SceneTokens},
@@ -52,6 +56,9 @@ pub(crate) enum Next {
     /// A new anchor now: the last 1.1 s as a fresh scene, to prefill (when none was prefilled
     /// ahead, or that one failed).
     Anchor(SceneTokens, DecodePlan),
+    /// Agents entered or left: the tick's answer as the model's agents are now, and a new
+    /// anchor with them to prefill.
+    Rearranged(TickAnswer, SceneTokens, DecodePlan),
 }
 
 /// An open session.
@@ -217,13 +224,10 @@ impl Session {
         (ids[..self.callers].to_vec(), ids[self.callers..].to_vec())
     }
 
-    /// The caller's agents' last states, in their order.
-    pub(crate) fn caller_states(&self) -> Vec<AgentState> {
-        self.window
-            .focal_agents()
-            .take(self.callers)
-            .map(|a| *a.current())
-            .collect()
+    /// Its window (every agent's last 1.1 s) and how many of its focal agents, the first ones,
+    /// the caller drives: what a tick is validated against.
+    pub(crate) fn window(&self) -> (&Scene, usize) {
+        (&self.window, self.callers)
     }
 
     /// Bytes its engine state holds; while a job has it, what it held when last resumed.
@@ -270,10 +274,47 @@ impl Session {
         }
     }
 
-    /// After a boundary tick, what the engine must do: the held scene forced with the
-    /// caller's reported states and stepped; with its tokens used up, the anchor prefilled
-    /// ahead adopted, or a new anchor now.
-    pub(crate) fn next(&mut self, config: &AmpConfig) -> Next {
+    /// Agents entering and leaving at the tick just advanced: the window takes them, and the
+    /// session re-anchors at once from it (the held state and any anchor prefilled ahead were
+    /// encoded without them), its next chunk starting at this tick. Returns the tick's answer
+    /// for the model's agents as they are now, and the anchor to prefill, which the next tick
+    /// waits for.
+    fn rearrange(
+        &mut self,
+        change: &RosterChange,
+        config: &AmpConfig,
+    ) -> (TickAnswer, (SceneTokens, DecodePlan)) {
+        self.callers = change.apply(&mut self.window, self.callers);
+        self.reported = vec![Vec::new(); self.callers];
+        self.chunk.clear();
+        self.state = None;
+        if let Some((pending, _)) = self.pending.take() {
+            pending.abort();
+        }
+        let answer = TickAnswer {
+            model_states: self
+                .window
+                .focal_agents()
+                .skip(self.callers)
+                .map(|a| {
+                    let now = a.current();
+                    Pose::new(now.x, now.y, f64::from(now.heading))
+                })
+                .collect(),
+            boundary: true,
+        };
+        (answer, self.anchor_now(config))
+    }
+
+    /// After the tick just advanced, what the engine must do: with agents entering or
+    /// leaving, a new anchor with them ([`Self::rearrange`]); after a boundary tick, the held
+    /// scene forced with the caller's reported states and stepped, or with its tokens used up,
+    /// the anchor prefilled ahead adopted, or a new anchor now.
+    pub(crate) fn next_after(&mut self, change: &RosterChange, config: &AmpConfig) -> Next {
+        if !change.is_empty() {
+            let (answer, (tokens, plan)) = self.rearrange(change, config);
+            return Next::Rearranged(answer, tokens, plan);
+        }
         if ((self.tick - self.chunk_tick) as usize) < self.steps_per_token {
             return Next::Nothing;
         }

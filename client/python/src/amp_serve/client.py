@@ -231,12 +231,24 @@ class Session:
         self._id = opened.session_id
         return opened
 
-    def tick(self, states: Iterable[service_pb2.TickState]) -> service_pb2.TickResponse:
-        """The next tick: every caller agent's state now, each once."""
-        states = list(states)
+    def tick(
+        self,
+        states: Iterable[service_pb2.TickState],
+        appeared: Iterable[service_pb2.AppearingAgent] = (),
+        left: Iterable[int] = (),
+    ) -> service_pb2.TickResponse:
+        """The next tick: every caller agent's state now, each once; ``appeared`` the agents
+        entering the scene now (each with its last 1.1 s, driven by the model unless
+        ``caller_drives``), ``left`` the ids of those leaving it (give no state of them). From
+        this tick on ``caller_agent_ids`` and ``model_agent_ids`` are the new ones."""
+        states, appeared, left = list(states), list(appeared), list(left)
         for attempt in range(2):
             request = service_pb2.TickRequest(
-                session_id=self._id, tick=self.tick_count + 1 - self._offset, agents=states
+                session_id=self._id,
+                tick=self.tick_count + 1 - self._offset,
+                agents=states,
+                appeared=appeared,
+                left_agent_ids=left,
             )
             try:
                 answer = self._client._on(self._endpoint, "Tick", request, self._keyed)
@@ -247,6 +259,7 @@ class Session:
                 continue
             answer.tick += self._offset
             self._slide(states, answer)
+            self._rearrange(appeared, left)
             return answer
         raise AssertionError("unreachable: the second attempt returns or raises")
 
@@ -277,6 +290,8 @@ class Session:
         )
         del request.scene.focal_agent_ids[:]
         request.scene.focal_agent_ids.extend(self.model_agent_ids)
+        del request.caller_agent_ids[:]
+        request.caller_agent_ids.extend(self.caller_agent_ids)
         # Its own server first (it may only have closed the session), then the next ones.
         self._client._current = self._endpoint
         self._open(request)
@@ -302,3 +317,19 @@ class Session:
             del agent.history[0]
             agent.history.append(new)
         self.tick_count = answer.tick
+
+    def _rearrange(self, appeared: List[service_pb2.AppearingAgent], left: List[int]) -> None:
+        """The agents that entered and left at the tick just answered, as the server took them:
+        the leaving ones gone, the entering ones driven by the caller after its own, by the
+        model after its own."""
+        gone = set(left)
+        kept = [a for a in self._window.agents if a.id not in gone]
+        del self._window.agents[:]
+        self._window.agents.extend(kept)
+        self._window.agents.extend(a.agent for a in appeared)
+        self.caller_agent_ids = [i for i in self.caller_agent_ids if i not in gone] + [
+            a.agent.id for a in appeared if a.caller_drives
+        ]
+        self.model_agent_ids = [i for i in self.model_agent_ids if i not in gone] + [
+            a.agent.id for a in appeared if not a.caller_drives
+        ]
