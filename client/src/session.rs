@@ -151,6 +151,9 @@ impl Session {
         appeared: Vec<pb::AppearingAgent>,
         left: Vec<i32>,
     ) -> Result<pb::TickResponse, ClientError> {
+        // Read before anything is sent: once the server answers, the window takes it as is.
+        let change =
+            RosterChange::accepted(&appeared, &left, &unlimited()).map_err(ClientError::Scene)?;
         let attempts = self.client.retry().max_attempts.max(1);
         let mut tries = 0;
         loop {
@@ -162,13 +165,13 @@ impl Session {
                 left_agent_ids: left.clone(),
             };
             let (name, channel) = self.client.endpoints().get(self.endpoint);
-            let call = keyed(self.client.request(request.clone()), &self.key);
+            let call = keyed(self.client.request(request), &self.key);
             let status = match predictor(channel).tick(call).await {
                 Ok(answer) => {
                     let mut answer = answer.into_inner();
                     answer.tick += self.offset;
                     self.slide(&agents, &answer);
-                    self.rearrange(&request)?;
+                    self.rearrange(&change);
                     return Ok(answer);
                 }
                 Err(status) => status,
@@ -201,7 +204,9 @@ impl Session {
 
     /// Opens it again from its window, on its endpoint or the next ones.
     async fn reopen(&mut self) -> Result<(), ClientError> {
-        let mut scene = observed_only(&self.window).to_proto();
+        // What the new session holds: an agent out of view for the whole window is left out.
+        let kept = observed_only(&self.window);
+        let mut scene = kept.to_proto();
         scene.map_source = self.open.scene.as_ref().and_then(|s| s.map_source.clone());
         scene.focal_agent_ids = self.models.clone();
         let request = pb::OpenSessionRequest {
@@ -215,6 +220,7 @@ impl Session {
             .await?;
         self.endpoint = endpoint;
         self.id = opened.session_id;
+        self.window = kept;
         self.offset = self.tick;
         self.reopened += 1;
         Ok(())
@@ -248,17 +254,14 @@ impl Session {
 
     /// Takes the agents that entered and left at the tick just answered into the window, as
     /// the server did.
-    fn rearrange(&mut self, request: &pb::TickRequest) -> Result<(), ClientError> {
-        if request.appeared.is_empty() && request.left_agent_ids.is_empty() {
-            return Ok(());
+    fn rearrange(&mut self, change: &RosterChange) {
+        if change.is_empty() {
+            return;
         }
-        let change = RosterChange::parse(request, &self.window, self.callers.len(), &unlimited())
-            .map_err(ClientError::Scene)?;
         let callers = change.apply(&mut self.window, self.callers.len());
         let ids: Vec<i32> = self.window.focal_agents().map(|a| a.id).collect();
         self.models = ids[callers..].to_vec();
         self.callers = ids[..callers].to_vec();
-        Ok(())
     }
 }
 

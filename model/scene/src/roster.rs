@@ -66,9 +66,9 @@ impl RosterChange {
 
     /// Validates the agents a tick adds and removes against the session's `window` (its
     /// first `callers` focal agents the caller's): each leaving agent is in the session, once;
-    /// each entering one is new, a vehicle, pedestrian or cyclist valid now, a well-formed
-    /// agent within `limits`; afterwards the model still drives an agent, and the agents and
-    /// driven agents are within `limits`.
+    /// each entering one is not among the session's agents now, a vehicle, pedestrian or
+    /// cyclist valid now, a well-formed agent within `limits`; afterwards the model still
+    /// drives an agent, and the agents and driven agents are within `limits`.
     pub fn parse(
         request: &pb::TickRequest,
         window: &Scene,
@@ -92,14 +92,23 @@ impl RosterChange {
             }
             left.push(id);
         }
+        // Before any entering agent is read: a request may hold far more than a session can.
+        let staying = window.agents.len() - left.len();
+        let room = limits.max_agents.saturating_sub(staying);
+        if request.appeared.len() > room {
+            return Err(SceneError::new(
+                "appeared",
+                format!(
+                    "{} agents entering where {staying} stay make more than {} agents",
+                    request.appeared.len(),
+                    limits.max_agents
+                ),
+            ));
+        }
         let mut appeared: Vec<(Agent, bool)> = Vec::with_capacity(request.appeared.len());
         for (k, appearing) in request.appeared.iter().enumerate() {
+            let (agent, caller_drives) = entering(appearing, k, limits)?;
             let field = format!("appeared[{k}].agent");
-            let agent = appearing
-                .agent
-                .as_ref()
-                .ok_or_else(|| SceneError::new(&field, "is required"))?;
-            let agent = parse_agent(agent, &field, limits)?;
             if window.agents.iter().any(|a| a.id == agent.id) {
                 return Err(SceneError::new(
                     format!("{field}.id"),
@@ -125,16 +134,48 @@ impl RosterChange {
                     ),
                 ));
             }
-            appeared.push((agent, appearing.caller_drives));
+            appeared.push((agent, caller_drives));
         }
         let change = RosterChange { appeared, left };
-        check_totals(&change, window, callers, limits)?;
+        check_driven(&change, window, callers, limits)?;
         Ok(change)
+    }
+
+    /// The change of a tick (its `appeared` and `left_agent_ids`) as the server accepts it,
+    /// for a client's copy of the window: its
+    /// entering agents read under `limits`, nothing checked against the window (the server
+    /// did that against its own).
+    pub fn accepted(
+        appeared: &[pb::AppearingAgent],
+        left: &[i32],
+        limits: &SceneLimits,
+    ) -> Result<Self, SceneError> {
+        Ok(RosterChange {
+            appeared: (0..)
+                .zip(appeared)
+                .map(|(k, appearing)| entering(appearing, k, limits))
+                .collect::<Result<_, _>>()?,
+            left: left.to_vec(),
+        })
     }
 }
 
-/// The session after `change` within `limits`, and the model still driving an agent.
-fn check_totals(
+/// Entering agent `k` of a tick, read under `limits`, with whether the caller drives it.
+fn entering(
+    appearing: &pb::AppearingAgent,
+    k: usize,
+    limits: &SceneLimits,
+) -> Result<(Agent, bool), SceneError> {
+    let field = format!("appeared[{k}].agent");
+    let agent = appearing
+        .agent
+        .as_ref()
+        .ok_or_else(|| SceneError::new(&field, "is required"))?;
+    Ok((parse_agent(agent, &field, limits)?, appearing.caller_drives))
+}
+
+/// The session after `change` within `limits`' driven agents, and the model still driving one.
+fn check_driven(
     change: &RosterChange,
     window: &Scene,
     callers: usize,
@@ -151,13 +192,6 @@ fn check_totals(
         return Err(SceneError::new(
             "left_agent_ids",
             "leaves the model no agent to drive: end the session instead",
-        ));
-    }
-    let agents = window.agents.len() - change.left.len() + change.appeared.len();
-    if agents > limits.max_agents {
-        return Err(SceneError::new(
-            "appeared",
-            format!("makes {agents} agents, more than {}", limits.max_agents),
         ));
     }
     let driven = window.focal_agents().filter(|a| !leaving(a)).count() + change.appeared.len();
@@ -276,9 +310,14 @@ mod tests {
             ),
             (change(vec![missing], &[]), "appeared[0].agent", "required"),
             (
+                change((100..2100).map(|id| appearing(id, false)).collect(), &[]),
+                "appeared",
+                "2000 agents entering",
+            ),
+            (
                 change(vec![appearing(8, false), appearing(9, false)], &[]),
                 "appeared",
-                "5 agents, more than 4",
+                "2 agents entering where 3 stay make more than 4 agents",
             ),
         ];
         for (request, field, problem) in cases {

@@ -288,6 +288,7 @@ impl Session {
         self.reported = vec![Vec::new(); self.callers];
         self.chunk.clear();
         self.state = None;
+        self.resumed_bytes = 0;
         if let Some((pending, _)) = self.pending.take() {
             pending.abort();
         }

@@ -284,10 +284,9 @@ class Session:
         request = service_pb2.OpenSessionRequest()
         request.CopyFrom(self._request)
         request.scene.ClearField("agents")
-        # An agent out of view for the whole window is refused: it is left out.
-        request.scene.agents.extend(
-            a for a in self._window.agents if any(s.valid for s in a.history)
-        )
+        # An agent out of view for the whole window is refused: it is left out, here too.
+        self._drop_agents(lambda a: not any(s.valid for s in a.history))
+        request.scene.agents.extend(self._window.agents)
         del request.scene.focal_agent_ids[:]
         request.scene.focal_agent_ids.extend(self.model_agent_ids)
         del request.caller_agent_ids[:]
@@ -323,9 +322,7 @@ class Session:
         the leaving ones gone, the entering ones driven by the caller after its own, by the
         model after its own."""
         gone = set(left)
-        kept = [a for a in self._window.agents if a.id not in gone]
-        del self._window.agents[:]
-        self._window.agents.extend(kept)
+        self._drop_agents(lambda a: a.id in gone)
         self._window.agents.extend(a.agent for a in appeared)
         self.caller_agent_ids = [i for i in self.caller_agent_ids if i not in gone] + [
             a.agent.id for a in appeared if a.caller_drives
@@ -333,3 +330,9 @@ class Session:
         self.model_agent_ids = [i for i in self.model_agent_ids if i not in gone] + [
             a.agent.id for a in appeared if not a.caller_drives
         ]
+
+    def _drop_agents(self, unwanted: Callable[[scene_pb2.Agent], bool]) -> None:
+        """Removes the window's agents for which ``unwanted`` is true."""
+        for index in reversed(range(len(self._window.agents))):
+            if unwanted(self._window.agents[index]):
+                del self._window.agents[index]
