@@ -289,7 +289,7 @@ mod tests {
                 "already in",
             ),
             (
-                change(vec![appearing(8, true), appearing(8, false)], &[]),
+                change(vec![appearing(8, true), appearing(8, false)], &[2]),
                 "appeared[1].agent.id",
                 "already appearing (appeared[0])",
             ),
