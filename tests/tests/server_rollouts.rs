@@ -113,6 +113,7 @@ async fn served_rollouts_stream_each_token_and_equal_the_offline_rollouts() {
         horizon: 16,
         batch: 1,
         mode: RolloutMode::Cached,
+        window_tokens: 1,
     };
     let offline = rollout_scenarios(&network, &device, &[scenario()], settings, &mut |_| {})
         .unwrap()

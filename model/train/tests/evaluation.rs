@@ -236,6 +236,7 @@ fn closed_loop_rollouts_are_a_valid_sim_agents_submission() {
         horizon: 16,
         batch: 2,
         mode: RolloutMode::Cached,
+        window_tokens: 1,
     };
     let mut done = Vec::new();
     let rollouts = rollout_scenarios(&network, &device, &scenarios, settings, &mut |n| {
@@ -283,25 +284,36 @@ fn closed_loop_rollouts_are_a_valid_sim_agents_submission() {
         &mut |_| {},
     )
     .unwrap();
+    // How far apart two submissions' rollout `r` is over its first `steps` states.
+    let apart = |a: &amp_womd::pb::ScenarioRollouts,
+                 b: &amp_womd::pb::ScenarioRollouts,
+                 r: usize,
+                 steps: usize| {
+        let leading = |s: &amp_womd::pb::ScenarioRollouts| -> Vec<f32> {
+            s.joint_scenes[r]
+                .simulated_trajectories
+                .iter()
+                .flat_map(|t| {
+                    t.center_x[..steps]
+                        .iter()
+                        .chain(&t.center_y[..steps])
+                        .copied()
+                })
+                .collect()
+        };
+        let (a, b) = (leading(a), leading(b));
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    };
     // The first token is decoded from the same window with the same draw either way; later
     // ones from re-encoded windows with modes drawn again.
-    let first = |s: &amp_womd::pb::ScenarioRollouts, r: usize| -> Vec<f32> {
-        s.joint_scenes[r]
-            .simulated_trajectories
-            .iter()
-            .flat_map(|t| t.center_x[..5].iter().chain(&t.center_y[..5]).copied())
-            .collect()
-    };
     for (cached, rebuilt) in submission.scenario_rollouts.iter().zip(&reencoded) {
         assert_eq!(rebuilt.joint_scenes.len(), 3);
         for r in 0..3 {
-            let (a, b) = (first(cached, r), first(rebuilt, r));
-            assert_eq!(a.len(), b.len());
-            let worst = a
-                .iter()
-                .zip(&b)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f32::max);
+            let worst = apart(cached, rebuilt, r, 5);
             assert!(worst < 1e-3, "rollout {r}: first token {worst} m apart");
         }
         assert!(
@@ -310,6 +322,31 @@ fn closed_loop_rollouts_are_a_valid_sim_agents_submission() {
                 .iter()
                 .all(|t| t.center_x.len() == 80 && t.center_x.iter().all(|x| x.is_finite()))
         );
+    }
+    // A window of the whole horizon is the cached rollout; one of 8 tokens is the cached
+    // rollout up to its rebuild at 4 s (where a session would re-anchor).
+    for (window_tokens, same_steps) in [(16, 80), (8, 40)] {
+        let rebuilt = rollout_scenarios(
+            &network,
+            &device,
+            &scenarios,
+            RolloutSettings {
+                mode: RolloutMode::Reencoded,
+                window_tokens,
+                ..settings
+            },
+            &mut |_| {},
+        )
+        .unwrap();
+        for (cached, rebuilt) in submission.scenario_rollouts.iter().zip(&rebuilt) {
+            for r in 0..3 {
+                let worst = apart(cached, rebuilt, r, same_steps);
+                assert!(
+                    worst < 1e-3,
+                    "window of {window_tokens} tokens, rollout {r}: {worst} m from the cached one in its first {same_steps} steps"
+                );
+            }
+        }
     }
 }
 
@@ -326,6 +363,7 @@ fn eval_sim_agents_scores_the_model_next_to_the_baselines() {
     let out = dir.path().join("eval");
     let status = std::process::Command::new(env!("CARGO_BIN_EXE_amp-model"))
         .args(["eval", "--sim-agents", "--independent", "--every", "4"])
+        .args(["--reencoded-every", "8"])
         .args(["--rollouts", "2", "--bootstrap", "40", "--seed", "1"])
         .arg("--model")
         .arg(&model)
@@ -384,6 +422,7 @@ fn eval_sim_agents_scores_the_model_next_to_the_baselines() {
         [
             "amp",
             "amp_independent",
+            "amp_reencoded_8",
             "cv_noise",
             "ctrv_noise",
             "log_noise"
@@ -404,9 +443,9 @@ fn eval_sim_agents_scores_the_model_next_to_the_baselines() {
         );
         assert_eq!(figure["minus_model"].is_null(), m == 0, "{figure}");
     }
-    let logged = realism(4)["mean"].as_f64().unwrap();
+    let logged = realism(5)["mean"].as_f64().unwrap();
     assert!(
-        logged > realism(2)["mean"].as_f64().unwrap()
+        logged > realism(3)["mean"].as_f64().unwrap()
             && logged > realism(0)["mean"].as_f64().unwrap(),
         "the logged future is the upper reference"
     );

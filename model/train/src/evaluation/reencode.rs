@@ -4,6 +4,10 @@
 //! decode one token. The measured ablation of the engine's KV-cached rollouts, which encode
 //! the observed prefix and the map once and each simulated token once.
 //!
+//! With [`RolloutSettings::window_tokens`] above 1 each window decodes that many tokens before
+//! it is rebuilt: what a session's re-anchor does every 16 tokens, so the same code measures
+//! what a re-anchor costs in realism (a window of the whole horizon is the cached rollout).
+//!
 //! Rollout `r` is one scene of its own at every window (its history differs from the other
 //! rollouts' after the first token), decoded with [`DecodePlan::from_rollout`] so that its
 //! draws use rollout `r`'s generator: a window re-draws the goal mode from its own
@@ -61,7 +65,10 @@ pub fn reencoded_rollouts(
                 .collect()
         })
         .collect();
-    for token in 0..settings.horizon.clamp(1, config.future_tokens.max(1)) {
+    let horizon = settings.horizon.clamp(1, config.future_tokens.max(1));
+    let mut done = 0;
+    while done < horizon {
+        let chunk = settings.window_tokens.clamp(1, horizon - done);
         let tokens: Vec<SceneTokens> = windows
             .iter()
             .map(|(s, _, w)| SceneTokens::with_encoded_map(w, &maps[*s], config))
@@ -71,7 +78,7 @@ pub fn reencoded_rollouts(
             .zip(&tokens)
             .map(|((_, r, _), t)| DecodeRequest {
                 plan: settings
-                    .plan(DecodePlan::new(config, t, 1), 1)
+                    .plan(DecodePlan::new(config, t, chunk), 1)
                     .from_rollout(*r),
                 tokens: t,
             })
@@ -89,7 +96,7 @@ pub fn reencoded_rollouts(
                 .next()
                 .unwrap_or_default();
             for (agent, trajectory) in out.iter_mut().zip(&decoded) {
-                if token == 0 {
+                if done == 0 {
                     agent.mode = trajectory.mode;
                     agent.probability = trajectory.probability;
                 }
@@ -97,6 +104,7 @@ pub fn reencoded_rollouts(
             }
             advance(&mut window.2, &decoded);
         }
+        done += chunk;
     }
     let mut out: Vec<Vec<Vec<Trajectory>>> = vec![Vec::new(); scenes.len()];
     for ((s, _, _), agents) in windows.iter().zip(rolled) {

@@ -31,6 +31,10 @@ pub struct RolloutSettings {
     pub batch: usize,
     /// How the rollouts are decoded.
     pub mode: RolloutMode,
+    /// In [`RolloutMode::Reencoded`], the tokens each rebuilt window decodes before the next
+    /// rebuild: 1 as served traffic models do, 16 (the model's whole horizon) as a session
+    /// between re-anchors. The other modes ignore it.
+    pub window_tokens: usize,
 }
 
 /// How closed-loop rollouts are decoded: the engine's way and its two measured ablations.
@@ -42,7 +46,7 @@ pub enum RolloutMode {
     /// Agents blind to each other's simulated tokens (they still see the observed history).
     Independent,
     /// The history window rebuilt and the network re-run every token, as served traffic
-    /// models do ([`super::reencode`]).
+    /// models do, or every [`RolloutSettings::window_tokens`] ([`super::reencode`]).
     Reencoded,
 }
 

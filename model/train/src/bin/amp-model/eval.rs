@@ -100,6 +100,11 @@ pub(crate) struct Args {
     /// simulated tokens), as `amp_independent`.
     #[arg(long)]
     independent: bool,
+    /// With --sim-agents: also the model re-encoded every K tokens (its window rebuilt from
+    /// what it simulated and its goal modes drawn again, as a session's re-anchor does), as
+    /// `amp_reencoded_K`; one method per K.
+    #[arg(long, num_args = 1.., value_parser = clap::value_parser!(u16).range(1..=64))]
+    reencoded_every: Vec<u16>,
     /// With --sim-agents: fit the kinematic baselines' noise on these scenarios (a tuning
     /// split) instead of taking 1 m/s² and 0.05 rad/s.
     #[arg(long)]

@@ -76,6 +76,7 @@ pub(crate) fn measure(args: &Args, shape: RolloutShape<'_>) -> anyhow::Result<Ro
         horizon,
         batch: 1,
         mode: RolloutMode::Cached,
+        window_tokens: 1,
     };
     let (w, r) = (args.warmup, args.runs);
     let cached = time(w, r, || {

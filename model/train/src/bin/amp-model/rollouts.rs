@@ -1,6 +1,6 @@
 //! `amp-model rollouts --model M --scenarios F... --out P [--rollouts 32] [--seed S]
-//! [--temperature T] [--mode cached|independent|reencoded] [--shard I/N]`: closed-loop rollouts of every agent by the model, as a
-//! Sim Agents Challenge submission.
+//! [--temperature T] [--mode cached|independent|reencoded [--window-tokens K]] [--shard I/N]`:
+//! closed-loop rollouts of every agent by the model, as a Sim Agents Challenge submission.
 
 use std::{path::PathBuf, time::Instant};
 
@@ -48,7 +48,7 @@ impl Draws {
     }
 
     /// These draws as the settings of rollouts of `horizon` tokens, `batch` scenes per engine
-    /// call, decoded in `mode`.
+    /// call, decoded in `mode` (a re-encoded one rebuilt every token).
     pub(crate) fn settings(
         &self,
         horizon: usize,
@@ -62,6 +62,7 @@ impl Draws {
             horizon,
             batch,
             mode,
+            window_tokens: 1,
         }
     }
 }
@@ -89,6 +90,10 @@ pub(crate) struct Args {
     /// as served traffic models do).
     #[arg(long, value_enum, default_value_t = RolloutMode::Cached)]
     mode: RolloutMode,
+    /// With --mode reencoded: the tokens each rebuilt window decodes before the next rebuild
+    /// (1: every 0.5 s, as served traffic models do; 16: a session between re-anchors).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    window_tokens: u16,
     /// Scenes per engine call.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
     batch: u16,
@@ -115,11 +120,17 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             position += 1;
         }
     }
-    let settings = args.draws.settings(
-        network.config().future_tokens,
-        usize::from(args.batch),
-        args.mode,
-    );
+    if args.window_tokens != 1 && args.mode != RolloutMode::Reencoded {
+        anyhow::bail!("--window-tokens applies to --mode reencoded only");
+    }
+    let settings = RolloutSettings {
+        window_tokens: usize::from(args.window_tokens),
+        ..args.draws.settings(
+            network.config().future_tokens,
+            usize::from(args.batch),
+            args.mode,
+        )
+    };
     let started = Instant::now();
     let total = scenarios.len();
     let rollouts = rollout_scenarios(&network, &device, &scenarios, settings, &mut |done| {

@@ -11,7 +11,7 @@ use std::{path::Path, time::Instant};
 use amp_network::AmpNetwork;
 use amp_train::evaluation::{
     bootstrap::{Interval, difference_of, interval_of, resamples},
-    rollouts::{RolloutMode, rollout_scenarios},
+    rollouts::{RolloutMode, RolloutSettings, rollout_scenarios},
 };
 use amp_womd::{
     pb, read_scenarios,
@@ -179,20 +179,32 @@ pub(super) fn run(
         args.draws
             .settings(network.config().future_tokens, args.batch, mode)
     };
-    let mut modes = vec![("amp", RolloutMode::Cached)];
+    let mut modes = vec![("amp".to_owned(), settings(RolloutMode::Cached))];
     if args.independent {
-        modes.push(("amp_independent", RolloutMode::Independent));
+        modes.push((
+            "amp_independent".to_owned(),
+            settings(RolloutMode::Independent),
+        ));
+    }
+    for &every in &args.reencoded_every {
+        modes.push((
+            format!("amp_reencoded_{every}"),
+            RolloutSettings {
+                window_tokens: usize::from(every),
+                ..settings(RolloutMode::Reencoded)
+            },
+        ));
     }
     let mut submissions = Vec::new();
-    for (name, mode) in modes {
+    for (name, settings) in modes {
         let started = Instant::now();
         let total = scenarios.len();
-        let rolled = rollout_scenarios(network, device, scenarios, settings(mode), &mut |done| {
+        let rolled = rollout_scenarios(network, device, scenarios, settings, &mut |done| {
             eprint!("\r{name}: {done}/{total} scenarios rolled out");
         })?;
         eprintln!();
-        let submission = sim_agents_submission(name, rolled);
-        submissions.push((name.to_owned(), submission, started.elapsed()));
+        let submission = sim_agents_submission(&name, rolled);
+        submissions.push((name, submission, started.elapsed()));
     }
     let path = args.out.join("amp.binproto");
     write_sim_agents_submission(&path, &submissions[0].1)?;
