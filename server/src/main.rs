@@ -9,7 +9,9 @@ use clap::Parser;
 /// The engine's large short-lived tensors are far cheaper than with the system allocator (as
 /// mimalloc makes them in `amp-model`), and unlike mimalloc, jemalloc's background threads
 /// return the pages of closed sessions to the system however idle the threads that freed them
-/// are: 1,000 abandoned sessions leave the server's RSS at its baseline after the idle timeout.
+/// are: after 1,000 abandoned sessions time out the server's objects are back to a fresh
+/// server's size, and what RSS keeps above it is jemalloc's own bookkeeping of the peak
+/// (`/metrics` has its figures; docs/results.md, Sessions, Memory).
 #[global_allocator]
 static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 

@@ -11,7 +11,9 @@
 //! Sessions: `sessions_active`, `session_cache_bytes` (gauges), `session_tick_seconds` (by
 //! `decoded`: whether the tick ran the model) (histogram), `session_ticks_total` (by
 //! `outcome`: ok or the error's), `session_evictions_total` (by `reason`: closed, idle,
-//! failed, drained) (counters).
+//! failed, drained) (counters). The allocator: `allocator_allocated_bytes` (what the server's
+//! objects hold), `allocator_resident_bytes` (the pages jemalloc keeps resident for them),
+//! `allocator_retained_bytes` (address space kept, not resident) (gauges, read at each scrape).
 
 use std::{
     io::IsTerminal,
@@ -60,6 +62,29 @@ pub fn init_logging(format: LogFormat) {
         LogFormat::Text => builder.try_init(),
         LogFormat::Json => builder.json().with_current_span(true).try_init(),
     };
+}
+
+/// jemalloc's figures (the server binary's allocator, `main.rs`), so that RSS above a fresh
+/// server's can be told apart: live objects (a cache, a leak) or pages not yet given back. A
+/// program that links this library with another allocator reads jemalloc's own few bytes.
+pub(crate) fn allocator() {
+    use tikv_jemalloc_ctl::{epoch, stats};
+    // The statistics are a snapshot taken when the epoch advances.
+    if epoch::advance().is_err() {
+        return;
+    }
+    for (name, read) in [
+        (
+            "amp_allocator_allocated_bytes",
+            stats::allocated::read as fn() -> _,
+        ),
+        ("amp_allocator_resident_bytes", stats::resident::read),
+        ("amp_allocator_retained_bytes", stats::retained::read),
+    ] {
+        if let Ok(bytes) = read() {
+            gauge!(name).set(bytes as f64);
+        }
+    }
 }
 
 pub(crate) fn queue_size(queued: usize) {

@@ -1,7 +1,7 @@
 //! The real binary: under SIGTERM unready at once, new work refused, the in-flight stream
 //! completes, exit status 0; its computing threads below the async workers (niced, or under
-//! SCHED_IDLE with `--compute-idle`); and under `kill -9`, the Rust and the Python clients'
-//! sessions go on on another server.
+//! SCHED_IDLE with `--compute-idle`); under `kill -9`, the Rust and the Python clients'
+//! sessions go on on another server; and its allocator's figures in `/metrics`.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -22,7 +22,7 @@ use tonic::transport::Channel;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_drains_in_flight_streams_and_refuses_new_ones() {
-    let (mut child, mut client, _dir, _) = start_server(&[]).await;
+    let (mut child, mut client, _dir, _, _) = start_server(&[]).await;
     let size = SceneSize {
         focal: 8,
         others: 32,
@@ -87,6 +87,7 @@ async fn start_server(
     MotionPredictorClient<Channel>,
     tempfile::TempDir,
     String,
+    String,
 ) {
     let dir = tempfile::tempdir().unwrap();
     let config = AmpConfig::small();
@@ -109,26 +110,56 @@ async fn start_server(
         .map(Result::unwrap)
         .find(|l| l.contains("ready. gRPC on"))
         .unwrap();
-    let grpc_addr = ready
-        .split("gRPC on ")
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .next()
-        .unwrap()
-        .to_owned();
+    let after = |label: &str| {
+        ready
+            .split(label)
+            .nth(1)
+            .unwrap()
+            .split([',', ' '])
+            .next()
+            .unwrap()
+            .to_owned()
+    };
+    let (grpc_addr, http_addr) = (after("gRPC on "), after("HTTP on "));
     std::thread::spawn(move || for _ in lines {});
     let endpoint = format!("http://{grpc_addr}");
     let client = MotionPredictorClient::connect(endpoint.clone())
         .await
         .unwrap();
-    (child, client, dir, endpoint)
+    (child, client, dir, endpoint, http_addr)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_report_the_allocators_live_and_resident_bytes() {
+    use std::io::{Read, Write};
+    let (mut child, _client, _dir, _, http) = start_server(&[]).await;
+    let mut stream = std::net::TcpStream::connect(&http).unwrap();
+    stream
+        .write_all(b"GET /metrics HTTP/1.0\r\nHost: amp\r\n\r\n")
+        .unwrap();
+    let mut text = String::new();
+    stream.read_to_string(&mut text).unwrap();
+    let gauge = |name: &str| -> f64 {
+        text.lines()
+            .find_map(|l| l.strip_prefix(name)?.trim().parse().ok())
+            .unwrap_or_else(|| panic!("{name} not in /metrics:\n{text}"))
+    };
+    let allocated = gauge("amp_allocator_allocated_bytes");
+    let resident = gauge("amp_allocator_resident_bytes");
+    gauge("amp_allocator_retained_bytes");
+    // The loaded model's weights alone are megabytes, all of them in jemalloc's pages.
+    assert!(
+        allocated > 1e6 && allocated <= resident,
+        "allocated {allocated}, resident {resident}"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_goes_on_on_another_server_after_its_server_is_killed() {
-    let (mut doomed, _c1, _d1, first) = start_server(&[]).await;
-    let (mut other, _c2, _d2, second) = start_server(&[]).await;
+    let (mut doomed, _c1, _d1, first, _) = start_server(&[]).await;
+    let (mut other, _c2, _d2, second, _) = start_server(&[]).await;
     let config = amp_client::ClientConfig::new([first.clone(), second.clone()]);
     let client = amp_client::Client::connect(config).await.unwrap();
     let size = SceneSize {
@@ -176,8 +207,8 @@ async fn a_session_goes_on_on_another_server_after_its_server_is_killed() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_python_clients_session_goes_on_on_another_server_after_its_server_is_killed() {
-    let (mut doomed, _c1, _d1, first) = start_server(&[]).await;
-    let (mut other, _c2, _d2, second) = start_server(&[]).await;
+    let (mut doomed, _c1, _d1, first, _) = start_server(&[]).await;
+    let (mut other, _c2, _d2, second, _) = start_server(&[]).await;
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../tests/scripts/python_session_kill.py"
@@ -238,7 +269,7 @@ fn thread_scheduling(pid: u32) -> Vec<(String, Scheduling)> {
 /// The scheduling of `flags`' server's threads, by thread name, after one prediction (which
 /// puts a request decoder, a blocking thread, to work as well).
 async fn scheduling_with(flags: &[&str]) -> Vec<(String, Scheduling)> {
-    let (mut child, mut client, _dir, _) = start_server(flags).await;
+    let (mut child, mut client, _dir, _, _) = start_server(flags).await;
     let size = SceneSize {
         focal: 1,
         others: 4,

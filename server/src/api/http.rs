@@ -36,7 +36,7 @@ use crate::{
     auth::Tenant,
     error::{ErrorKind, ServeError},
     events::{CallEvent, Events, Reply},
-    observability::Protocol,
+    observability::{self, Protocol},
     service::{Call, Service},
 };
 
@@ -347,7 +347,10 @@ async fn metrics_text(State(app): State<AppState>) -> Response {
 
 fn render(metrics: Option<&PrometheusHandle>) -> Response {
     match metrics {
-        Some(handle) => handle.render().into_response(),
+        Some(handle) => {
+            observability::allocator();
+            handle.render().into_response()
+        }
         None => (
             StatusCode::NOT_FOUND,
             "metrics are not served on this port (see --admin-addr)",
