@@ -12,12 +12,15 @@ driving everyone is the reference: same city, seed, warm-up, ego and agents.
 
 SUMO keeps the ego and the pedestrians near it at the opening: they are the session's caller
 agents, their states sent every tick (SUMO 1.28 closes the connection on `person.moveToXY`, so
-the model cannot place pedestrians in SUMO). A pedestrian that leaves SUMO, or that SUMO
-teleports (over 5 m in a tick), stays where it was last sent. Road users that come near later are SUMO's and the model does not see them (a
-session's agents are those it opened with).
+the model cannot place pedestrians in SUMO). Road users that come within `--radius` of the ego
+later join the session as caller agents (SUMO drives them, the model sees them), and caller
+agents that SUMO removes or that drive beyond 1.25 x `--radius` leave it, both every
+`--join-every` seconds (each change re-anchors the session; 0: the opening's agents only). A
+caller agent that SUMO teleports (over 5 m in a tick) stays where it was last sent.
 
 Prints, per run, over the ego and the agents the model drives in the model run: the share of
-them that collided (oriented boxes overlapping) with an agent of the session, and with anyone;
+them that collided (oriented boxes overlapping) with an agent of the session's opening, and
+with anyone;
 the share of their vehicle ticks off the road (box centre over 2.5 m from every lane centre of
 the map); progress (mean speed, and the ego's distance); and the wall time per tick (the whole
 loop, and the session's tick alone). Needs `traci`, `eclipse-sumo` and the Python client
@@ -129,16 +132,35 @@ def choose(agents, present, now, count, radius):
     return ego, [k for k in near if k not in walking][:count], walking
 
 
+def agent_json(agent, now):
+    """A road user as the API's `Agent`, with its last 1.1 s up to `now`."""
+    return {"id": agent.number, "type": agent.kind, "length": agent.length, "width": agent.width,
+            "history": agent.states(now)}
+
+
 def scene_of(agents, keys, now):
     return {
         "sceneId": f"cosim-{now}",
         "mapId": "sumo-city",
-        "agents": [
-            {"id": agents[k].number, "type": agents[k].kind, "length": agents[k].length,
-             "width": agents[k].width, "history": agents[k].states(now)}
-            for k in keys
-        ],
+        "agents": [agent_json(agents[k], now) for k in keys],
     }
+
+
+def roster_change(agents, present, now, ego, callers, members, radius, room):
+    """Who joins the session now as a caller agent (road users within `radius` of the ego seen
+    for the whole history, nearest first, at most `room` more than leave) and which caller
+    agents leave it (gone from SUMO, or beyond 1.25 x `radius`; never the ego)."""
+    ex, ey = agents[ego].history[-1][1:3]
+
+    def distance(k):
+        return math.hypot(agents[k].history[-1][1] - ex, agents[k].history[-1][2] - ey)
+
+    leaving = [k for k in callers if k != ego and (k not in present or distance(k) > 1.25 * radius)]
+    candidates = sorted(
+        (distance(k), k) for k in present if k not in members and agents[k].complete(now)
+    )
+    joining = [k for d, k in candidates if d <= radius][: max(room + len(leaving), 0)]
+    return joining, leaving
 
 
 def put_into_sumo(key, agent, state):
@@ -170,7 +192,9 @@ def run(args, model_drives, city_map, lanes):
         ego_id = ego.split(":", 1)[1]
         scored = [ego] + chosen
         callers = [ego] + walking
-        in_session = set(callers + chosen)
+        opening = set(callers + chosen)
+        join_ticks = int(round(args.join_every / STEP))
+        joined = left = 0
         session = None
         if model_drives:
             client = Client(args.server, timeout=args.timeout)
@@ -207,16 +231,36 @@ def run(args, model_drives, city_map, lanes):
             if ego not in present:
                 sys.exit(f"the ego left SUMO at tick {t}")
             if session is not None:
+                joining, leaving = [], []
+                if join_ticks and t % join_ticks == 0:
+                    room = args.max_agents - len(callers) - len(chosen)
+                    joining, leaving = roster_change(
+                        agents, present, step, ego, callers, set(callers + chosen), args.radius, room
+                    )
+                callers = [k for k in callers if k not in leaving]
                 for k in callers:
                     _, x, y, heading, _ = agents[k].history[-1]
                     before = sent[k]
-                    # A pedestrian gone from SUMO, or teleported by it, stays where it was.
+                    # A caller agent teleported by SUMO stays where it was.
                     if math.hypot(x - before.x, y - before.y) <= MAX_CALLER_STEP_M:
                         sent[k] = service_pb2.TickState(agent_id=agents[k].number, x=x, y=y, heading=heading)
                 mine = [sent[k] for k in callers]
+                appeared = [
+                    service_pb2.AppearingAgent(
+                        agent=from_json(json.dumps(agent_json(agents[k], step)), scene_pb2.Agent),
+                        caller_drives=True,
+                    )
+                    for k in joining
+                ]
                 asked = time.perf_counter()
-                answer = session.tick(mine)
+                answer = session.tick(mine, appeared=appeared, left=[agents[k].number for k in leaving])
                 tick_ms.append((time.perf_counter() - asked) * 1000)
+                for k in joining:
+                    _, x, y, heading, _ = agents[k].history[-1]
+                    sent[k] = service_pb2.TickState(agent_id=agents[k].number, x=x, y=y, heading=heading)
+                callers += joining
+                joined += len(joining)
+                left += len(leaving)
                 for state in answer.agents:
                     key = by_number[state.agent_id]
                     agent = agents[key]
@@ -236,7 +280,7 @@ def run(args, model_drives, city_map, lanes):
                 hit = [o for o in neighbours(grid, box[0], box[1]) if o != k and overlap(box, boxes[o])]
                 if hit:
                     collided.add(k)
-                if any(o in in_session for o in hit):
+                if any(o in opening for o in hit):
                     collided_in_session.add(k)
                 if agents[k].kind != "AGENT_TYPE_PEDESTRIAN":
                     vehicle_ticks += 1
@@ -263,6 +307,8 @@ def run(args, model_drives, city_map, lanes):
     if session is not None:
         report["session_tick_ms"] = {"p50": round(percentile(tick_ms, 0.5), 2), "p99": round(percentile(tick_ms, 0.99), 2)}
         report["reopened"] = session.reopened
+        report["joined"] = joined
+        report["left"] = left
     return report
 
 
@@ -274,6 +320,9 @@ def main():
     parser.add_argument("--warmup", type=float, default=60.0, help="simulated seconds of SUMO alone first")
     parser.add_argument("--agents", type=int, default=31, help="vehicles and cyclists the model drives")
     parser.add_argument("--radius", type=float, default=150.0, help="metres around the ego they are chosen in")
+    parser.add_argument("--join-every", type=float, default=1.0,
+                        help="seconds between changes of the session's caller agents (0: never)")
+    parser.add_argument("--max-agents", type=int, default=64, help="the session's agents at most")
     parser.add_argument("--timeout", type=float, default=10.0, help="seconds per call")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", action="store_true", help="print the reports as one JSON line")

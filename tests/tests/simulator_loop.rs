@@ -123,6 +123,9 @@ async fn the_cosimulation_example_drives_sumo_traffic_through_a_session() {
     }
     assert!(reports[0]["agents"].as_u64().unwrap() > 0, "{reports:?}");
     assert_eq!(reports[1]["reopened"], 0, "{reports:?}");
+    // The city fills up during the run: road users come near the ego and join the session.
+    assert!(reports[1]["joined"].as_u64().unwrap() > 0, "{reports:?}");
+    assert!(reports[1]["left"].is_u64(), "{reports:?}");
     assert!(reports[1]["session_tick_ms"]["p50"].as_f64().unwrap() > 0.0);
     let metrics = reqwest::get(kit::http_url(&server, "/metrics"))
         .await
