@@ -468,11 +468,10 @@ async fn agents_enter_and_leave_mid_session_and_bad_changes_leave_it_intact() {
         assert!(walker.x.is_finite() && walker.y.is_finite());
         walked.push((walker.x, walker.y));
     }
-    let steps = walked
-        .windows(2)
-        .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1));
     assert!(
-        steps.clone().all(|step| step < 5.0),
+        walked
+            .windows(2)
+            .all(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1) < 5.0),
         "the entering agent moves smoothly: {walked:?}"
     );
     // The caller's car leaves: the ticks after give only the caller's first agent.

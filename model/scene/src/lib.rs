@@ -94,6 +94,12 @@ impl Agent {
         &self.history[CURRENT_STEP]
     }
 
+    /// Its pose at the current step (position and heading).
+    pub fn current_pose(&self) -> tokens::Pose {
+        let s = self.current();
+        tokens::Pose::new(s.x, s.y, f64::from(s.heading))
+    }
+
     /// Whether the model can predict or drive it: observed now, and a vehicle, pedestrian or
     /// cyclist.
     pub fn is_drivable(&self) -> bool {

@@ -32,24 +32,14 @@ impl RosterChange {
         let staying = |id: &i32| !self.left.contains(id);
         let focal: Vec<i32> = window.focal_agents().map(|a| a.id).collect();
         let (old_callers, old_models) = focal.split_at(callers.min(focal.len()));
-        let entering = |caller: bool| {
-            self.appeared
-                .iter()
-                .filter(move |(_, c)| *c == caller)
-                .map(|(a, _)| a.id)
+        // One side's ids after the change: those that stay, then those entering on that side.
+        let after = |old: &[i32], caller: bool| -> Vec<i32> {
+            let entering = self.appeared.iter().filter(move |(_, c)| *c == caller);
+            (old.iter().copied().filter(staying))
+                .chain(entering.map(|(a, _)| a.id))
+                .collect()
         };
-        let caller_ids: Vec<i32> = old_callers
-            .iter()
-            .copied()
-            .filter(staying)
-            .chain(entering(true))
-            .collect();
-        let model_ids: Vec<i32> = old_models
-            .iter()
-            .copied()
-            .filter(staying)
-            .chain(entering(false))
-            .collect();
+        let (caller_ids, model_ids) = (after(old_callers, true), after(old_models, false));
         window.agents.retain(|a| staying(&a.id));
         window
             .agents

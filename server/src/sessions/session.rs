@@ -29,7 +29,7 @@ use crate::error::ServeError;
 /// First anchors of sessions of different seeds end up to this many tokens apart.
 const ANCHOR_SPREAD: u64 = 8;
 use amp_scene::{
-    AgentState, RosterChange, Scene, SessionOptions,
+    Agent, AgentState, RosterChange, Scene, SessionOptions,
     config::AmpConfig,
     moved_to, slide_window,
     tokens::{EncodedMap, Pose, SceneTokens},
@@ -247,8 +247,7 @@ impl Session {
             .zip(&self.chunk)
             .skip(self.callers)
             .map(|(agent, states)| {
-                let now = agent.current();
-                let held = Pose::new(now.x, now.y, f64::from(now.heading));
+                let held = agent.current_pose();
                 states.get(step).or(states.last()).copied().unwrap_or(held)
             })
             .collect();
@@ -297,10 +296,7 @@ impl Session {
                 .window
                 .focal_agents()
                 .skip(self.callers)
-                .map(|a| {
-                    let now = a.current();
-                    Pose::new(now.x, now.y, f64::from(now.heading))
-                })
+                .map(Agent::current_pose)
                 .collect(),
             boundary: true,
         };

@@ -97,7 +97,7 @@ impl SceneTokens {
 
     /// Tokenizes a scene whose map was encoded before.
     pub fn with_encoded_map(scene: &Scene, map: &EncodedMap, config: &AmpConfig) -> Self {
-        let focal: Vec<Pose> = scene.focal_agents().map(current_pose).collect();
+        let focal: Vec<Pose> = scene.focal_agents().map(Agent::current_pose).collect();
         Self {
             map: map.nearest(&focal, config),
             context_agents: context_agents(scene, &focal, config),
@@ -109,7 +109,7 @@ impl SceneTokens {
             focal: scene
                 .focal_agents()
                 .map(|a| FocalAgent {
-                    current: current_pose(a),
+                    current: a.current_pose(),
                     kind: a.kind,
                     length: a.length,
                     width: a.width,
@@ -117,11 +117,6 @@ impl SceneTokens {
                 .collect(),
         }
     }
-}
-
-fn current_pose(agent: &Agent) -> Pose {
-    let s = agent.current();
-    Pose::new(s.x, s.y, f64::from(s.heading))
 }
 
 /// Distance from a point to the nearest focal agent.

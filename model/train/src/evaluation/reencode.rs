@@ -19,7 +19,7 @@ use amp_network::engine::{DecodePlan, DecodeRequest, Engine, SceneState, Traject
 use amp_scene::{
     AgentState, HISTORY_STEPS, Map, Scene,
     config::AmpConfig,
-    tokens::{EncodedMap, Pose, STEP_SECONDS, SceneTokens, future_states},
+    tokens::{EncodedMap, STEP_SECONDS, SceneTokens, future_states},
     wrap_angle,
 };
 
@@ -122,9 +122,7 @@ fn advance(scene: &mut Scene, decoded: &[Trajectory]) {
         let new: Vec<AgentState> = match focal.iter().position(|&f| f == a) {
             Some(k) => {
                 let poses = decoded.get(k).map_or(&[][..], |t| &t.states[..]);
-                let now = agent.current();
-                let now = Pose::new(now.x, now.y, f64::from(now.heading));
-                future_states(now, poses, STEP_SECONDS)
+                future_states(agent.current_pose(), poses, STEP_SECONDS)
                     .into_iter()
                     .map(|state| AgentState {
                         heading: wrap_angle(state.heading),
@@ -151,7 +149,10 @@ fn advance(scene: &mut Scene, decoded: &[Trajectory]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use amp_scene::synthetic::{SceneSize, womd_like_scene};
+    use amp_scene::{
+        synthetic::{SceneSize, womd_like_scene},
+        tokens::Pose,
+    };
 
     #[test]
     fn the_window_slides_over_the_decoded_states() {
