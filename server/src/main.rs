@@ -10,8 +10,8 @@ use clap::Parser;
 /// mimalloc makes them in `amp-model`), and unlike mimalloc, jemalloc's background threads
 /// return the pages of closed sessions to the system however idle the threads that freed them
 /// are: after 1,000 abandoned sessions time out the server's objects are back to a fresh
-/// server's size, and what RSS keeps above it is jemalloc's own bookkeeping of the peak
-/// (`/metrics` has its figures; docs/results.md, Sessions, Memory).
+/// server's size, and what RSS keeps above it is jemalloc's own bookkeeping and the huge pages
+/// it lies on (`/metrics` has its figures; docs/results.md, Sessions, Memory).
 #[global_allocator]
 static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 

@@ -1,8 +1,12 @@
 //! Uploaded maps, pre-encoded into their tokens, in memory-bounded least-recently-used caches,
 //! one per tenant: a simulator sends its map once and then only its agents every tick, and no
-//! tenant can read, replace, delete or evict another's maps.
+//! tenant can read, replace, delete or evict another's maps. And the maps sent inline to open
+//! sessions, one copy of each however many sessions hold it.
 
-use std::{collections::HashMap, sync::Arc};
+use std::{
+    collections::HashMap,
+    sync::{Arc, Weak},
+};
 
 use amp_scene::tokens::EncodedMap;
 
@@ -50,6 +54,41 @@ impl MapStore {
     #[cfg(test)]
     pub(crate) fn bytes(&self, tenant: &Tenant) -> usize {
         self.tenants.get(tenant).map_or(0, |maps| maps.bytes)
+    }
+}
+
+/// The maps that open sessions were sent inline, one copy per tenant and content. Simulators
+/// open many sessions of one scene (a seed or a variant each), and each would otherwise hold
+/// its own encoding of the same map: 3 MiB for a real WOMD scene, more than its engine state.
+/// Holds only weak references, so a map lives exactly as long as a session holds it.
+#[derive(Debug, Default)]
+pub(crate) struct SharedMaps {
+    maps: HashMap<(Tenant, u64), Vec<Weak<EncodedMap>>>,
+}
+
+impl SharedMaps {
+    /// The copy of `map` already held for `tenant`, or else `map` itself, from now on shared.
+    pub(crate) fn share(&mut self, tenant: &Tenant, map: EncodedMap) -> Arc<EncodedMap> {
+        self.maps.retain(|_, held| {
+            held.retain(|m| m.strong_count() > 0);
+            !held.is_empty()
+        });
+        let held = self
+            .maps
+            .entry((tenant.clone(), map.fingerprint()))
+            .or_default();
+        if let Some(found) = held.iter().filter_map(Weak::upgrade).find(|m| **m == map) {
+            return found;
+        }
+        let map = Arc::new(map);
+        held.push(Arc::downgrade(&map));
+        map
+    }
+
+    /// Distinct maps held.
+    #[cfg(test)]
+    fn len(&self) -> usize {
+        self.maps.values().map(Vec::len).sum()
     }
 }
 
@@ -152,6 +191,27 @@ mod tests {
             "larger than the whole cache"
         );
         assert!(store.remove(&t, "a") && !store.remove(&t, "a"));
+    }
+
+    #[test]
+    fn equal_maps_of_one_tenant_share_one_copy_while_held() {
+        let mut shared = SharedMaps::default();
+        let (a, b) = (Tenant::named("a"), Tenant::named("b"));
+        let first = shared.share(&a, map(40));
+        let second = shared.share(&a, map(40));
+        assert!(Arc::ptr_eq(&first, &second), "an equal map was copied");
+        let other = shared.share(&a, map(41));
+        assert!(!Arc::ptr_eq(&first, &other), "a different map was shared");
+        let theirs = shared.share(&b, map(40));
+        assert!(
+            !Arc::ptr_eq(&first, &theirs),
+            "another tenant's copy was shared"
+        );
+        assert_eq!(shared.len(), 3);
+        drop((first, second, other));
+        let again = shared.share(&b, map(20));
+        assert_eq!(shared.len(), 2, "maps no session holds were kept");
+        assert!(Arc::ptr_eq(&theirs, &shared.share(&b, map(40))) && again.tokens() > 0);
     }
 
     #[test]

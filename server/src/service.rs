@@ -23,7 +23,7 @@ use crate::{
     error::ServeError,
     events::{Events, PredictReply, Reply, RolloutReply},
     lifecycle::{Lifecycle, Phase},
-    maps::MapStore,
+    maps::{MapStore, SharedMaps},
     observability::{self, Protocol, RequestOutcome},
     priority::ComputePriority,
     scheduler::{Job, Scheduler, Work},
@@ -62,6 +62,7 @@ fn malformed_file(error: WomdError) -> ServeError {
 pub(crate) struct Service {
     scheduler: Scheduler,
     maps: Mutex<MapStore>,
+    shared_maps: Mutex<SharedMaps>,
     model: AmpConfig,
     parameters: u64,
     limits: SceneLimits,
@@ -99,6 +100,7 @@ impl Service {
         Self {
             scheduler,
             maps: Mutex::new(MapStore::new(config.map_cache_bytes)),
+            shared_maps: Mutex::default(),
             model,
             parameters,
             limits: SceneLimits::default(),
@@ -334,8 +336,9 @@ impl Service {
         })
     }
 
-    /// `scene`'s map encoded, or the stored map `map_id` of `tenant`: what a session keeps to
-    /// tokenize its later anchors without encoding the map again.
+    /// `scene`'s map encoded (one copy for all of `tenant`'s open sessions of an equal map), or
+    /// the stored map `map_id` of `tenant`: what a session keeps to tokenize its later anchors
+    /// without encoding the map again.
     pub(crate) fn encoded_map(
         &self,
         tenant: &Tenant,
@@ -343,7 +346,13 @@ impl Service {
         map_id: Option<&str>,
     ) -> Result<Arc<EncodedMap>, ServeError> {
         match map_id {
-            None => Ok(Arc::new(EncodedMap::new(&scene.map, &self.model))),
+            None => {
+                let map = EncodedMap::new(&scene.map, &self.model);
+                Ok(match self.shared_maps.lock() {
+                    Ok(mut shared) => shared.share(tenant, map),
+                    Err(_) => Arc::new(map),
+                })
+            }
             Some(id) => self.stored_map(tenant, id),
         }
     }

@@ -8,7 +8,7 @@
 use std::cmp::Ordering;
 
 use super::{
-    features::{AGENT_FEATURES, agent_token, future_states, map_token},
+    features::{AGENT_FEATURES, MAP_FEATURES, agent_token, future_states, map_token},
     gaps::bridge_gaps,
     geometry::Pose,
 };
@@ -135,11 +135,25 @@ fn by_distance_then_features(a: (f64, &[f32]), b: (f64, &[f32])) -> Ordering {
         .then_with(|| a.1.iter().map(quantized).cmp(b.1.iter().map(quantized)))
 }
 
-/// A map cut into its tokens once, for a map that many requests share (an uploaded map):
-/// each request then only picks the tokens nearest its focal agents.
+/// A map cut into its tokens once, for a map that many requests share (an uploaded map, an
+/// open session): each request then only picks the tokens nearest its focal agents.
+///
+/// Its tokens lie in a few flat buffers, not a pair of vectors per token: a real scene's map
+/// is a thousand tokens or more, and a thousand sessions of one scene would otherwise hold
+/// millions of 2 KiB blocks on a million pages, whose records the allocator keeps after the
+/// sessions close (docs/results.md, Sessions, Memory).
 #[derive(Clone, Debug, PartialEq)]
 pub struct EncodedMap {
-    chunks: Vec<(MapToken, Vec<[f64; 2]>)>,
+    /// Per token: its frame and real point count.
+    tokens: Vec<(Pose, usize)>,
+    /// Every token's features, `map_points x MAP_FEATURES` each, in token order.
+    features: Vec<f32>,
+    /// Floats per token in `features`.
+    width: usize,
+    /// Every token's points, world frame, in token order.
+    outlines: Vec<[f64; 2]>,
+    /// Token `i`'s points are `outlines[ends[i - 1]..ends[i]]` (from 0 for the first).
+    ends: Vec<usize>,
 }
 
 impl EncodedMap {
@@ -150,60 +164,82 @@ impl EncodedMap {
             max_points: config.map_points,
             max_gap: f64::INFINITY,
         };
-        let chunks = map
-            .polylines
-            .iter()
-            .flat_map(|polyline| {
-                chunk_polyline(&polyline.points, &chunking)
-                    .into_iter()
-                    .filter_map(move |chunk| {
-                        let (pose, features, points) =
-                            map_token(&chunk, polyline.kind, config.map_points)?;
-                        let token = MapToken {
-                            pose,
-                            features,
-                            points,
-                            distance: f64::INFINITY,
-                        };
-                        Some((token, chunk))
-                    })
-            })
-            .collect();
-        Self { chunks }
+        let mut encoded = Self {
+            tokens: Vec::new(),
+            features: Vec::new(),
+            width: config.map_points * MAP_FEATURES,
+            outlines: Vec::new(),
+            ends: Vec::new(),
+        };
+        for polyline in &map.polylines {
+            for chunk in chunk_polyline(&polyline.points, &chunking) {
+                if let Some((pose, features, points)) =
+                    map_token(&chunk, polyline.kind, config.map_points)
+                {
+                    encoded.tokens.push((pose, points));
+                    encoded.features.extend_from_slice(&features);
+                    encoded.outlines.extend_from_slice(&chunk);
+                    encoded.ends.push(encoded.outlines.len());
+                }
+            }
+        }
+        encoded.tokens.shrink_to_fit();
+        encoded.features.shrink_to_fit();
+        encoded.outlines.shrink_to_fit();
+        encoded.ends.shrink_to_fit();
+        encoded
     }
 
     /// Number of map tokens.
     pub fn tokens(&self) -> usize {
-        self.chunks.len()
+        self.tokens.len()
     }
 
     /// Each map token's points, world frame: what is left of the map once encoded, enough to
     /// draw it.
     pub fn outlines(&self) -> impl Iterator<Item = &[[f64; 2]]> {
-        self.chunks.iter().map(|(_, points)| points.as_slice())
+        (0..self.tokens.len()).map(|i| self.outline(i))
     }
 
     /// Approximate heap bytes held, for memory-bounded caches.
     pub fn heap_bytes(&self) -> usize {
-        self.chunks
-            .iter()
-            .map(|(t, points)| {
-                std::mem::size_of::<(MapToken, Vec<[f64; 2]>)>()
-                    + t.features.len() * std::mem::size_of::<f32>()
-                    + points.len() * std::mem::size_of::<[f64; 2]>()
-            })
-            .sum()
+        self.tokens.len() * std::mem::size_of::<(Pose, usize)>()
+            + self.features.len() * std::mem::size_of::<f32>()
+            + self.outlines.len() * std::mem::size_of::<[f64; 2]>()
+            + self.ends.len() * std::mem::size_of::<usize>()
+    }
+
+    /// A hash of its content, to find an equal map without comparing every float.
+    pub fn fingerprint(&self) -> u64 {
+        use std::hash::{DefaultHasher, Hash, Hasher};
+        let mut hasher = DefaultHasher::new();
+        self.width.hash(&mut hasher);
+        self.ends.hash(&mut hasher);
+        for value in &self.features {
+            value.to_bits().hash(&mut hasher);
+        }
+        for point in &self.outlines {
+            point.map(f64::to_bits).hash(&mut hasher);
+        }
+        hasher.finish()
+    }
+
+    fn outline(&self, token: usize) -> &[[f64; 2]] {
+        let start = token.checked_sub(1).map_or(0, |i| self.ends[i]);
+        &self.outlines[start..self.ends[token]]
+    }
+
+    fn features(&self, token: usize) -> &[f32] {
+        &self.features[token * self.width..(token + 1) * self.width]
     }
 
     /// The `max_map_tokens` tokens nearest the focal agents, nearest first. Ranks indices and
-    /// clones only the kept tokens: an uploaded city map holds thousands.
+    /// copies out only the kept tokens: an uploaded city map holds thousands.
     fn nearest(&self, focal: &[Pose], config: &AmpConfig) -> Vec<MapToken> {
-        let mut ranked: Vec<(f64, usize)> = self
-            .chunks
-            .iter()
-            .enumerate()
-            .map(|(i, (_, chunk))| {
-                let distance = chunk
+        let mut ranked: Vec<(f64, usize)> = (0..self.tokens.len())
+            .map(|i| {
+                let distance = self
+                    .outline(i)
                     .iter()
                     .map(|p| focal_distance(focal, p[0], p[1]))
                     .fold(f64::INFINITY, f64::min);
@@ -211,10 +247,7 @@ impl EncodedMap {
             })
             .collect();
         let order = |a: &(f64, usize), b: &(f64, usize)| {
-            by_distance_then_features(
-                (a.0, &self.chunks[a.1].0.features),
-                (b.0, &self.chunks[b.1].0.features),
-            )
+            by_distance_then_features((a.0, self.features(a.1)), (b.0, self.features(b.1)))
         };
         if ranked.len() > config.max_map_tokens {
             ranked.select_nth_unstable_by(config.max_map_tokens - 1, order);
@@ -223,9 +256,14 @@ impl EncodedMap {
         ranked.sort_by(order);
         ranked
             .into_iter()
-            .map(|(distance, i)| MapToken {
-                distance,
-                ..self.chunks[i].0.clone()
+            .map(|(distance, i)| {
+                let (pose, points) = self.tokens[i];
+                MapToken {
+                    pose,
+                    features: self.features(i).to_vec(),
+                    points,
+                    distance,
+                }
             })
             .collect()
     }
