@@ -6,14 +6,14 @@ use amp_server::{config::ServerConfig, init_logging, start};
 use amp_support::report::one_line;
 use clap::Parser;
 
-/// The engine's large short-lived tensors are far cheaper than with the system allocator (as
-/// mimalloc makes them in `amp-model`), and unlike mimalloc, jemalloc's background threads
-/// return the pages of closed sessions to the system however idle the threads that freed them
-/// are: after 1,000 abandoned sessions time out the server's objects are back to a fresh
-/// server's size, and what RSS keeps above it is jemalloc's own bookkeeping and the huge pages
-/// it lies on (`/metrics` has its figures; docs/results.md, Sessions, Memory).
+/// jemalloc (`amp-allocator`): the engine's large short-lived tensors are far cheaper than with
+/// the system allocator (as mimalloc makes them in `amp-model`), and unlike mimalloc, jemalloc's
+/// background threads return the pages of closed sessions to the system however idle the
+/// threads that freed them are: after 1,000 abandoned sessions time out the server's objects are
+/// back to a fresh server's size, and what RSS keeps above it is jemalloc's own bookkeeping
+/// (`/metrics` has its figures; docs/results.md, Sessions, Memory).
 #[global_allocator]
-static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+static ALLOCATOR: amp_allocator::Allocator = amp_allocator::Allocator;
 
 #[tokio::main]
 async fn main() -> ExitCode {
