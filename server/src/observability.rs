@@ -8,7 +8,8 @@
 //! internal, unavailable; each call counted exactly once), `map_cache_total` (by `result`: hit,
 //! miss), `map_tokens_total` (map tokens prefilled, by `result`: cached, encoded: the engine's map
 //! token cache), `unauthenticated_total` (calls refused for want of a valid token) (counters).
-//! Sessions: `sessions_active`, `session_cache_bytes` (gauges), `session_tick_seconds` (by
+//! Sessions: `sessions_active`, `session_cache_bytes` (what the open sessions hold against
+//! their memory budget: engine states and shares of inline maps) (gauges), `session_tick_seconds` (by
 //! `decoded`: whether the tick ran the model) (histogram), `session_ticks_total` (by
 //! `outcome`: ok or the error's), `session_evictions_total` (by `reason`: closed, idle,
 //! failed, drained) (counters). The allocator: `allocator_allocated_bytes` (what the server's

@@ -4,7 +4,8 @@
 //! model's agents from the next token on); every hostile tick is refused with its field and
 //! leaves the session as it was (in a session stream too, which closes its session with it);
 //! agents enter and leave mid-session;
-//! limits, idle closing, closing and the metrics, over gRPC and HTTP.
+//! sessions of one inline map count it once; limits, idle closing, closing and the metrics, over
+//! gRPC and HTTP.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
 
@@ -609,6 +610,33 @@ async fn a_session_on_one_stream_refuses_bad_ticks_in_the_stream_and_closes_with
         refused.message().starts_with("event"),
         "{}",
         refused.message()
+    );
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sessions_of_one_inline_map_count_it_once_against_the_budget() {
+    let _serial = SERIAL.lock().await;
+    let (server, _dir) = server(&[]).await;
+    let http = reqwest::Client::new();
+    let mut client = grpc(&server).await;
+    let held = |metrics: &str| metric(metrics, "amp_session_cache_bytes", "").unwrap();
+    let first = client.open_session(open(&[])).await.unwrap().into_inner();
+    let alone = held(&metrics_text(&http, &server).await);
+    let map = alone - first.cache_bytes as f64;
+    assert!(
+        map > 0.0,
+        "the inline map is not counted: {alone} bytes held, {} of them the engine's",
+        first.cache_bytes
+    );
+    let second = client.open_session(open(&[])).await.unwrap().into_inner();
+    // A tick puts the first session back with its share as it is now: half the map.
+    client.tick(tick(&first, 1, Vec::new())).await.unwrap();
+    let both = held(&metrics_text(&http, &server).await);
+    let engines = (first.cache_bytes + second.cache_bytes) as f64;
+    assert!(
+        (both - engines - map).abs() <= 1.0,
+        "two sessions of one map hold {both} bytes: engines {engines}, the map {map}"
     );
     server.shutdown().await.unwrap();
 }

@@ -73,7 +73,7 @@ impl Service {
             mut scene,
             callers,
             options,
-            ..
+            map_id,
         } = parsed;
         // The window keeps agents only: its map is kept encoded.
         scene.map = Map::default();
@@ -90,9 +90,11 @@ impl Service {
                 return Err(error);
             }
         };
+        let map = (map, map_id.is_none());
         let session = Session::new(scene, map, (callers, options, plan), decoded, self.model());
         let info = self.session_info(&id, &session, true);
-        sessions.put(&id, session, info.cache_bytes as usize, Instant::now());
+        let bytes = session.memory_bytes();
+        sessions.put(&id, session, bytes, Instant::now());
         Ok(info)
     }
 
@@ -132,7 +134,7 @@ impl Service {
         let mut session = sessions.take(tenant, id, Instant::now())?;
         if let Some(last) = session.repeated(request.tick) {
             // The caller missed the answer (a lost reply, a retry): the same answer again.
-            let bytes = session.cache_bytes();
+            let bytes = session.memory_bytes();
             sessions.put(id, session, bytes, Instant::now());
             return Ok(last);
         }
@@ -161,7 +163,7 @@ impl Service {
         let parsed = match parse_tick(request, session.tick(), session.window(), self.limits()) {
             Ok(parsed) => parsed,
             Err(error) => {
-                let bytes = session.cache_bytes();
+                let bytes = session.memory_bytes();
                 sessions.put(id, session, bytes, Instant::now());
                 return Err(error.into());
             }
@@ -209,7 +211,7 @@ impl Service {
             decoded: answer.boundary,
         };
         session.answered(response.clone());
-        let bytes = session.cache_bytes();
+        let bytes = session.memory_bytes();
         sessions.put(id, session, bytes, Instant::now());
         Ok(response)
     }

@@ -68,6 +68,9 @@ pub(crate) struct Session {
     /// driven agents, the caller's first. Its map is empty: `map` is kept encoded.
     window: Scene,
     map: Arc<EncodedMap>,
+    /// Whether `map` came inline (shared with the tenant's other sessions of an equal map)
+    /// rather than from the map store.
+    inline_map: bool,
     callers: usize,
     options: SessionOptions,
     /// The last tick answered.
@@ -120,11 +123,11 @@ pub(crate) struct TickAnswer {
 
 impl Session {
     /// A session over `window` (the opened scene; its `focal` the caller's `callers` agents,
-    /// then the model's), with its map, prefilled by `plan` into `state` whose first chunk is
-    /// `first`.
+    /// then the model's), with its map (`inline`: sent with the scene, not stored), prefilled
+    /// by `plan` into `state` whose first chunk is `first`.
     pub(crate) fn new(
         window: Scene,
-        map: Arc<EncodedMap>,
+        (map, inline_map): (Arc<EncodedMap>, bool),
         (callers, options, plan): (usize, SessionOptions, DecodePlan),
         (state, first): (Box<SceneState>, StepOutput),
         config: &AmpConfig,
@@ -132,6 +135,7 @@ impl Session {
         let mut session = Self {
             window,
             map,
+            inline_map,
             callers,
             options,
             tick: 0,
@@ -235,6 +239,18 @@ impl Session {
         self.state
             .as_ref()
             .map_or(self.resumed_bytes, |s| s.cache_bytes())
+    }
+
+    /// Bytes it holds against the sessions' memory budget: its engine state, and its share of
+    /// its map when that came inline (a real scene's map is more than the engine state; a
+    /// stored map counts in the map store's own budget instead).
+    pub(crate) fn memory_bytes(&self) -> usize {
+        let map = if self.inline_map {
+            self.map.heap_bytes() / Arc::strong_count(&self.map).max(1)
+        } else {
+            0
+        };
+        self.cache_bytes() + map
     }
 
     /// Advances one tick with the caller's agents' validated new states (their order): every
