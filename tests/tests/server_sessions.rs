@@ -4,7 +4,7 @@
 //! model's agents from the next token on); every hostile tick is refused with its field and
 //! leaves the session as it was (in a session stream too, which closes its session with it);
 //! agents enter and leave mid-session;
-//! sessions of one inline map count it once; limits, idle closing, closing and the metrics, over
+//! a session's re-anchor period; sessions of one inline map count it once; limits, idle closing, closing and the metrics, over
 //! gRPC and HTTP.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)] // test code: failing loudly is the point
@@ -44,6 +44,7 @@ fn open(callers: &[i32]) -> pb::OpenSessionRequest {
         options: Some(pb::SessionOptions {
             seed: SEED,
             temperature: None,
+            anchor_tokens: None,
         }),
     }
 }
@@ -127,6 +128,15 @@ async fn driven() -> Driven {
     }
 }
 
+/// Tick `t` of `session`, the caller reporting no agent, answered.
+async fn unattended_tick(client: &mut Grpc, session: &pb::Session, t: u32) -> pb::TickResponse {
+    client
+        .tick(tick(session, t, Vec::new()))
+        .await
+        .unwrap()
+        .into_inner()
+}
+
 /// The session as the server holds it.
 async fn held_session(client: &mut Grpc, session: &pb::Session) -> pb::Session {
     let request = pb::SessionRequest {
@@ -159,11 +169,7 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
     let followed = rollout.agents[0].agent_id;
     let mut previous = (f64::NAN, f64::NAN);
     for t in 1..=80 {
-        let answer = client
-            .tick(tick(&session, t, Vec::new()))
-            .await
-            .unwrap()
-            .into_inner();
+        let answer = unattended_tick(&mut client, &session, t).await;
         assert_eq!(answer.tick, t);
         assert_eq!(answer.decoded, t % 5 == 0, "tick {t}");
         if t <= 45 {
@@ -185,11 +191,7 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
     );
     assert!(held.cache_bytes > 0);
     for t in 81..=95 {
-        let answer = client
-            .tick(tick(&session, t, Vec::new()))
-            .await
-            .unwrap()
-            .into_inner();
+        let answer = unattended_tick(&mut client, &session, t).await;
         let own = answer
             .agents
             .iter()
@@ -201,6 +203,53 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
     }
     let held = held_session(&mut client, &session).await;
     assert_eq!((held.tick, held.anchors), (95, 1), "re-anchored once");
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_re_anchors_every_anchor_tokens_and_refuses_a_period_out_of_range() {
+    let (server, _dir) = server(&[]).await;
+    let mut client = grpc(&server).await;
+    let periodic = |k: u32| {
+        let mut request = open(&[]);
+        if let Some(options) = request.options.as_mut() {
+            options.anchor_tokens = Some(k);
+        }
+        request
+    };
+    for k in [0, 16] {
+        let refused = client.open_session(periodic(k)).await.unwrap_err();
+        assert_eq!(refused.code(), Code::InvalidArgument);
+        assert!(
+            refused.message().contains("options.anchor_tokens")
+                && refused.message().contains("1 to 15"),
+            "{}",
+            refused.message()
+        );
+    }
+    let mut anchors = Vec::new();
+    for k in [2, 5] {
+        let session = client.open_session(periodic(k)).await.unwrap().into_inner();
+        for t in 1..=80 {
+            let answer = unattended_tick(&mut client, &session, t).await;
+            assert_eq!(answer.agents.len(), session.model_agent_ids.len());
+            assert!(
+                answer
+                    .agents
+                    .iter()
+                    .all(|a| a.x.is_finite() && a.y.is_finite()),
+                "period {k}, tick {t}"
+            );
+        }
+        anchors.push(held_session(&mut client, &session).await.anchors);
+    }
+    // 16 tokens: a first anchor of 2 or 3 tokens (by the seed), then one every 2, re-anchors
+    // 7 or 8 times by tick 80; a first of 2 to 6, then one every 5, 3 times; without the
+    // option, once (the first test).
+    assert!(
+        (7..=8).contains(&anchors[0]) && anchors[1] == 3,
+        "anchors by tick 80 with periods 2 and 5: {anchors:?}"
+    );
     server.shutdown().await.unwrap();
 }
 

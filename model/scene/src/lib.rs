@@ -45,8 +45,8 @@ pub use rollout::{
 };
 pub use roster::RosterChange;
 pub use session::{
-    ParsedSession, ParsedTick, SessionOptions, TICK_SECONDS, moved_to, observed_only,
-    parse_session_request, parse_tick, slide_window,
+    MAX_ANCHOR_TOKENS, ParsedSession, ParsedTick, SessionOptions, TICK_SECONDS, moved_to,
+    observed_only, parse_session_request, parse_tick, slide_window,
 };
 
 /// Observed states per agent: 1.1 s at 10 Hz, the last one being "now".

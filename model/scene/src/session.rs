@@ -4,7 +4,7 @@
 use amp_proto::amp::v1 as pb;
 
 use super::{
-    Agent, AgentState, HISTORY_STEPS, Scene, SceneError, SceneLimits,
+    Agent, AgentState, HISTORY_STEPS, MAX_HORIZON_TOKENS, Scene, SceneError, SceneLimits,
     from_proto::{Focal, drivable_ids, parse_scene},
     rollout::temperature,
     roster::RosterChange,
@@ -21,7 +21,15 @@ pub struct SessionOptions {
     pub seed: u64,
     /// Above 0, at most [`super::MAX_TEMPERATURE`].
     pub temperature: f64,
+    /// Tokens between re-anchors, 1 to [`MAX_ANCHOR_TOKENS`]; `None`: the model's horizon
+    /// less one.
+    pub anchor_tokens: Option<usize>,
 }
+
+/// The longest re-anchor period a session may ask for, in tokens: a later anchor's first token
+/// repeats the last of the one before, so an anchor of [`MAX_HORIZON_TOKENS`] tokens plays
+/// one fewer.
+pub const MAX_ANCHOR_TOKENS: usize = MAX_HORIZON_TOKENS - 1;
 
 /// A validated request to open a session.
 #[derive(Clone, Debug, PartialEq)]
@@ -118,8 +126,20 @@ pub fn parse_session_request(
         options: SessionOptions {
             seed: options.seed,
             temperature: temperature(options.temperature, "options.temperature")?,
+            anchor_tokens: anchor_tokens(options.anchor_tokens)?,
         },
     })
+}
+
+/// A session's re-anchor period, checked against 1 to [`MAX_ANCHOR_TOKENS`].
+fn anchor_tokens(value: Option<u32>) -> Result<Option<usize>, SceneError> {
+    match value.map(|v| v as usize) {
+        Some(k) if !(1..=MAX_ANCHOR_TOKENS).contains(&k) => Err(SceneError::new(
+            "options.anchor_tokens",
+            format!("must be 1 to {MAX_ANCHOR_TOKENS} tokens, got {k}"),
+        )),
+        value => Ok(value),
+    }
 }
 
 /// A validated tick: the caller's agents' new states and the agents entering or leaving.
@@ -356,6 +376,7 @@ mod tests {
         expected.remove(1);
         assert_eq!(parsed.model_ids(), expected);
         assert_eq!(parsed.options.temperature, 1.0);
+        assert_eq!(parsed.options.anchor_tokens, None);
         let named = parse_session_request(
             &request(&scene, &[all[2]], &[all[0]]),
             &SceneLimits::default(),
@@ -398,8 +419,34 @@ mod tests {
         hot.options = Some(pb::SessionOptions {
             seed: 1,
             temperature: Some(f64::NAN),
+            anchor_tokens: None,
         });
         assert_eq!(problem(&hot).field, "options.temperature");
+        for (k, valid) in [
+            (0, false),
+            (1, true),
+            (15, true),
+            (16, false),
+            (u32::MAX, false),
+        ] {
+            let mut periodic = request(&scene, &[], &[]);
+            periodic.options = Some(pb::SessionOptions {
+                seed: 1,
+                temperature: None,
+                anchor_tokens: Some(k),
+            });
+            match parse_session_request(&periodic, &SceneLimits::default()) {
+                Ok(parsed) => {
+                    assert!(valid, "anchor_tokens {k} accepted");
+                    assert_eq!(parsed.options.anchor_tokens, Some(k as usize));
+                }
+                Err(e) => {
+                    assert!(!valid, "anchor_tokens {k} refused: {e}");
+                    assert_eq!(e.field, "options.anchor_tokens");
+                    assert!(e.problem.contains("1 to 15"), "{}", e.problem);
+                }
+            }
+        }
     }
 
     #[test]

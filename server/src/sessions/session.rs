@@ -156,23 +156,29 @@ impl Session {
     }
 
     /// The plan of one anchor of a session: one interactive rollout of every driven agent to
-    /// the model's horizon, its draws numbered by the anchor so that each anchor draws anew.
-    /// The first anchor is up to [`ANCHOR_SPREAD`] - 1 tokens shorter, by the seed: sessions
-    /// opened together (a fleet of simulators started at once) then re-anchor at different
-    /// ticks from the first on, where they would all prefill in the same 0.5 s and hold up
-    /// every tick behind them.
+    /// the model's horizon, or to the session's re-anchor period and the token the next anchor
+    /// repeats, its draws numbered by the anchor so that each anchor draws anew. The first
+    /// anchor is up to [`ANCHOR_SPREAD`] - 1 tokens shorter (never shorter than the period
+    /// allows), by the seed: sessions opened together (a fleet of simulators started at once)
+    /// then re-anchor at different ticks from the first on, where they would all prefill in
+    /// the same 0.5 s and hold up every tick behind them.
     pub(crate) fn plan(
         config: &AmpConfig,
         tokens: &SceneTokens,
         options: &SessionOptions,
         anchor: u32,
     ) -> DecodePlan {
+        let full = options
+            .anchor_tokens
+            .map_or(config.future_tokens, |period| period + 1)
+            .min(config.future_tokens);
         let shorter = if anchor == 0 {
-            (mix(options.seed) % ANCHOR_SPREAD) as usize
+            let spread = ANCHOR_SPREAD.min(full.saturating_sub(1) as u64).max(1);
+            (mix(options.seed) % spread) as usize
         } else {
             0
         };
-        let horizon = config.future_tokens.saturating_sub(shorter).max(1);
+        let horizon = full.saturating_sub(shorter).max(1);
         DecodePlan::new(config, tokens, horizon)
             .with_rollouts(1, options.seed, options.temperature)
             .from_rollout(anchor as usize)

@@ -47,6 +47,10 @@ pub(crate) struct SessionArgs {
     /// Seed of the model agents' draws (session `s` takes this plus `s`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Tokens (0.5 s each) between the sessions' re-anchors, 1 to 15 (the server's default:
+    /// 15).
+    #[arg(long)]
+    anchor_tokens: Option<u32>,
     /// Send the whole scene every tick (a one-token Rollout call) instead of a session.
     #[arg(long)]
     stateless: bool,
@@ -119,6 +123,8 @@ struct Simulation {
     scene: Scene,
     /// The caller's agents: (agent id, track index).
     drive: Vec<(i32, usize)>,
+    /// The sessions' re-anchor period, tokens (`None`: the server's).
+    anchor_tokens: Option<u32>,
 }
 
 impl Simulation {
@@ -149,6 +155,7 @@ impl Simulation {
             scenario,
             scene,
             drive,
+            anchor_tokens: None,
         })
     }
 
@@ -159,6 +166,7 @@ impl Simulation {
             options: Some(api::SessionOptions {
                 seed,
                 temperature: None,
+                anchor_tokens: self.anchor_tokens,
             }),
         }
     }
@@ -190,7 +198,10 @@ pub(crate) async fn run(client: &Client, args: &SessionArgs) -> anyhow::Result<(
             args.hz
         );
     }
-    let simulation = Simulation::new(args.scenario.read()?, &args.drive)?;
+    let simulation = Simulation {
+        anchor_tokens: args.anchor_tokens,
+        ..Simulation::new(args.scenario.read()?, &args.drive)?
+    };
     let cpu_before = args.server_pid.map(cpu_seconds).transpose()?;
     let rss_before = args.server_pid.map(resident_mib).transpose()?;
     let started = Instant::now();
