@@ -208,6 +208,7 @@ async fn a_session_nobody_drives_is_the_rollout_and_runs_past_the_models_horizon
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_re_anchors_every_anchor_tokens_and_refuses_a_period_out_of_range() {
+    let _serial = SERIAL.lock().await;
     let (server, _dir) = server(&[]).await;
     let mut client = grpc(&server).await;
     let periodic = |k: u32| {
