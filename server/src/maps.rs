@@ -59,7 +59,8 @@ impl MapStore {
 
 /// The maps that open sessions were sent inline, one copy per tenant and content. Simulators
 /// open many sessions of one scene (a seed or a variant each), and each would otherwise hold
-/// its own encoding of the same map: 3 MiB for a real WOMD scene, more than its engine state.
+/// its own encoding of the same map: about half of what a session of a real WOMD scene holds
+/// (an open session of real45's scene 0 fell from 4.9 to 2.5 MiB of RSS when they shared it).
 /// Holds only weak references, so a map lives exactly as long as a session holds it.
 #[derive(Debug, Default)]
 pub(crate) struct SharedMaps {
@@ -67,16 +68,20 @@ pub(crate) struct SharedMaps {
 }
 
 impl SharedMaps {
-    /// The copy of `map` already held for `tenant`, or else `map` itself, from now on shared.
-    pub(crate) fn share(&mut self, tenant: &Tenant, map: EncodedMap) -> Arc<EncodedMap> {
+    /// The copy of `map` (whose [`EncodedMap::fingerprint`] is `fingerprint`, hashed by the
+    /// caller before it takes the lock) already held for `tenant`, or else `map` itself, from
+    /// now on shared.
+    pub(crate) fn share(
+        &mut self,
+        tenant: &Tenant,
+        map: EncodedMap,
+        fingerprint: u64,
+    ) -> Arc<EncodedMap> {
         self.maps.retain(|_, held| {
             held.retain(|m| m.strong_count() > 0);
             !held.is_empty()
         });
-        let held = self
-            .maps
-            .entry((tenant.clone(), map.fingerprint()))
-            .or_default();
+        let held = self.maps.entry((tenant.clone(), fingerprint)).or_default();
         if let Some(found) = held.iter().filter_map(Weak::upgrade).find(|m| **m == map) {
             return found;
         }
@@ -195,23 +200,28 @@ mod tests {
 
     #[test]
     fn equal_maps_of_one_tenant_share_one_copy_while_held() {
+        let share = |shared: &mut SharedMaps, tenant: &Tenant, points: usize| {
+            let map = map(points);
+            let fingerprint = map.fingerprint();
+            shared.share(tenant, map, fingerprint)
+        };
         let mut shared = SharedMaps::default();
         let (a, b) = (Tenant::named("a"), Tenant::named("b"));
-        let first = shared.share(&a, map(40));
-        let second = shared.share(&a, map(40));
+        let first = share(&mut shared, &a, 40);
+        let second = share(&mut shared, &a, 40);
         assert!(Arc::ptr_eq(&first, &second), "an equal map was copied");
-        let other = shared.share(&a, map(41));
+        let other = share(&mut shared, &a, 41);
         assert!(!Arc::ptr_eq(&first, &other), "a different map was shared");
-        let theirs = shared.share(&b, map(40));
+        let theirs = share(&mut shared, &b, 40);
         assert!(
             !Arc::ptr_eq(&first, &theirs),
             "another tenant's copy was shared"
         );
         assert_eq!(shared.len(), 3);
         drop((first, second, other));
-        let again = shared.share(&b, map(20));
+        let again = share(&mut shared, &b, 20);
         assert_eq!(shared.len(), 2, "maps no session holds were kept");
-        assert!(Arc::ptr_eq(&theirs, &shared.share(&b, map(40))) && again.tokens() > 0);
+        assert!(Arc::ptr_eq(&theirs, &share(&mut shared, &b, 40)) && again.tokens() > 0);
     }
 
     #[test]

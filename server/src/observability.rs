@@ -65,7 +65,7 @@ pub fn init_logging(format: LogFormat) {
     };
 }
 
-/// jemalloc's figures (the server binary's allocator, `main.rs`), so that RSS above a fresh
+/// jemalloc's figures (the server binary's allocator, `amp-allocator`), so that RSS above a fresh
 /// server's can be told apart: live objects (a cache, a leak) or pages not yet given back. A
 /// program that links this library with another allocator reads jemalloc's own few bytes.
 pub(crate) fn allocator() {

@@ -348,8 +348,9 @@ impl Service {
         match map_id {
             None => {
                 let map = EncodedMap::new(&scene.map, &self.model);
+                let fingerprint = map.fingerprint();
                 Ok(match self.shared_maps.lock() {
-                    Ok(mut shared) => shared.share(tenant, map),
+                    Ok(mut shared) => shared.share(tenant, map, fingerprint),
                     Err(_) => Arc::new(map),
                 })
             }

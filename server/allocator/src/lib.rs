@@ -9,6 +9,10 @@
 //! MiB of RSS above a fresh server's, holding the allocator's metadata scattered over them. Writing
 //! zeros over pages that are still resident costs what huge pages did, without them
 //! (docs/results.md, Sessions, Memory).
+//!
+//! The workspace's one crate that allows `unsafe_code`; every unsafe block says why it is sound.
+#![allow(unsafe_code)]
+#![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
 
 use std::alloc::{GlobalAlloc, Layout};
 

@@ -248,7 +248,7 @@ impl Session {
     }
 
     /// Bytes it holds against the sessions' memory budget: its engine state, and its share of
-    /// its map when that came inline (a real scene's map is more than the engine state; a
+    /// its map when that came inline (about half of what a real scene's session holds; a
     /// stored map counts in the map store's own budget instead).
     pub(crate) fn memory_bytes(&self) -> usize {
         let map = if self.inline_map {

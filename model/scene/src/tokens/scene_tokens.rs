@@ -140,8 +140,8 @@ fn by_distance_then_features(a: (f64, &[f32]), b: (f64, &[f32])) -> Ordering {
 ///
 /// Its tokens lie in a few flat buffers, not a pair of vectors per token: a real scene's map
 /// is a thousand tokens or more, and a thousand sessions of one scene would otherwise hold
-/// millions of 2 KiB blocks on a million pages, whose records the allocator keeps after the
-/// sessions close (docs/results.md, Sessions, Memory).
+/// over a million 2 KiB blocks in some 680,000 one-page slabs, whose records the allocator
+/// keeps after the sessions close (docs/results.md, Sessions, Memory).
 #[derive(Clone, Debug, PartialEq)]
 pub struct EncodedMap {
     /// Per token: its frame and real point count.
